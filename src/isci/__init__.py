@@ -1,0 +1,1 @@
+from .scenario import load_scenario, default_scenario, Scenario

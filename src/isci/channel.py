@@ -1,0 +1,92 @@
+"""Line-of-sight optical channel gain (paper Eq. 1-2, after Komine & Nakagawa 2004).
+
+The DC gain between a Lambertian emitter i and a receiver l is
+
+    H_{l,i} = (m+1) A T_s g / (2 pi d^2) * cos^m(phi) * cos(psi)   for 0 <= psi <= Psi_c,
+
+and 0 otherwise, where phi is the irradiance angle at the emitter, psi the incidence angle
+at the receiver and g = n^2 / sin^2(Psi_c) the concentrator gain. The received optical
+power is ``P_r = H @ P_t`` (W).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .lambertian import concentrator_gain
+
+__all__ = ["geometry_cosines", "los_gain"]
+
+_DOWN = (0.0, 0.0, -1.0)
+_UP = (0.0, 0.0, 1.0)
+
+
+def geometry_cosines(tx_xyz, rx_xyz, tx_normal=_DOWN, rx_normal=_UP):
+    """Distances and the two cosines of every receiver-emitter pair.
+
+    Parameters
+    ----------
+    tx_xyz : array_like, shape (M, 3)
+        Emitter positions, m.
+    rx_xyz : array_like, shape (L, 3)
+        Receiver positions, m.
+    tx_normal, rx_normal : array_like, shape (3,)
+        Unit normals of the emitters (default: facing down) and receivers (default: up).
+
+    Returns
+    -------
+    d : ndarray, shape (L, M)
+        Distance, m.
+    cos_phi : ndarray, shape (L, M)
+        Cosine of the irradiance angle at the emitter (negative: receiver behind it).
+    cos_psi : ndarray, shape (L, M)
+        Cosine of the incidence angle at the receiver (negative: emitter behind it).
+    """
+    tx = np.asarray(tx_xyz, dtype=float).reshape(-1, 3)
+    rx = np.asarray(rx_xyz, dtype=float).reshape(-1, 3)
+    nt = np.asarray(tx_normal, dtype=float)
+    nr = np.asarray(rx_normal, dtype=float)
+    v = rx[:, None, :] - tx[None, :, :]  # (L, M, 3), emitter -> receiver
+    d = np.sqrt(np.einsum("lmk,lmk->lm", v, v))
+    if np.any(d == 0):
+        raise ValueError("a receiver coincides with an emitter (d = 0)")
+    cos_phi = (v @ nt) / d
+    cos_psi = -(v @ nr) / d
+    return d, cos_phi, cos_psi
+
+
+def los_gain(tx_xyz, rx_xyz, m, area_m2, fov_rad, n, filter_gain=1.0, tx_normal=_DOWN, rx_normal=_UP):
+    """LOS DC channel gain matrix, paper Eq. 1 with the concentrator of Eq. 2.
+
+    Parameters
+    ----------
+    tx_xyz : array_like, shape (M, 3)
+        LED positions, m.
+    rx_xyz : array_like, shape (L, 3)
+        Receiver (PD) positions, m.
+    m : float
+        Lambertian order of the LEDs, dimensionless.
+    area_m2 : float
+        Detector area A_c, m^2.
+    fov_rad : float
+        Receiver field of view Psi_c, radians, in (0, pi/2].
+    n : float
+        Concentrator refractive index.
+    filter_gain : float, default 1
+        Optical filter gain T_s.
+    tx_normal, rx_normal : array_like, shape (3,)
+        Unit normals (default: LEDs facing down, receivers facing up).
+
+    Returns
+    -------
+    ndarray, shape (L, M)
+        Dimensionless gain H; received optical power is ``H @ p`` (W) for powers p (W).
+        Zero where the incidence angle exceeds Psi_c or a surface faces away.
+    """
+    d, cphi, cpsi = geometry_cosines(tx_xyz, rx_xyz, tx_normal, rx_normal)
+    g = concentrator_gain(n, fov_rad)
+    # psi <= Psi_c  <=>  cos(psi) >= cos(Psi_c); the tolerance keeps psi = Psi_c = 90 deg inside.
+    inside = (cpsi >= np.cos(fov_rad) - 1e-12) & (cphi > 0) & (cpsi > 0)
+    cphi_m = np.power(np.clip(cphi, 0.0, None), m)
+    h = (m + 1.0) * area_m2 * filter_gain * g / (2.0 * np.pi * d**2) * cphi_m * cpsi
+    return np.where(inside, h, 0.0)

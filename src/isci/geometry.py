@@ -1,0 +1,322 @@
+"""Geometric partition of the receiving plane (paper Sec. II-C).
+
+- ``C = conv(S)``: convex hull of the LED projections (Andrew's monotone chain).
+- ``S_MEC``: minimum enclosing circle of C (Welzl's algorithm, expected O(M)).
+- ``I = S_MEC ∩ B``: the receiving plane, B the room's floor plan.
+- ``W``: maximum inscribed circle of C, the activity area. The centre of the largest circle
+  inside a convex polygon is its Chebyshev centre, the solution of the LP
+  ``max r  s.t.  a_k . c + r |a_k| <= b_k`` over the polygon's edge half-planes.
+
+All lengths in m; points are (x, y) on the receiving plane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import GeometryError
+
+__all__ = [
+    "Circle",
+    "Regions",
+    "convex_hull",
+    "polygon_area",
+    "min_enclosing_circle",
+    "max_inscribed_circle",
+    "hull_halfplanes",
+    "points_in_polygon",
+    "circle_rect_area",
+    "grid_points",
+    "partition",
+    "check_layout",
+]
+
+
+@dataclass(frozen=True)
+class Circle:
+    """A circle on the plane: ``center`` (2,) in m and ``radius`` in m."""
+
+    center: np.ndarray
+    radius: float
+
+    def contains(self, xy, tol: float = 0.0):
+        """Boolean mask of points (…, 2) inside or on the closed disc (``|p - c|^2 <= r^2``)."""
+        p = np.asarray(xy, dtype=float)
+        d2 = (p[..., 0] - self.center[0]) ** 2 + (p[..., 1] - self.center[1]) ** 2
+        return d2 <= (self.radius + tol) ** 2
+
+    @property
+    def area(self) -> float:
+        return float(np.pi * self.radius**2)
+
+    def to_dict(self) -> dict:
+        return {"center": [float(self.center[0]), float(self.center[1])], "radius_m": float(self.radius)}
+
+
+def _cross(o, a, b) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def convex_hull(points) -> np.ndarray:
+    """Vertices of the convex hull in counter-clockwise order, shape (H, 2).
+
+    Andrew's monotone chain; collinear points on an edge are dropped. Raises
+    :class:`GeometryError` when the points do not span a polygon (see :func:`check_layout`).
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    check_layout(pts)
+    order = np.lexsort((pts[:, 1], pts[:, 0]))
+    P = [tuple(p) for p in pts[order]]
+    lower: list[tuple[float, float]] = []
+    for p in P:
+        while len(lower) >= 2 and _cross(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    upper: list[tuple[float, float]] = []
+    for p in reversed(P):
+        while len(upper) >= 2 and _cross(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1], dtype=float)
+
+
+def polygon_area(poly) -> float:
+    """Signed area of a polygon (positive when counter-clockwise), m^2 (shoelace formula)."""
+    p = np.asarray(poly, dtype=float)
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def check_layout(points, field: str = "leds.positions_m") -> None:
+    """Raise :class:`GeometryError` for layouts whose regions are undefined.
+
+    Rules: at least 3 LEDs; no two LEDs coincide (closer than 1e-9 m); not all collinear
+    (the hull's area must exceed 1e-12 of its bounding box's squared diagonal).
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(pts) < 3:
+        raise GeometryError(field, len(pts), "at least 3 LEDs are needed to span a convex hull")
+    diff = pts[:, None, :] - pts[None, :, :]
+    d = np.sqrt((diff**2).sum(-1))
+    iu = np.triu_indices(len(pts), 1)
+    close = np.nonzero(d[iu] < 1e-9)[0]
+    if close.size:
+        i, j = iu[0][close[0]], iu[1][close[0]]
+        raise GeometryError(field, [pts[i].tolist(), pts[j].tolist()], f"LEDs {i} and {j} coincide")
+    # collinearity: largest triangle area relative to the spread
+    span = float(np.ptp(pts, axis=0) @ np.ptp(pts, axis=0))
+    a = pts[0]
+    far = pts[np.argmax(((pts - a) ** 2).sum(1))]
+    u = far - a
+    cross = np.abs(u[0] * (pts[:, 1] - a[1]) - u[1] * (pts[:, 0] - a[0]))
+    if cross.max() <= 1e-12 * span:
+        raise GeometryError(field, "all LEDs", "LEDs are collinear: their convex hull has zero area")
+
+
+# ---------------------------------------------------------------------------- MEC
+def _circle2(a, b) -> Circle:
+    c = (a + b) / 2.0
+    return Circle(c, float(np.hypot(*(a - c))))
+
+
+def _circle3(a, b, c) -> Circle | None:
+    ax, ay = a
+    bx, by = b
+    cx, cy = c
+    d = 2.0 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    if d == 0:
+        return None
+    a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+    ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
+    uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
+    center = np.array([ux, uy])
+    r = max(float(np.hypot(*(p - center))) for p in (a, b, c))
+    return Circle(center, r)
+
+
+def _in(circle: Circle | None, p) -> bool:
+    if circle is None:
+        return False
+    return float(np.hypot(*(p - circle.center))) <= circle.radius * (1.0 + 1e-12) + 1e-15
+
+
+def min_enclosing_circle(points) -> Circle:
+    """Minimum enclosing circle of a point set (Welzl, iterative move-to-front form).
+
+    The points are visited in a fixed pseudo-random order (seed 0), so the result is
+    deterministic. The MEC of the convex hull C equals the MEC of the LED projections.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(pts) == 0:
+        raise GeometryError("leds.positions_m", 0, "the minimum enclosing circle needs at least one point")
+    P = pts[np.random.default_rng(0).permutation(len(pts))]
+    c = Circle(P[0].copy(), 0.0)
+    for i in range(1, len(P)):
+        if _in(c, P[i]):
+            continue
+        c = Circle(P[i].copy(), 0.0)
+        for j in range(i):
+            if _in(c, P[j]):
+                continue
+            c = _circle2(P[i], P[j])
+            for k in range(j):
+                if _in(c, P[k]):
+                    continue
+                c3 = _circle3(P[i], P[j], P[k])
+                c = c3 if c3 is not None else c
+    return c
+
+
+# ---------------------------------------------------------------------------- MIC
+def hull_halfplanes(hull) -> tuple[np.ndarray, np.ndarray]:
+    """Half-planes ``A x <= b`` of a counter-clockwise convex polygon with unit outward normals.
+
+    Returns ``A`` (H, 2) and ``b`` (H,), so that the signed distance of x to edge k is
+    ``b_k - A_k . x`` (positive inside).
+    """
+    h = np.asarray(hull, dtype=float)
+    e = np.roll(h, -1, axis=0) - h
+    n = np.column_stack([e[:, 1], -e[:, 0]])  # outward for CCW
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    return n, np.einsum("ij,ij->i", n, h)
+
+
+def max_inscribed_circle(hull) -> Circle:
+    """Largest circle inside a convex polygon: its Chebyshev centre (an LP, solved by HiGHS).
+
+    ``max r  s.t.  A_k . c + r <= b_k`` (unit normals A_k), ``r >= 0``.
+    """
+    from scipy.optimize import linprog
+
+    A, b = hull_halfplanes(hull)
+    A_ub = np.column_stack([A, np.ones(len(A))])
+    res = linprog(c=[0.0, 0.0, -1.0], A_ub=A_ub, b_ub=b, bounds=[(None, None), (None, None), (0, None)],
+                  method="highs")
+    if res.status != 0:  # pragma: no cover - a bounded, non-empty polygon always solves
+        raise GeometryError("leds.positions_m", "hull", f"inscribed-circle LP failed: {res.message}")
+    center = res.x[:2]
+    # The radius is the exact distance to the nearest edge at the LP's centre.
+    r = float(np.min(b - A @ center))
+    return Circle(center, max(r, 0.0))
+
+
+def points_in_polygon(xy, poly) -> np.ndarray:
+    """Mask of points inside or on a convex counter-clockwise polygon."""
+    A, b = hull_halfplanes(poly)
+    p = np.asarray(xy, dtype=float).reshape(-1, 2)
+    return np.all(p @ A.T <= b + 1e-12, axis=1)
+
+
+# ---------------------------------------------------------------------------- areas, grids
+def circle_rect_area(circle: Circle, x0: float, x1: float, y0: float, y1: float) -> float:
+    """Area of the intersection of a disc and the rectangle ``[x0,x1] x [y0,y1]``, m^2.
+
+    Integrates the vertical chord length over x with breakpoints where the integrand
+    changes form, so the adaptive quadrature is accurate to ~1e-12 relative.
+    """
+    from scipy.integrate import quad
+
+    cx, cy = circle.center
+    r = circle.radius
+    a, b = max(x0, cx - r), min(x1, cx + r)
+    if a >= b:
+        return 0.0
+
+    def chord(x: float) -> float:
+        s = np.sqrt(max(r * r - (x - cx) ** 2, 0.0))
+        return max(0.0, min(y1, cy + s) - max(y0, cy - s))
+
+    brk = [a, b]
+    for y in (y0, y1):
+        dy = y - cy
+        if abs(dy) < r:
+            w = np.sqrt(r * r - dy * dy)
+            brk += [cx - w, cx + w]
+    brk = sorted(x for x in set(brk) if a <= x <= b)
+    return float(sum(quad(chord, lo, hi, epsabs=1e-14, epsrel=1e-12, limit=200)[0] for lo, hi in zip(brk[:-1], brk[1:])))
+
+
+def grid_points(length_m: float, width_m: float, spacing_m: float):
+    """Receiving-plane points at the centres of square-ish cells tiling the room.
+
+    The number of cells per side is ``round(side / spacing)`` (at least 1) and the cells
+    tile the side exactly, so the actual spacing may differ slightly from the request
+    when the side is not a multiple of it (5 m at 0.05 m: 100 cells of exactly 0.05 m).
+
+    Returns
+    -------
+    xs : ndarray (nx,), ys : ndarray (ny,)
+        Cell-centre coordinates, m.
+    xy : ndarray (ny * nx, 2)
+        All points, row-major (y rows, x columns): ``xy.reshape(ny, nx, 2)``.
+    """
+    nx = max(1, int(round(length_m / spacing_m)))
+    ny = max(1, int(round(width_m / spacing_m)))
+    xs = (np.arange(nx) + 0.5) * (length_m / nx)
+    ys = (np.arange(ny) + 0.5) * (width_m / ny)
+    X, Y = np.meshgrid(xs, ys)
+    return xs, ys, np.column_stack([X.ravel(), Y.ravel()])
+
+
+@dataclass(frozen=True)
+class Regions:
+    """The partition of paper Sec. II-C for one layout and room.
+
+    Attributes
+    ----------
+    hull : ndarray (H, 2)
+        Convex hull C of the LED projections, counter-clockwise, m.
+    mec : Circle
+        Minimum enclosing circle S_MEC; the receiving plane is I = S_MEC ∩ room.
+    mic : Circle
+        Maximum inscribed circle of C; the activity area W.
+    room : tuple (length_m, width_m)
+    area_m2 : dict
+        Exact areas of the reference plane (room), I and W, m^2.
+    """
+
+    hull: np.ndarray
+    mec: Circle
+    mic: Circle
+    room: tuple[float, float]
+    area_m2: dict
+
+    def in_room(self, xy) -> np.ndarray:
+        p = np.asarray(xy, dtype=float)
+        L, W = self.room
+        return (p[..., 0] >= 0) & (p[..., 0] <= L) & (p[..., 1] >= 0) & (p[..., 1] <= W)
+
+    def in_receiving(self, xy) -> np.ndarray:
+        """Points in I = MEC ∩ room."""
+        return self.mec.contains(xy) & self.in_room(xy)
+
+    def in_activity(self, xy) -> np.ndarray:
+        """Points in W = MIC."""
+        return self.mic.contains(xy)
+
+    def masks(self, xy) -> dict[str, np.ndarray]:
+        """``{"reference", "receiving", "activity"}`` boolean masks of points (…, 2)."""
+        return {"reference": self.in_room(xy), "receiving": self.in_receiving(xy), "activity": self.in_activity(xy)}
+
+    def to_dict(self) -> dict:
+        return {
+            "hull": self.hull.tolist(),
+            "mec": self.mec.to_dict(),
+            "mic": self.mic.to_dict(),
+            "area_m2": {k: float(v) for k, v in self.area_m2.items()},
+        }
+
+
+def partition(led_xy, length_m: float, width_m: float) -> Regions:
+    """Hull, MEC, receiving plane I and activity area W of an LED layout in a room."""
+    hull = convex_hull(led_xy)
+    mec = min_enclosing_circle(hull)
+    mic = max_inscribed_circle(hull)
+    area = {
+        "reference": float(length_m * width_m),
+        "receiving": circle_rect_area(mec, 0.0, length_m, 0.0, width_m),
+        "activity": mic.area,
+    }
+    return Regions(hull=hull, mec=mec, mic=mic, room=(float(length_m), float(width_m)), area_m2=area)

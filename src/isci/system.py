@@ -1,0 +1,186 @@
+"""A scenario bound to its physics: grid, LOS matrices, regions and noise.
+
+:class:`System` is the orchestrating layer between a validated :class:`~isci.scenario.Scenario`
+and the pure functions of :mod:`isci.channel`, :mod:`isci.photometry`, :mod:`isci.noise`,
+:mod:`isci.geometry` and :mod:`isci.metrics`. It holds the (L, M) matrices once, so that any
+power vector gives a received-power, illuminance or SNR map by one matrix product.
+
+Memory: two float64 (L, M) matrices, e.g. 2 x 250,000 x 8 x 8 B = 32 MB at 0.01 m.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cached_property
+
+import numpy as np
+
+from . import geometry
+from .channel import los_gain
+from .metrics import region_metrics
+from .noise import NoiseParams, db_to_linear, required_received_power, snr, snr_db
+from .photometry import illuminance_per_watt
+from .scenario import Scenario
+
+__all__ = ["System", "shot_limited_snr_of_illuminance"]
+
+
+def shot_limited_snr_of_illuminance(sc: Scenario, illuminance_lx: float) -> float:
+    """Shot-limited SNR (linear) of a receiver on the plane whose illuminance is ``E``.
+
+    With every LED facing down and the receiver facing up inside its FOV, the LOS gain
+    (Eq. 1) and the illuminance per watt (Eq. 3) share the factor ``cos^m(phi) cos(psi) / d^2``:
+
+        h_L / e = (m+1) A T_s g / (2 pi I(0)/P)  =: kappa   [W per (lx W)]
+
+    so ``P_r = kappa E`` and ``SNR = R kappa E / (2 q B)`` (paper Sec. III simplification).
+    With the paper defaults (A = 1 cm^2, n = 1.5, Psi = 90 deg, eta = 114.7 lm/W, R = 0.53 A/W,
+    B = 100 MHz), 1500 lx gives kappa = 1.96e-6 and SNR = 4.87e7 = 76.87 dB.
+    """
+    r, led = sc.receiver, sc.leds
+    g = r.refractive_index**2 / math.sin(math.radians(r.fov_deg)) ** 2
+    kappa = (led.m + 1.0) * r.area_m2 * r.filter_gain * g / (2.0 * math.pi * led.intensity_per_watt_cd)
+    p = NoiseParams.from_scenario(sc)
+    return float(snr(kappa * illuminance_lx, p, model="shot-limited"))
+
+
+class System:
+    """Everything the controller and the studies need about one scenario.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    led_xyz : ndarray (M, 3)
+        LED positions on the ceiling, m.
+    pd_xyz : ndarray (N, 3)
+        Sensing-PD positions on the ceiling, m.
+    xs, ys : ndarray (nx,), (ny,)
+        Grid coordinates of the receiving plane, m.
+    xy : ndarray (L, 2)
+        Grid points, row-major (``xy.reshape(ny, nx, 2)``), m.
+    grid_shape : (ny, nx)
+    rx_xyz : ndarray (L, 3)
+        Grid points at the receiving-plane height, m.
+    gain : ndarray (L, M)
+        LOS channel gain (Eq. 1-2), dimensionless.
+    illum_per_w : ndarray (L, M)
+        Illuminance per optical watt (Eq. 3), lx/W.
+    regions : geometry.Regions
+        Hull, MEC, MIC and areas.
+    masks : dict of (L,) bool
+        ``reference`` (room), ``receiving`` (I), ``activity`` (W).
+    noise : NoiseParams
+        Communication receiver noise; ``noise.model`` selects the SNR model.
+    snr_threshold_db, snr_threshold_lin : float
+        Enhanced-mode SNR threshold Lambda_th.
+    """
+
+    def __init__(self, scenario: Scenario):
+        sc = scenario
+        self.scenario = sc
+        room = sc.room
+        z_c = room.height_m
+        self.led_xy = sc.led_xy()
+        self.led_xyz = np.column_stack([self.led_xy, np.full(len(self.led_xy), z_c)])
+        pd = sc.pd_xy()
+        self.pd_xyz = np.column_stack([pd, np.full(len(pd), z_c)])
+        self.regions = geometry.partition(self.led_xy, room.length_m, room.width_m)
+        self.xs, self.ys, self.xy = geometry.grid_points(room.length_m, room.width_m, sc.receiver.grid_spacing_m)
+        self.grid_shape = (len(self.ys), len(self.xs))
+        self.rx_xyz = np.column_stack([self.xy, np.full(len(self.xy), room.receiver_z_m)])
+        r = sc.receiver
+        m = sc.leds.m
+        self.gain = los_gain(self.led_xyz, self.rx_xyz, m, r.area_m2, math.radians(r.fov_deg),
+                             r.refractive_index, r.filter_gain)
+        self.illum_per_w = illuminance_per_watt(self.led_xyz, self.rx_xyz, m, sc.leds.intensity_per_watt_cd)
+        self.masks = self.regions.masks(self.xy)
+        self.noise = NoiseParams.from_scenario(sc)
+        if sc.modes.snr_threshold_db is not None:
+            self.snr_threshold_db = float(sc.modes.snr_threshold_db)
+        else:
+            self.snr_threshold_db = float(snr_db(shot_limited_snr_of_illuminance(sc, sc.modes.snr_threshold_equiv_lx)))
+        self.snr_threshold_lin = float(db_to_linear(self.snr_threshold_db))
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def n_leds(self) -> int:
+        return len(self.led_xyz)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.xy)
+
+    @cached_property
+    def required_received_power_w(self) -> float:
+        """Received power at which the SNR reaches Lambda_th under the scenario's noise model, W."""
+        return float(required_received_power(self.snr_threshold_lin, self.noise))
+
+    # ------------------------------------------------------------------ maps
+    def baseline_powers(self) -> np.ndarray:
+        """Every LED at ``leds.p_fixed_w`` (the non-adaptive system), W."""
+        return np.full(self.n_leds, self.scenario.leds.p_fixed_w)
+
+    def _p(self, powers_w) -> np.ndarray:
+        p = np.asarray(powers_w, dtype=float).reshape(-1)
+        if p.shape != (self.n_leds,):
+            raise ValueError(f"power vector must have {self.n_leds} entries, got {p.shape}")
+        return p
+
+    def received_power(self, powers_w) -> np.ndarray:
+        """Received optical power at every grid point ``P_r = H p``, W, shape (L,)."""
+        return self.gain @ self._p(powers_w)
+
+    def illuminance(self, powers_w) -> np.ndarray:
+        """Illuminance at every grid point, lx, shape (L,)."""
+        return self.illum_per_w @ self._p(powers_w)
+
+    def snr(self, powers_w, model=None) -> np.ndarray:
+        """Linear SNR at every grid point under the scenario's noise model (or ``model``)."""
+        return snr(self.received_power(powers_w), self.noise, model)
+
+    def region_metrics(self, powers_w) -> dict:
+        """REGION statistics (see :func:`isci.metrics.region_stats`) for the three regions."""
+        p = self._p(powers_w)
+        return region_metrics(self.snr(p), self.illuminance(p), self.masks)
+
+    # ------------------------------------------------------------------ JSON sections
+    def geometry_dict(self) -> dict:
+        """The JSON "geometry" section: hull, MEC, MIC and exact region areas."""
+        return self.regions.to_dict()
+
+    def baseline_dict(self) -> dict:
+        """The JSON "baseline" section: every LED at p_fixed_w."""
+        p = self.baseline_powers()
+        return {"powers_w": p.tolist(), "total_power_w": float(p.sum()), "regions": self.region_metrics(p)}
+
+    def resolved_scenario(self) -> dict:
+        """The JSON "scenario" section: every field as resolved, LED/PD positions explicit,
+        derived quantities and a map of units (``units``: dotted field -> unit)."""
+        sc = self.scenario
+        d = sc.to_dict()
+        d["leds"]["positions_m"] = self.led_xy.tolist()
+        d["sensing"]["pd_positions_m"] = self.pd_xyz[:, :2].tolist()
+        d["derived"] = {
+            "lambertian_order": sc.leds.m,
+            "intensity_cd_per_w": sc.leds.intensity_per_watt_cd,
+            "receiver_z_m": sc.room.receiver_z_m,
+            "h_m": sc.room.h_m,
+            "grid_nx": self.grid_shape[1],
+            "grid_ny": self.grid_shape[0],
+            "grid_dx_m": sc.room.length_m / self.grid_shape[1],
+            "grid_dy_m": sc.room.width_m / self.grid_shape[0],
+            "snr_threshold_db": self.snr_threshold_db,
+            "required_received_power_w": self.required_received_power_w,
+        }
+        units = sc.units()
+        units.update({
+            "derived.lambertian_order": "-", "derived.intensity_cd_per_w": "cd/W", "derived.receiver_z_m": "m",
+            "derived.h_m": "m", "derived.grid_nx": "-", "derived.grid_ny": "-", "derived.grid_dx_m": "m",
+            "derived.grid_dy_m": "m", "derived.snr_threshold_db": "dB", "derived.required_received_power_w": "W",
+        })
+        d["units"] = units
+        return d
+
+    def evaluate_dict(self) -> dict:
+        """The foundation sections of ``isci evaluate``: scenario, geometry, baseline."""
+        return {"scenario": self.resolved_scenario(), "geometry": self.geometry_dict(), "baseline": self.baseline_dict()}
