@@ -1,0 +1,269 @@
+"""Closed-loop simulation: the controller over a trajectory, energy and quality accounting.
+
+Per step ``k`` (time ``t_k``, step duration ``dt_k``; paper Sec. IV-C):
+
+1. the person is at the true position ``x_k`` (or absent);
+2. the sensing PDs measure Delta P (paper Eq. 7, with the sensing noise of
+   :mod:`isci.sensing`) under the powers ``p_{k-1}`` currently applied;
+3. the controller locates, classifies and returns ``p_k``, applied during
+   ``[t_k, t_k + dt_k)`` (decision latency is neglected: the sensing rate is the step rate).
+
+Accounting (all vectorised after the loop):
+
+- **energy** ``E = sum_k dt_k sum_i p_{k,i}`` (J, optical), against the fixed system
+  ``E_fixed = sum_k dt_k M P_fixed`` over the same steps; saving ``100 (1 - E / E_fixed)`` %.
+  The window is ``"entry_to_exit"`` by default (first to last occupied step, the paper's
+  "throughout the entire process, from entry to exit"); ``"all"`` also counts the empty-room
+  steps before and after. Both are reported.
+- **localisation error** ``|x_hat_k - x_k|`` (m) over occupied steps with a detection;
+  missed detections and false alarms are counted separately.
+- **true mode**: the mode rule of :mod:`isci.control` applied to the true position; mode
+  accuracy and the confusion matrix compare it with the chosen mode over all steps.
+- **illumination compliance**: share of occupied steps where the illuminance at the true
+  position under ``p_k``, evaluated directly from paper Eq. 3 (not interpolated on the grid),
+  lies in the true mode's range (uniformity ``[e_min_u, e_max_u]``, enhanced
+  ``[e_min_e, e_max_e]``; no_user has no bound and counts as met).
+  ``compliance_bounded_pct`` is the same share over the occupied steps that have a bound.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .control import MODES, Controller, classify_regions, mode_of_region
+from .errors import InputError
+from .photometry import illuminance_per_watt
+from .trajectory import TrajectoryData, generate_trajectory
+
+__all__ = ["simulate", "SimulationResult", "energy_summary", "timeline_json"]
+
+# relative tolerance on an illuminance bound (floating-point round-off only)
+_BOUND_RTOL = 1e-9
+
+
+@dataclass
+class SimulationResult:
+    """Output of :func:`simulate`.
+
+    Attributes
+    ----------
+    timeline : dict of ndarray
+        Per-step arrays (length T): ``t_s``, ``dt_s``, ``phase``, ``true_xy`` (T,2) m,
+        ``occupied``, ``detected``, ``est_xy`` (T,2) m, ``region`` (of the estimate),
+        ``mode``, ``true_region``, ``true_mode``, ``fallback``, ``powers_w`` (T,M) W,
+        ``total_power_w`` W, ``error_m`` (NaN where undefined), ``illuminance_lx`` at the
+        true position (NaN when absent), ``compliant``.
+    summary : dict
+        The JSON ``"trajectory"`` section (see :func:`simulate`).
+    trajectory : TrajectoryData
+    """
+
+    timeline: dict
+    summary: dict
+    trajectory: TrajectoryData = field(repr=False)
+
+
+def energy_summary(total_power_w, dt_s, n_leds: int, p_fixed_w: float, window=None) -> dict:
+    """Energy used and saving against the fixed system over the steps of ``window``.
+
+    Parameters
+    ----------
+    total_power_w : array_like (T,)
+        Total optical power applied during each step, W.
+    dt_s : array_like (T,)
+        Duration of each step, s.
+    n_leds : int
+        M, number of LEDs of the fixed system.
+    p_fixed_w : float
+        Power of every LED in the fixed system, W.
+    window : array_like (T,) bool, optional
+        Steps counted (default all).
+
+    Returns
+    -------
+    dict
+        ``energy_j = sum dt P``, ``fixed_energy_j = sum dt M P_fixed`` (J), ``duration_s``,
+        ``energy_saving_pct = 100 (1 - energy / fixed)`` (None when fixed is 0).
+    """
+    p = np.asarray(total_power_w, dtype=float)
+    dt = np.asarray(dt_s, dtype=float)
+    w = np.ones(p.shape, bool) if window is None else np.asarray(window, bool)
+    e = float(np.sum(p[w] * dt[w]))
+    ef = float(np.sum(dt[w]) * n_leds * p_fixed_w)
+    return {"duration_s": float(np.sum(dt[w])), "energy_j": e, "fixed_energy_j": ef,
+            "energy_saving_pct": (100.0 * (1.0 - e / ef)) if ef > 0 else None}
+
+
+def _stats(x: np.ndarray) -> dict:
+    if x.size == 0:
+        return {"mean": None, "median": None, "p95": None, "max": None}
+    return {"mean": float(x.mean()), "median": float(np.median(x)), "p95": float(np.percentile(x, 95)),
+            "max": float(x.max())}
+
+
+def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random.Generator | None = None,
+             sensing=None, modes: dict | None = None, energy_window: str = "entry_to_exit") -> SimulationResult:
+    """Run the adaptive controller over a trajectory.
+
+    Parameters
+    ----------
+    system : isci.system.System
+    trajectory : TrajectoryData, optional
+        Default: :func:`isci.trajectory.generate_trajectory` from ``scenario.rng("trajectory")``.
+    rng : numpy.random.Generator, optional
+        Measurement noise; default ``scenario.rng("noise")``.
+    sensing : isci.sensing.SensingModel, optional
+        Built from ``system`` when omitted (the expensive part; pass it to reuse).
+    modes : dict, optional
+        ``solve_modes(system)`` result; solved when omitted.
+    energy_window : {"entry_to_exit", "all"}
+        Steps counted in ``energy_j`` / ``energy_saving_pct`` (both are reported in
+        ``energy_all``/``energy_entry_to_exit``).
+
+    Returns
+    -------
+    SimulationResult
+        ``summary`` holds ``steps``, ``duration_s``, ``energy_j``, ``fixed_energy_j``,
+        ``energy_saving_pct``, ``error_m`` {mean, median, p95, max}, ``mode_accuracy_pct``,
+        ``compliance_pct`` (the issue's fields) plus ``kind``, ``dt_s``, ``occupied_steps``,
+        ``energy_window``, ``energy_all``, ``energy_entry_to_exit``, ``located_steps``,
+        ``missed_detections``, ``false_alarms``, ``confusion`` {true: {chosen: steps}},
+        ``mode_time_s``, ``compliance_bounded_pct``, ``fallback_steps``.
+    """
+    if energy_window not in ("entry_to_exit", "all"):
+        raise InputError("energy_window", energy_window, "must be 'entry_to_exit' or 'all'")
+    sc = system.scenario
+    traj = generate_trajectory(system) if trajectory is None else trajectory
+    rng = sc.rng("noise") if rng is None else rng
+    if sensing is None:
+        from .sensing import SensingModel
+
+        sensing = SensingModel(system)
+    if modes is None:
+        from .optimize import solve_modes
+
+        modes = solve_modes(system)
+    ctl = Controller(system, sensing, modes)
+
+    T, M = len(traj), system.n_leds
+    occ = traj.occupied
+    xy = traj.xy
+    detected = np.zeros(T, bool)
+    est = np.full((T, 2), np.nan)
+    mode_idx = np.zeros(T, np.int8)
+    region = np.empty(T, dtype="<U12")
+    fallback = np.zeros(T, bool)
+    code = {m: i for i, m in enumerate(MODES)}
+    # -------------------------------------------------------------- the closed loop (sequential:
+    # each measurement depends on the previous decision)
+    for k in range(T):
+        meas = sensing.measure(xy[k] if occ[k] else None, ctl.powers_w, rng)
+        d = ctl.step(meas)
+        detected[k] = d.detected
+        est[k] = d.estimate_xy
+        mode_idx[k] = code[d.mode]
+        region[k] = d.region
+        fallback[k] = d.fallback
+
+    # -------------------------------------------------------------- vectorised accounting
+    mode = np.asarray(MODES)[mode_idx]
+    powers = np.stack([ctl.mode_powers(m) for m in MODES])[mode_idx]  # (T, M) W
+    total = powers.sum(axis=1)
+    true_region = classify_regions(system.regions, np.where(occ[:, None], xy, np.nan))
+    true_mode = mode_of_region(true_region)
+    dt = traj.durations_s
+
+    err = np.full(T, np.nan)
+    located = occ & detected
+    err[located] = np.hypot(*(est[located] - xy[located]).T)
+
+    illum = np.full(T, np.nan)
+    if occ.any():
+        rx = np.column_stack([xy[occ], np.full(int(occ.sum()), sc.room.receiver_z_m)])
+        e_w = illuminance_per_watt(system.led_xyz, rx, sc.leds.m, sc.leds.intensity_per_watt_cd)  # (T_occ, M) lx/W
+        illum[occ] = np.einsum("tm,tm->t", e_w, powers[occ])
+    mb = sc.modes
+    lo = np.select([true_mode == "uniformity", true_mode == "enhanced"], [mb.e_min_u, mb.e_min_e], -np.inf)
+    hi = np.select([true_mode == "uniformity", true_mode == "enhanced"], [mb.e_max_u, mb.e_max_e], np.inf)
+    with np.errstate(invalid="ignore"):
+        compliant = occ & (illum >= lo * (1 - _BOUND_RTOL)) & (illum <= hi * (1 + _BOUND_RTOL))
+    bounded = occ & (true_mode != "no_user")
+
+    idx = np.flatnonzero(occ)
+    win_e2e = np.zeros(T, bool)
+    if idx.size:
+        win_e2e[idx[0]: idx[-1] + 1] = True
+    else:
+        win_e2e[:] = True
+    p_fixed = sc.leds.p_fixed_w
+    e_all = energy_summary(total, dt, M, p_fixed)
+    e_e2e = energy_summary(total, dt, M, p_fixed, win_e2e)
+    chosen = e_e2e if energy_window == "entry_to_exit" else e_all
+
+    confusion = {tm: {cm: int(np.count_nonzero((true_mode == tm) & (mode == cm))) for cm in MODES} for tm in MODES}
+    n_occ = int(occ.sum())
+    summary = {
+        "kind": traj.kind,
+        "steps": int(T),
+        "duration_s": float(dt.sum()),
+        "dt_s": float(traj.dt_s),
+        "occupied_steps": n_occ,
+        "energy_window": energy_window,
+        "energy_j": chosen["energy_j"],
+        "fixed_energy_j": chosen["fixed_energy_j"],
+        "energy_saving_pct": chosen["energy_saving_pct"],
+        "energy_all": e_all,
+        "energy_entry_to_exit": e_e2e,
+        "error_m": _stats(err[located]),
+        "located_steps": int(located.sum()),
+        "missed_detections": int(np.count_nonzero(occ & ~detected)),
+        "false_alarms": int(np.count_nonzero(~occ & detected)),
+        "mode_accuracy_pct": float(100.0 * np.mean(mode == true_mode)) if T else None,
+        "confusion": confusion,
+        "mode_time_s": {m: float(dt[mode == m].sum()) for m in MODES},
+        "compliance_pct": float(100.0 * compliant[occ].mean()) if n_occ else None,
+        "compliance_bounded_pct": float(100.0 * compliant[bounded].mean()) if bounded.any() else None,
+        "fallback_steps": int(fallback.sum()),
+    }
+    timeline = {
+        "t_s": traj.t_s, "dt_s": dt, "phase": traj.phase, "true_xy": xy, "occupied": occ,
+        "detected": detected, "est_xy": est, "region": region, "mode": mode,
+        "true_region": true_region, "true_mode": true_mode, "fallback": fallback,
+        "powers_w": powers, "total_power_w": total, "error_m": err, "illuminance_lx": illum,
+        "compliant": compliant,
+    }
+    return SimulationResult(timeline=timeline, summary=summary, trajectory=traj)
+
+
+def _col(a) -> list:
+    """JSON column: floats rounded to 1e-6, NaN -> None."""
+    a = np.asarray(a)
+    if a.dtype.kind == "f":
+        r = np.round(a, 6)
+        return [None if not np.isfinite(v) else float(v) for v in r]
+    if a.dtype.kind == "b":
+        return [bool(v) for v in a]
+    return [str(v) for v in a]
+
+
+def timeline_json(timeline: dict) -> dict:
+    """Column-oriented JSON of the per-step timeline (units in the key names; null = undefined).
+
+    Keys: ``t_s``, ``phase``, ``true_x_m``, ``true_y_m`` (null when nobody is in the room),
+    ``detected``, ``est_x_m``, ``est_y_m`` (null when not detected), ``region`` (of the
+    estimate), ``mode``, ``true_mode``, ``fallback``, ``total_power_w``, ``error_m``,
+    ``illuminance_lx`` (at the true position), ``compliant``.
+    """
+    tl = timeline
+    return {
+        "t_s": _col(tl["t_s"]), "phase": _col(tl["phase"]),
+        "true_x_m": _col(tl["true_xy"][:, 0]), "true_y_m": _col(tl["true_xy"][:, 1]),
+        "detected": _col(tl["detected"]),
+        "est_x_m": _col(tl["est_xy"][:, 0]), "est_y_m": _col(tl["est_xy"][:, 1]),
+        "region": _col(tl["region"]), "mode": _col(tl["mode"]), "true_mode": _col(tl["true_mode"]),
+        "fallback": _col(tl["fallback"]), "total_power_w": _col(tl["total_power_w"]),
+        "error_m": _col(tl["error_m"]), "illuminance_lx": _col(tl["illuminance_lx"]),
+        "compliant": _col(tl["compliant"]),
+    }
