@@ -1,0 +1,256 @@
+"""The three lighting modes of paper Sec. III, solved, verified and diagnosed.
+
+* ``no_user``: every LED at ``p_min`` (Sec. III-A).
+* ``uniformity``: minimise the SNR variance over the receiving plane I (Eqs. 14-20), a QP in
+  the M LED powers with ``Q = A^T M A / L`` reduced to M x M before solving.
+* ``enhanced``: minimise the total power subject to illuminance and SNR over the activity
+  area W (Eqs. 21-22), an LP; the SNR threshold is the received-power lower bound
+  ``H p >= P_r,req = required_received_power(Lambda_th)`` for either noise model.
+
+Every solve is followed by a check of every row of the full grid; the result carries the
+largest relative violation, and a back-end that reports success with a violation above
+``tol`` raises :class:`isci.errors.SolverError`.
+
+Infeasible modes return ``status == "infeasible"``, a diagnosis
+(:func:`isci.optimize.diagnosis.diagnose`) and the **fallback** powers (``fallback=True``):
+
+1. ``s* = min_p max_l`` relative violation of the mode's illuminance/SNR rows, with the power
+   bounds hard (an LP, by constraint generation), then
+2. the mode's own objective (variance or total power) over the rows loosened by ``s*``,
+
+i.e. the powers that miss the bounds by the least possible relative amount, and among those
+the ones the mode prefers. The rows they still miss are listed in
+``diagnosis["fallback"]["violated"]``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import SolverError
+from .constraint_generation import max_violation, solve_grid
+from .diagnosis import diagnose, violation_report
+from .problems import GridProblem, enhanced_problem, snr_per_watt, uniformity_problem
+from .solvers import DEFAULT_LP_BACKEND, DEFAULT_QP_BACKEND
+
+__all__ = [
+    "MODES",
+    "DEFAULT_TOL",
+    "ModeResult",
+    "solve_problem",
+    "solve_no_user",
+    "solve_uniformity",
+    "solve_enhanced",
+    "system_problems",
+    "solve_modes",
+    "infeasibility_line",
+]
+
+MODES = ("no_user", "uniformity", "enhanced")
+DEFAULT_TOL = 1e-6  #: largest relative violation accepted from a solver that reports success
+_OBJ_UNIT = {"no_user": "W", "uniformity": "1 (linear SNR^2)", "enhanced": "W"}
+
+
+@dataclass
+class ModeResult:
+    """Outcome of one mode.
+
+    Attributes
+    ----------
+    mode : str
+        ``"no_user"``, ``"uniformity"`` or ``"enhanced"``.
+    status : str
+        ``"optimal"`` or ``"infeasible"``.
+    powers_w : ndarray, shape (M,)
+        LED optical powers, W (the fallback powers when infeasible).
+    total_power_w : float
+        Sum of ``powers_w``, W.
+    max_violation : float
+        Largest relative violation of any constraint on the full grid at ``powers_w``
+        (``(lo - v)/|lo|`` or ``(v - hi)/|hi|``; 0 when all hold).
+    solve_s : float
+        Wall time of the whole mode (all solves, checks and, if infeasible, the diagnosis), s.
+    diagnosis : dict or None
+        ``None`` when optimal; see :func:`isci.optimize.diagnosis.diagnose`.
+    fallback : bool
+        True when ``powers_w`` are the fallback of an infeasible mode.
+    objective : float
+        The mode's objective at ``powers_w`` (total power W, or variance of the shot-limited
+        linear SNR over I).
+    """
+
+    mode: str
+    status: str
+    powers_w: np.ndarray
+    total_power_w: float
+    max_violation: float
+    solve_s: float
+    diagnosis: dict | None = None
+    fallback: bool = False
+    objective: float | None = None
+    backend: str = ""
+    iterations: int = 0
+    rows: int = 0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def feasible(self) -> bool:
+        return self.status == "optimal"
+
+    def to_dict(self) -> dict:
+        """The MODE JSON of ``isci evaluate`` without ``regions`` (see :func:`isci.optimize.modes_section`)."""
+        return {
+            "status": self.status,
+            "powers_w": [float(x) for x in self.powers_w],
+            "total_power_w": float(self.total_power_w),
+            "max_violation": float(self.max_violation),
+            "solve_s": float(self.solve_s),
+            "diagnosis": self.diagnosis,
+            "fallback": bool(self.fallback),
+            "objective": None if self.objective is None else float(self.objective),
+            "objective_unit": _OBJ_UNIT.get(self.mode, ""),
+            "backend": self.backend,
+            "iterations": int(self.iterations),
+            "rows": int(self.rows),
+        }
+
+
+def _check(problem: GridProblem, p: np.ndarray, allowed: float, tol: float, what: str, backend: str) -> float:
+    """Re-check every row of the full grid; raise SolverError above ``allowed + tol``."""
+    v = max_violation(problem, p)
+    if v > allowed + tol:
+        raise SolverError(f"{backend} reported an optimal {what} but it violates the constraints on the full "
+                          f"grid by {v:.3g} (relative, tolerance {allowed + tol:.3g})")
+    return v
+
+
+def solve_problem(problem: GridProblem, mode: str, backend: str, tol: float = DEFAULT_TOL, noise=None,
+                  region: str = "", lp_backend: str = DEFAULT_LP_BACKEND) -> ModeResult:
+    """Solve one mode's :class:`GridProblem`, verify it, and diagnose / fall back if infeasible.
+
+    Parameters
+    ----------
+    problem : GridProblem
+    mode : str
+        Name recorded in the result.
+    backend : str
+        Back-end of the mode's own problem (see :mod:`isci.optimize.solvers`).
+    tol : float
+        Relative violation accepted on the full grid.
+    noise : NoiseParams, optional
+        For SNR values in dB in the diagnosis.
+    region : str
+        Region name for messages.
+    lp_backend : str
+        Back-end of the diagnosis and minimum-violation LPs.
+    """
+    t0 = time.perf_counter()
+    r = solve_grid(problem, backend)
+    if r.status == "optimal":
+        v = _check(problem, r.p, 0.0, tol, f"{mode} solution", backend)
+        return ModeResult(mode, "optimal", r.p, float(r.p.sum()), v, time.perf_counter() - t0, None, False,
+                          problem.objective(r.p), backend, r.iterations, r.rows)
+    diag = diagnose(problem, noise, lp_backend, region)
+    s_res = solve_grid(problem, lp_backend, slack=True)
+    if s_res.status != "optimal":  # cannot happen: power bounds are validated non-empty
+        raise SolverError(f"{lp_backend}: minimum-violation problem of {mode} not solved ({s_res.status})")
+    s_star = s_res.s
+    relaxed = problem.relaxed(s_star * (1.0 + 1e-6) + 1e-9)
+    r2 = solve_grid(relaxed, backend)
+    p = r2.p if r2.status == "optimal" else s_res.p
+    v = _check(problem, p, s_star, 10 * tol + 2e-6 * s_star, f"{mode} fallback", backend)
+    diag["fallback"] = {
+        "kind": "minimum-violation",
+        "description": "power bounds held; the largest relative violation of the illuminance/SNR bounds "
+                       "minimised, then the mode's objective over the bounds loosened by that amount",
+        "max_relative_violation": float(s_star),
+        "violated": violation_report(problem, p, tol),
+    }
+    return ModeResult(mode, "infeasible", p, float(p.sum()), v, time.perf_counter() - t0, diag, True,
+                      problem.objective(p), backend, r.iterations + s_res.iterations + r2.iterations,
+                      max(r.rows, s_res.rows, r2.rows))
+
+
+def solve_no_user(M: int, p_min: float) -> ModeResult:
+    """No-user mode (paper Sec. III-A): every LED at ``p_min`` W."""
+    t0 = time.perf_counter()
+    p = np.full(int(M), float(p_min))
+    return ModeResult("no_user", "optimal", p, float(p.sum()), 0.0, time.perf_counter() - t0, None, False,
+                      float(p.sum()), "closed-form", 0, 0)
+
+
+def solve_uniformity(E, A, e_min, e_max, p_min, p_max, xy=None, backend: str = DEFAULT_QP_BACKEND,
+                     tol: float = DEFAULT_TOL) -> ModeResult:
+    """Uniformity QP (Eqs. 18-20) on matrices: ``min var(A p)`` s.t. ``e_min <= E p <= e_max``.
+
+    ``E`` (L, M) lx/W and ``A`` (L, M) (SNR per watt) over the points of I; power bounds in W.
+    """
+    return solve_problem(uniformity_problem(E, A, e_min, e_max, p_min, p_max, xy), "uniformity", backend, tol,
+                         region="the receiving plane")
+
+
+def solve_enhanced(E, H, pr_min, e_min, e_max, p_min, p_max, xy=None, backend: str = DEFAULT_LP_BACKEND,
+                   tol: float = DEFAULT_TOL, noise=None) -> ModeResult:
+    """Enhanced LP (Eqs. 21-22) on matrices: ``min sum p`` s.t. ``e_min <= E p <= e_max``, ``H p >= pr_min``.
+
+    ``E`` (L, M) lx/W and ``H`` (L, M) LOS gain over the points of W; ``pr_min`` W.
+    """
+    return solve_problem(enhanced_problem(E, H, pr_min, e_min, e_max, p_min, p_max, xy), "enhanced", backend, tol,
+                         noise=noise, region="the activity area")
+
+
+def system_problems(system) -> dict[str, GridProblem]:
+    """The uniformity and enhanced :class:`GridProblem` of a :class:`isci.system.System`.
+
+    Uniformity rows: illuminance over ``masks["receiving"]`` (I); objective: variance of the
+    shot-limited linear SNR ``R H p / (2 q B)`` over I (either noise model). Enhanced rows:
+    illuminance and ``H p >= system.required_received_power_w`` over ``masks["activity"]`` (W).
+    Copies two (L_I, M) and two (L_W, M) float64 slices of the system's matrices.
+    """
+    sc = system.scenario
+    led, md = sc.leds, sc.modes
+    I = system.masks["receiving"]
+    W = system.masks["activity"]
+    uni = uniformity_problem(system.illum_per_w[I], snr_per_watt(system.gain[I], system.noise),
+                             md.e_min_u, md.e_max_u, led.p_min_w, led.p_max_w, system.xy[I])
+    enh = enhanced_problem(system.illum_per_w[W], system.gain[W], system.required_received_power_w,
+                           md.e_min_e, md.e_max_e, led.p_min_w, led.p_max_w, system.xy[W])
+    return {"uniformity": uni, "enhanced": enh}
+
+
+def solve_modes(system, qp_backend: str = DEFAULT_QP_BACKEND, lp_backend: str = DEFAULT_LP_BACKEND,
+                tol: float = DEFAULT_TOL) -> dict[str, ModeResult]:
+    """Solve the three modes of a :class:`isci.system.System`.
+
+    Returns
+    -------
+    dict
+        ``{"no_user": ModeResult, "uniformity": ModeResult, "enhanced": ModeResult}``.
+        Never raises for an infeasible mode (see ``status``/``diagnosis``); raises
+        :class:`isci.errors.SolverError` if a solver result fails verification.
+    """
+    probs = system_problems(system)
+    return {
+        "no_user": solve_no_user(system.n_leds, system.scenario.leds.p_min_w),
+        "uniformity": solve_problem(probs["uniformity"], "uniformity", qp_backend, tol, system.noise,
+                                    "the receiving plane", lp_backend),
+        "enhanced": solve_problem(probs["enhanced"], "enhanced", lp_backend, tol, system.noise,
+                                  "the activity area", lp_backend),
+    }
+
+
+def infeasibility_line(result: ModeResult) -> str:
+    """One line for the CLI describing an infeasible mode ('' when the mode is optimal)."""
+    if result.status == "optimal":
+        return ""
+    d = result.diagnosis or {}
+    fam = ", ".join(d.get("failing_families", [])) or "unknown"
+    fb = d.get("fallback", {})
+    tail = ""
+    if fb:
+        tail = (f"; fallback: minimum-violation powers, total {result.total_power_w:.2f} W, "
+                f"largest relative violation {fb.get('max_relative_violation', result.max_violation):.3g}")
+    return f"mode {result.mode} infeasible [{fam}]: {d.get('message', 'infeasible')}{tail}"
