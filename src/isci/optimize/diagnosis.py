@@ -92,7 +92,7 @@ def diagnose(problem: GridProblem, noise: NoiseParams | None = None, backend: st
                      "limited_by": "leds.p_max_w", "points_failing": int(bad.size), "points_total": int(best.size),
                      "worst_points_xy_m": _worst_xy(b.xy, score, bad),
                      "achievable": float(best.min()),
-                     "achievable_meaning": f"largest attainable minimum over {region or "the region"} "
+                     "achievable_meaning": f"largest attainable minimum over {region or 'the region'} "
                                            f"({b.unit}), every LED at p_max"}
             else:
                 least = b.A @ p_lo  # the darkest any point can be
@@ -102,7 +102,7 @@ def diagnose(problem: GridProblem, noise: NoiseParams | None = None, backend: st
                      "limited_by": "leds.p_min_w", "points_failing": int(bad.size), "points_total": int(least.size),
                      "worst_points_xy_m": _worst_xy(b.xy, score, bad),
                      "achievable": float(least.max()),
-                     "achievable_meaning": f"smallest attainable maximum over {region or "the region"} "
+                     "achievable_meaning": f"smallest attainable maximum over {region or 'the region'} "
                                            f"({b.unit}), every LED at p_min"}
             if f == FAMILY_SNR:
                 d["bound_snr_db"] = _snr_db_of(bound, noise)
@@ -126,7 +126,7 @@ def diagnose(problem: GridProblem, noise: NoiseParams | None = None, backend: st
                 val = b.bound(side) - r.s * b.scale(side) if side == "lo" else b.bound(side) + r.s * b.scale(side)
                 meaning = ("largest attainable minimum" if side == "lo" else "smallest attainable maximum")
                 joint[f] = {"achievable": float(val), "relative_gap": float(r.s),
-                            "achievable_meaning": f"{meaning} over {region or "the region"} ({b.unit}) "
+                            "achievable_meaning": f"{meaning} over {region or 'the region'} ({b.unit}) "
                                                   f"with the other constraints and power bounds met",
                             "powers_w": r.p.tolist()}
                 if f == FAMILY_SNR:
