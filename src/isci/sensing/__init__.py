@@ -1,0 +1,14 @@
+"""Device-free sensing (paper Sec. II-B, Eqs. 4-10).
+
+* :mod:`.nlos` - first-order floor reflection gain (Eq. 4), separable factors.
+* :mod:`.body` - the user as a cuboid of reflecting patches (Eq. 5) and its shadows.
+* :mod:`.table` - :class:`SensingModel`: per-LED change tensor D (Eqs. 6-8).
+* :mod:`.measure` - noisy "actual" measurements at continuous positions.
+* :mod:`.localize` - :class:`Localizer` (Eqs. 9-10), presence detection, refinement,
+  :func:`localization_study`.
+"""
+
+from .localize import LocateResult, Localizer, localization_study
+from .table import SensingModel
+
+__all__ = ["SensingModel", "Localizer", "LocateResult", "localization_study"]

@@ -1,0 +1,231 @@
+"""The user's body: a standing cuboid of reflecting patches (Eqs. 5-7) and its shadows.
+
+Geometry
+--------
+The person standing at floor position ``(x, y)`` is the axis-aligned box
+``[x - w/2, x + w/2] x [y - d/2, y + d/2] x [0, h]`` (``user.width_m`` along x,
+``user.depth_m`` along y, ``user.height_m``). Its top face and four side faces are split
+into rectangular patches of side at most ``user.patch_m``; every patch carries its own
+outward normal, area and the clothing reflectivity ``rho_u``. The bottom face touches the
+floor and reflects nothing.
+
+Shadows
+-------
+A floor path LED i -> element k -> PD j is blocked when the segment from the element centre
+to the LED, or from the element centre to the PD, passes through the box. For a ceiling
+point S (height ``z_S > h``) the set of blocked floor points is the central projection of
+the box from S onto the floor, i.e. the convex hull of the footprint and of the top face
+projected from S (a bounded convex polygon). "In the shadow" means: the element *centre*
+lies inside that closed polygon (boundary included, with a 1e-9 relative tolerance).
+
+Row by row the polygon is one interval. It is computed in closed form: a floor point
+``(x, y, 0)`` sees S through the box iff some ``t`` in ``[0, h / z_S]`` puts the point
+``(1 - t) (x, y) + t S_xy`` inside the footprint rectangle. For a fixed row y the
+y-condition alone gives the admissible ``t`` range ``[t_lo, t_hi]`` (independent of x), and
+for each t the admissible x form an interval whose end points are monotone in t; the union
+is the interval ``[s_x + (x0 - s_x) / (1 - t_a), s_x + (x1 - s_x) / (1 - t_b)]`` with
+``t_a, t_b`` the appropriate end of ``[t_lo, t_hi]``. No element is ever tested against a
+ray.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["BodyPatches", "body_patches", "patch_sum_gain", "shadow_x_intervals",
+           "footprint_x_intervals", "columns_in_interval"]
+
+
+class BodyPatches:
+    """Patches of a cuboid body, relative to the footprint centre on the floor.
+
+    Attributes
+    ----------
+    offset : ndarray (P, 3)
+        Patch centres relative to ``(x, y, 0)``, m.
+    normal : ndarray (P, 3)
+        Unit outward normals (one of +-x, +-y, +z).
+    area : ndarray (P,)
+        Patch areas, m^2 (their sum is the area of the top and side faces).
+    face : ndarray (P,) of str
+        ``"top"``, ``"+x"``, ``"-x"``, ``"+y"``, ``"-y"``.
+    """
+
+    def __init__(self, width_m: float, depth_m: float, height_m: float, patch_m: float):
+        w, d, h, s = float(width_m), float(depth_m), float(height_m), float(patch_m)
+        if min(w, d, h, s) <= 0:
+            raise ValueError("body sizes and patch size must be > 0")
+        self.width_m, self.depth_m, self.height_m, self.patch_m = w, d, h, s
+
+        def split(length):
+            n = max(1, int(math.ceil(length / s - 1e-9)))
+            return n, length / n, (np.arange(n) + 0.5) * (length / n)
+
+        nx, px, cx = split(w)
+        ny, py, cy = split(d)
+        nz, pz, cz = split(h)
+        cx = cx - w / 2
+        cy = cy - d / 2
+        offs, norms, areas, faces = [], [], [], []
+        # top face, normal +z
+        gx, gy = np.meshgrid(cx, cy, indexing="ij")
+        offs.append(np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, h)]))
+        norms.append(np.tile([0.0, 0.0, 1.0], (gx.size, 1)))
+        areas.append(np.full(gx.size, px * py))
+        faces += ["top"] * gx.size
+        # faces x = +-w/2 (normal +-x): patches over (y, z)
+        gy, gz = np.meshgrid(cy, cz, indexing="ij")
+        for sign, name in ((1.0, "+x"), (-1.0, "-x")):
+            offs.append(np.column_stack([np.full(gy.size, sign * w / 2), gy.ravel(), gz.ravel()]))
+            norms.append(np.tile([sign, 0.0, 0.0], (gy.size, 1)))
+            areas.append(np.full(gy.size, py * pz))
+            faces += [name] * gy.size
+        # faces y = +-d/2 (normal +-y): patches over (x, z)
+        gx, gz = np.meshgrid(cx, cz, indexing="ij")
+        for sign, name in ((1.0, "+y"), (-1.0, "-y")):
+            offs.append(np.column_stack([gx.ravel(), np.full(gx.size, sign * d / 2), gz.ravel()]))
+            norms.append(np.tile([0.0, sign, 0.0], (gx.size, 1)))
+            areas.append(np.full(gx.size, px * pz))
+            faces += [name] * gx.size
+        self.offset = np.vstack(offs)
+        self.normal = np.vstack(norms)
+        self.area = np.concatenate(areas)
+        self.face = np.array(faces)
+
+    @property
+    def n(self) -> int:
+        return len(self.area)
+
+    def positions(self, xy) -> np.ndarray:
+        """Patch centres for bodies at floor positions ``xy`` (B, 2): (B, P, 3), m."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        out = np.broadcast_to(self.offset, (len(xy),) + self.offset.shape).copy()
+        out[..., :2] += xy[:, None, :]
+        return out
+
+
+def body_patches(sc) -> BodyPatches:
+    """Patches of the scenario's user (``scenario.user``)."""
+    u = sc.user
+    return BodyPatches(u.width_m, u.depth_m, u.height_m, u.patch_m)
+
+
+def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2, fov_rad, g, filter_gain=1.0):
+    """Body reflection gain summed over patches (Eq. 5 for each patch, the second sum of Eq. 7).
+
+    ``G[b, i, j] = sum_p rho (m+1) A_s A_p / (2 pi^2) * a[b, p, i] * bb[b, p, j]`` with the
+    factors of :func:`isci.sensing.nlos.emitter_factor` / ``receiver_factor`` for downward
+    LEDs and PDs on the ceiling; a patch contributes to (i, j) only when it faces both
+    (``n . (s - q) > 0``) and lies inside the PD's FOV.
+
+    Parameters
+    ----------
+    xy : (B, 2) body positions, m.
+    patches : BodyPatches
+    led_xyz : (M, 3), pd_xyz : (N, 3) ceiling points facing down, m.
+    m : Lambertian order; rho : body reflectivity; pd_area_m2 : A_s, m^2;
+    fov_rad : Psi_s, rad; g : concentrator gain n^2/sin^2(Psi_s); filter_gain : T_s.
+
+    Returns
+    -------
+    ndarray (B, M, N), dimensionless (W received per W emitted).
+
+    Memory: temporaries of B x P x (M + N) float64, e.g. 64 x 924 x 16 x 8 B = 7.6 MB
+    per array for a block of 64 positions.
+    """
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    led = np.asarray(led_xyz, float).reshape(-1, 3)
+    pd = np.asarray(pd_xyz, float).reshape(-1, 3)
+    M = len(led)
+    S = np.vstack([led, pd])  # (S, 3) ceiling points
+    off, nrm = patches.offset, patches.normal
+    qx = xy[:, 0:1] + off[None, :, 0]  # (B, P)
+    qy = xy[:, 1:2] + off[None, :, 1]
+    vz = S[None, :, 2] - off[:, 2:3]  # (P, S): height of the ceiling point above the patch
+    vx = S[None, None, :, 0] - qx[..., None]  # (B, P, S)
+    vy = S[None, None, :, 1] - qy[..., None]
+    d2 = vx * vx + vy * vy + vz * vz
+    dot = nrm[None, :, 0:1] * vx + nrm[None, :, 1:2] * vy + (nrm[:, 2:3] * vz)  # n . (S - q)
+    np.maximum(dot, 0.0, out=dot)
+    # a = cos^m(phi) cos(alpha) / d^2 = vz^m dot / d^(m+3); b = vz dot / d^4 * T_s g [FOV]
+    f = dot * vz / (d2 * d2)  # m = 1 form for every column
+    if m != 1.0:
+        f[..., :M] *= np.power(vz[:, :M] / np.sqrt(d2[..., :M]), m - 1.0)
+    cos2 = math.cos(fov_rad) ** 2
+    fov_ok = (vz[:, M:] > 0) & (vz[:, M:] * vz[:, M:] >= (cos2 - 1e-12) * d2[..., M:])
+    fb = np.where(fov_ok, f[..., M:], 0.0) * (filter_gain * g)
+    ca = rho * (m + 1.0) * pd_area_m2 / (2.0 * math.pi**2) * patches.area  # (P,)
+    fa = f[..., :M] * ca[None, :, None]
+    return np.matmul(fa.transpose(0, 2, 1), fb)
+
+
+def shadow_x_intervals(xy, src_xyz, width_m, depth_m, height_m, row_y):
+    """Closed x-interval of each floor row inside the shadow of the body from each ceiling point.
+
+    Parameters
+    ----------
+    xy : (B, 2) body positions, m.
+    src_xyz : (S, 3) ceiling points (LEDs or PDs), m, all higher than the body.
+    width_m, depth_m, height_m : body sizes, m.
+    row_y : (R,) y of the floor rows, m.
+
+    Returns
+    -------
+    xl, xr : ndarray (B, S, R)
+        Interval ends, m; ``xl > xr`` (empty) for rows the shadow does not reach.
+    """
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    S = np.asarray(src_xyz, float).reshape(-1, 3)
+    y = np.asarray(row_y, float)[None, None, :]
+    sx, sy = S[None, :, 0:1], S[None, :, 1:2]  # (1, S, 1)
+    tau = (height_m / S[:, 2])[None, :, None]
+    ax0 = (xy[:, 0] - width_m / 2)[:, None, None]
+    ax1 = (xy[:, 0] + width_m / 2)[:, None, None]
+    ay0 = (xy[:, 1] - depth_m / 2)[:, None, None]
+    ay1 = (xy[:, 1] + depth_m / 2)[:, None, None]
+    u = sy - y  # (1, S, R)
+    u = np.where(u == 0.0, 1e-300, u)
+    inv_u = 1.0 / u
+    with np.errstate(over="ignore", invalid="ignore"):
+        ta = (ay0 - y) * inv_u  # (B, S, R)
+        tb = (ay1 - y) * inv_u
+    t_lo = np.maximum(np.minimum(ta, tb), 0.0)
+    t_hi = np.minimum(np.maximum(ta, tb), tau)
+    empty = t_lo > t_hi
+    t_lo = np.where(empty, 0.0, t_lo)
+    t_hi = np.where(empty, 0.0, t_hi)
+    # right end: sx + (ax1 - sx)/(1 - t), increasing in t iff ax1 > sx
+    r1 = ax1 - sx
+    l0 = ax0 - sx
+    xr = sx + r1 / (1.0 - np.where(r1 > 0, t_hi, t_lo))
+    xl = sx + l0 / (1.0 - np.where(l0 > 0, t_lo, t_hi))
+    xl = np.where(empty, np.inf, xl)
+    xr = np.where(empty, -np.inf, xr)
+    return xl, xr
+
+
+def footprint_x_intervals(xy, width_m, depth_m, row_y):
+    """x-interval of each floor row under the body's footprint: (B, 1, R) arrays (empty: xl > xr)."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    y = np.asarray(row_y, float)[None, :]
+    inside = (y >= (xy[:, 1:2] - depth_m / 2)) & (y <= (xy[:, 1:2] + depth_m / 2))
+    xl = np.where(inside, xy[:, 0:1] - width_m / 2, np.inf)
+    xr = np.where(inside, xy[:, 0:1] + width_m / 2, -np.inf)
+    return xl[:, None, :], xr[:, None, :]
+
+
+def columns_in_interval(xl, xr, x0, side, nx, tol=1e-9):
+    """Element columns whose centre ``x0 + c side`` lies in ``[xl, xr]``: half-open ``[lo, hi)``.
+
+    Returns int arrays ``lo, hi`` of the shape of ``xl`` with ``0 <= lo <= hi <= nx``.
+    """
+    with np.errstate(invalid="ignore"):
+        fl = (xl - x0) / side
+        fr = (xr - x0) / side
+        lo = np.ceil(np.clip(fl - tol, -1.0, nx + 1.0))
+        hi = np.floor(np.clip(fr + tol, -2.0, nx)) + 1.0
+    lo = np.clip(lo, 0, nx).astype(np.intp)
+    hi = np.clip(hi, 0, nx).astype(np.intp)
+    return lo, np.maximum(hi, lo)

@@ -1,0 +1,248 @@
+"""Online localisation (Eqs. 9-10), presence detection and sub-grid refinement.
+
+Loss (Eq. 9): ``L_k = sum_j (DeltaP_actual_j - DeltaP_pred_j(x_k))^2`` is the squared
+Euclidean distance between the measured feature vector and row k of the table, so the
+exact argmin (Eq. 10) is a nearest-neighbour query: a k-d tree
+(:class:`scipy.spatial.cKDTree`) over the K fingerprints, built once per power vector.
+
+Presence detection: in an empty room each measured feature is ``|e_j|`` with
+``e_j ~ N(0, sigma0_j^2)`` independent (sigma0 from :meth:`SensingModel.null_sigma`:
+one sample plus the reference error), so ``T = sum_j (DeltaP_j / sigma0_j)^2`` is
+chi-square with F degrees of freedom. "Person present" iff ``T > chi2.isf(alpha, F)``,
+giving false-alarm probability alpha = ``sensing.false_alarm_rate`` per sample.
+
+Refinement (beyond the paper), ``sensing.refine``:
+
+* ``"quadratic"``: least-squares fit of ``L(u, v) = a + b u + c v + d u^2 + e u v + f v^2``
+  to the losses of the 3 x 3 candidates around the best one (u, v in element units),
+  moved to the fitted minimum when the fit is convex, clipped to +-0.5 element (the
+  Voronoi cell of the best candidate); per-axis parabolas when the 2-D fit is not convex;
+  no change at the edge of the grid.
+* ``"weighted"``: mean of the best ``n_best`` candidates weighted by ``1 / L_k``
+  (a measurement equal to a fingerprint returns that candidate).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.stats import chi2
+
+__all__ = ["LocateResult", "Localizer", "localization_study", "N_BEST_WEIGHTED"]
+
+N_BEST_WEIGHTED = 4
+_QUAD_CLIP = 0.5
+
+# least-squares fit of a 2-D quadratic on the 3 x 3 stencil, (6, 9)
+_U, _V = np.meshgrid([-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0])  # rows v (y), columns u (x)
+_U, _V = _U.ravel(), _V.ravel()
+_QUAD_PINV = np.linalg.pinv(np.column_stack([np.ones(9), _U, _V, _U**2, _U * _V, _V**2]))
+
+
+@dataclass
+class LocateResult:
+    """Result of :meth:`Localizer.locate` for B measurements.
+
+    Attributes
+    ----------
+    detected : (B,) bool
+        Presence decision.
+    xy : (B, 2) float
+        Estimated position, m; NaN where not detected.
+    index : (B,) int
+        Best candidate k*, -1 where not detected.
+    loss : (B,) float
+        Loss L_{k*} of Eq. 9, W^2; NaN where not detected.
+    """
+
+    detected: np.ndarray
+    xy: np.ndarray
+    index: np.ndarray
+    loss: np.ndarray
+
+
+class Localizer:
+    """Fingerprint localiser for the table of a :class:`SensingModel` at one power vector.
+
+    Parameters
+    ----------
+    model : SensingModel
+    powers_w : (M,) LED powers, W.
+    refine : {"none", "quadratic", "weighted"}
+    """
+
+    def __init__(self, model, powers_w, refine: str = "none"):
+        if refine not in ("none", "quadratic", "weighted"):
+            raise ValueError(f"unknown refine {refine!r}")
+        self.model = model
+        self.powers_w = np.array(powers_w, float)
+        self.refine = refine
+        self.table = model.predicted(self.powers_w)  # (K, F), W
+        self.candidates_xy = model.candidates_xy
+        self.sigma0 = model.null_sigma(self.powers_w)  # (F,), W
+        self.inv_sigma0 = 1.0 / self.sigma0
+        self.n_features = self.table.shape[1]
+        self.false_alarm_rate = model.scenario.sensing.false_alarm_rate
+        self.threshold = float(chi2.isf(self.false_alarm_rate, self.n_features))
+        # the tree works in units of the median noise std (a uniform scale: same argmin)
+        self.unit = float(np.median(self.sigma0))
+        self.tree = cKDTree(self.table / self.unit)
+        g = model.grid
+        self.nx, self.ny, self.side = g.nx, g.ny, g.side_m
+        self.room = (model.scenario.room.length_m, model.scenario.room.width_m)
+
+    # ------------------------------------------------------------------ pieces
+    def statistic(self, meas) -> np.ndarray:
+        """Detection statistic ``sum_j (DeltaP_j / sigma0_j)^2`` (B,)."""
+        z = np.atleast_2d(meas) * self.inv_sigma0
+        return np.einsum("bf,bf->b", z, z)
+
+    def nearest(self, meas, k: int = 1):
+        """Exact argmin(s) of Eq. 9 by the k-d tree: (loss (B,[k]) W^2, index (B,[k]))."""
+        q = np.atleast_2d(meas) / self.unit
+        dist, idx = self.tree.query(q, k=k, workers=1 if len(q) < 64 else -1)
+        return (dist * self.unit) ** 2, idx
+
+    def brute_force(self, meas):
+        """Reference argmin of Eq. 9 by explicit NumPy evaluation of all K losses, (loss, index)."""
+        m = np.atleast_2d(meas)
+        # L = |t|^2 - 2 t.m + |m|^2, evaluated in blocks of 4096 measurements: (4096, K) float64
+        t2 = np.einsum("kf,kf->k", self.table, self.table)
+        out_i = np.empty(len(m), np.intp)
+        out_l = np.empty(len(m))
+        for b0 in range(0, len(m), 4096):
+            mb = m[b0:b0 + 4096]
+            L = t2[None, :] - 2.0 * (mb @ self.table.T) + np.einsum("bf,bf->b", mb, mb)[:, None]
+            i = np.argmin(L, axis=1)
+            out_i[b0:b0 + len(mb)] = i
+            out_l[b0:b0 + len(mb)] = np.sum((self.table[i] - mb) ** 2, axis=1)
+        return out_l, out_i
+
+    # ------------------------------------------------------------------ refinement
+    def _refine_quadratic(self, meas, idx):
+        xy = self.candidates_xy[idx].copy()
+        iy, ix = np.divmod(idx, self.nx)
+        inner = (ix > 0) & (ix < self.nx - 1) & (iy > 0) & (iy < self.ny - 1)
+        if not inner.any():
+            return xy
+        sel = np.nonzero(inner)[0]
+        nb = (iy[sel, None] + _V[None, :].astype(int)) * self.nx + ix[sel, None] + _U[None, :].astype(int)
+        L = np.sum((self.table[nb] - meas[sel, None, :]) ** 2, axis=2)  # (S, 9)
+        L = L / np.maximum(L.max(axis=1, keepdims=True), 1e-300)  # scale-free
+        a, b, c, d, e, f = (L @ _QUAD_PINV.T).T
+        det = 4.0 * d * f - e * e
+        convex = (d > 0) & (det > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            du2 = np.where(convex, (-2.0 * f * b + e * c) / det, 0.0)
+            dv2 = np.where(convex, (-2.0 * d * c + e * b) / det, 0.0)
+            # per-axis parabolas through the centre row/column where the 2-D fit is not convex
+            Lc = L[:, 4]
+            cu = L[:, 3] - 2 * Lc + L[:, 5]
+            cv = L[:, 1] - 2 * Lc + L[:, 7]
+            du1 = np.where(cu > 0, 0.5 * (L[:, 3] - L[:, 5]) / cu, 0.0)
+            dv1 = np.where(cv > 0, 0.5 * (L[:, 1] - L[:, 7]) / cv, 0.0)
+        du = np.clip(np.where(convex, du2, du1), -_QUAD_CLIP, _QUAD_CLIP)
+        dv = np.clip(np.where(convex, dv2, dv1), -_QUAD_CLIP, _QUAD_CLIP)
+        exact = Lc == 0.0  # measurement equals a fingerprint: keep the candidate
+        xy[sel, 0] += np.where(exact, 0.0, du) * self.side
+        xy[sel, 1] += np.where(exact, 0.0, dv) * self.side
+        return xy
+
+    def _refine_weighted(self, meas):
+        loss, idx = self.nearest(meas, k=min(N_BEST_WEIGHTED, len(self.table)))
+        exact = loss[:, 0] == 0.0
+        w = 1.0 / np.where(exact[:, None], 1.0, loss)
+        w = np.where(exact[:, None] & (np.arange(loss.shape[1]) > 0), 0.0, w)
+        w /= w.sum(axis=1, keepdims=True)
+        return np.einsum("bk,bkd->bd", w, self.candidates_xy[idx])
+
+    # ------------------------------------------------------------------ API
+    def locate(self, meas) -> LocateResult:
+        """Presence decision and position estimate for measurements (F,) or (B, F), W."""
+        m = np.atleast_2d(np.asarray(meas, float))
+        if m.shape[1] != self.n_features:
+            raise ValueError(f"measurement must have {self.n_features} features, got {m.shape[1]}")
+        detected = self.statistic(m) > self.threshold
+        loss, idx = self.nearest(m)
+        if self.refine == "none":
+            xy = self.candidates_xy[idx]
+        elif self.refine == "quadratic":
+            xy = self._refine_quadratic(m, idx)
+        else:
+            xy = self._refine_weighted(m)
+        if self.refine != "none":
+            xy = np.clip(xy, 0.0, self.room)
+        xy = np.where(detected[:, None], xy, np.nan)
+        return LocateResult(detected=detected, xy=xy, index=np.where(detected, idx, -1),
+                            loss=np.where(detected, loss, np.nan))
+
+
+def sample_positions(system, n: int, rng: np.random.Generator, only_receiving: bool = False) -> np.ndarray:
+    """``n`` uniform random positions in the room, or in the receiving plane I = MEC n room, (n, 2), m."""
+    room = system.scenario.room
+    lo, hi = np.zeros(2), np.array([room.length_m, room.width_m])
+    if not only_receiving:
+        return lo + rng.random((n, 2)) * (hi - lo)
+    mec = system.regions.mec
+    c, r = np.asarray(mec.center, float), float(mec.radius)
+    out = np.empty((0, 2))
+    while len(out) < n:  # rejection sampling; acceptance = area(I) / area(room)
+        pts = lo + rng.random((2 * n + 16, 2)) * (hi - lo)
+        pts = pts[np.sum((pts - c) ** 2, axis=1) <= r * r]
+        out = np.vstack([out, pts])
+    return out[:n]
+
+
+def error_stats(err_m) -> dict:
+    """mean / median / p95 / max of localisation errors, m (NaN-free input; None if empty)."""
+    e = np.asarray(err_m, float)
+    if e.size == 0:
+        return {"mean": None, "median": None, "p95": None, "max": None}
+    return {"mean": float(e.mean()), "median": float(np.median(e)), "p95": float(np.percentile(e, 95)),
+            "max": float(e.max())}
+
+
+def localization_study(system, positions: int = 1000, seed: int | None = None, only_receiving: bool = False,
+                       model=None, powers_w=None) -> dict:
+    """Locate people at random positions under the baseline powers: the JSON "localization" section.
+
+    Parameters
+    ----------
+    system : isci.system.System
+    positions : int
+        Number of random true positions (>= 1).
+    seed : int, optional
+        Seed of positions and noise; default: the scenario stream ``"locate"``.
+    only_receiving : bool
+        Draw positions only inside the receiving plane I (MEC n room).
+    model : SensingModel, optional
+        Reuse a built model.
+    powers_w : (M,), optional
+        LED powers (default ``system.baseline_powers()``).
+
+    Returns
+    -------
+    dict
+        ``{"positions", "candidates", "floor_element_m", "error_m": {"mean", "median", "p95",
+        "max"}, "detected_pct"}``; errors in m over the detected samples, detected_pct in %.
+    """
+    from .table import SensingModel
+
+    if int(positions) < 1:
+        raise ValueError("positions must be >= 1")
+    model = model or SensingModel(system)
+    rng = np.random.default_rng(seed) if seed is not None else system.scenario.rng("locate")
+    p = system.baseline_powers() if powers_w is None else np.asarray(powers_w, float)
+    xy = sample_positions(system, int(positions), rng, only_receiving)
+    meas = model.measure_batch(xy, p, rng)
+    res = model.localizer(p).locate(meas)
+    err = np.linalg.norm(res.xy[res.detected] - xy[res.detected], axis=1)
+    return {
+        "positions": int(positions),
+        "candidates": int(model.K),
+        "floor_element_m": float(model.grid.side_m),
+        "error_m": error_stats(err),
+        "detected_pct": float(100.0 * res.detected.mean()),
+    }

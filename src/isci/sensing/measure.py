@@ -1,0 +1,83 @@
+"""Measurement simulator: the "actual" power change of Eq. 8 with receiver noise.
+
+For a person at a continuous position x (the body placed exactly there, not snapped to a
+candidate) under LED powers p, sample n of PD j reads
+
+    P_j[n] = P_r_j^(t0) + sum_i p_i D[x, i, j] + e_j[n],   e ~ N(0, sigma_j^2),
+    sigma_j = sqrt(sigma_shot^2(P_j) + sigma_thermal^2) / R                  [W]
+
+with the shot and thermal variances of :mod:`isci.noise` (Komine & Nakagawa 2004) for the
+sensing PD at ``sensing.sensing_bandwidth_hz`` (background current included); the shot
+term uses the power actually received (empty room plus change).
+
+Empty-room reference P(t0): measured while the room is empty, for the power vector in use
+(the controller keeps one reference per lighting mode), as the mean of
+``sensing.reference_samples`` samples. Its error has std ``sigma_j(P^(t0)) / sqrt(n_ref)``;
+it is included, drawn independently for every simulated sample (so the detection statistic
+is exactly chi-square, see :mod:`isci.sensing.localize`). With n_ref = 1000 it adds 0.05 %
+to the noise variance.
+
+Measured change: ``DeltaP_j = | P_j[n] - Pbar_j^(t0) |`` (Eq. 8). The optional
+``sensing.relative_noise`` r adds model mismatch ``r |c_j| z`` (z standard normal) to the
+signed change c_j before the absolute value.
+
+Per-LED features (``features = "per-led"``): LED i carries its own pilot, the PD separates
+the pilots and measures ``p_i D[x, i, j]`` for every (i, j). Each pilot occupies 1/M of
+the sensing bandwidth, so each of the M N features has the noise of the PD (shot noise of
+its total received power) at bandwidth ``B_s / M``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["measure", "measure_batch", "signed_change"]
+
+
+def signed_change(model, D, powers_w) -> np.ndarray:
+    """Signed noise-free change of each feature for change tensors D (B, M, N): (B, F), W."""
+    p = model._p(powers_w)
+    if model.features == "aggregate":
+        return np.einsum("i,bij->bj", p, D)
+    return (D * p[None, :, None]).reshape(len(D), -1)
+
+
+def _noisy(model, c, powers_w, rng):
+    """Add receiver, reference and relative noise to signed changes c (B, F); return |.|."""
+    s = model.scenario.sensing
+    p0 = model.empty_power(powers_w)  # (N,)
+    if model.features == "aggregate":
+        rx = p0[None, :] + c
+    else:
+        rx = p0[None, :] + c.reshape(len(c), model.M, model.N).sum(axis=1)
+    sig = model.sample_sigma(rx)  # (B, F)
+    sig0 = model.sample_sigma(p0) / math.sqrt(s.reference_samples)  # (F,)
+    z = rng.standard_normal((2,) + c.shape)
+    out = c + sig * z[0] - sig0 * z[1]
+    if s.relative_noise > 0:
+        out = out + s.relative_noise * np.abs(c) * rng.standard_normal(c.shape)
+    return np.abs(out)
+
+
+def measure_batch(model, xy, powers_w, rng: np.random.Generator) -> np.ndarray:
+    """Simulated measured changes for people at positions ``xy`` (B, 2), m: (B, F), W.
+
+    Rows of ``xy`` that are NaN stand for an empty room (no person).
+    """
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    empty = np.isnan(xy).any(axis=1)
+    D = np.zeros((len(xy), model.M, model.N))
+    if (~empty).any():
+        D[~empty] = model.change_tensor(xy[~empty])
+    return _noisy(model, signed_change(model, D, powers_w), powers_w, rng)
+
+
+def measure(model, xy, powers_w, rng: np.random.Generator) -> np.ndarray:
+    """One simulated measured change (F,), W, for a person at ``xy`` (m) or ``None`` (empty room)."""
+    if xy is None:
+        c = np.zeros((1, model.n_features))
+    else:
+        c = signed_change(model, model.change_at(xy)[None], powers_w)
+    return _noisy(model, c, powers_w, rng)[0]

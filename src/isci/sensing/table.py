@@ -1,0 +1,266 @@
+"""The fingerprint table: per-LED change tensor D (Eqs. 4-8) of a :class:`isci.system.System`.
+
+For a person standing at floor position x, the received power at sensing PD j changes by
+
+    DeltaP_j(x; p) = | sum_i p_i D[x, i, j] |                                (Eq. 8)
+    D[x, i, j]     = sum_{u in U(x)} h_iuj  -  sum_{k not in K(x)} h_ikj        (Eqs. 5-7)
+
+i.e. the body-patch gain (Eq. 5 summed over the patches) minus the floor gain (Eq. 4) of
+the floor paths the body removes. D is linear-in-power data, so the table follows whatever
+LED powers are in use: ``predicted(p)`` is one (K, M) x (M, N) contraction.
+
+Removed floor paths (``occlusion = "shadow"``): path i -> k -> j is removed when element k
+is in the shadow of the body seen from LED i (s_ik = 1) or from PD j (t_jk = 1); the
+removed gain is ``sum_k c a_ik b_kj (s_ik + t_jk - s_ik t_jk)``. Each shadow is one
+interval per floor row (:func:`isci.sensing.body.shadow_x_intervals`), so each term is a
+difference of row-wise prefix sums of the separable weights ``w_ij[k] = c a_ik b_kj``;
+``s_ik t_jk`` is the intersection of two intervals per row. ``occlusion = "footprint"``
+removes only the elements under the body (the literal set K of Eq. 6).
+
+Memory (paper room, 0.05 m elements, K = 10,000, M = N = 8, R = 100 rows of nx = 100):
+D is K M N float64 = 5.1 MB; the prefix sums are three copies of M N R (nx + 1) float64
+= 3 x 5.2 MB; a build block of B positions holds B x P x (M+N) float64 patch factors
+(B = 64, P = 924: 7.6 MB each) and B x M x N x R index arrays (B = 64: 3.3 MB each).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from functools import cached_property
+
+import numpy as np
+
+from ..lambertian import concentrator_gain
+from ..noise import NoiseParams, shot_variance, thermal_variance
+from .body import BodyPatches, columns_in_interval, footprint_x_intervals, patch_sum_gain, shadow_x_intervals
+from .nlos import FloorGrid, floor_factors
+
+__all__ = ["SensingModel"]
+
+_BLOCK = 64
+
+
+class SensingModel:
+    """NLOS sensing model of one system: floor gains, body model, change tensor D.
+
+    Parameters
+    ----------
+    system : isci.system.System
+        Provides ``scenario``, ``led_xyz`` (M, 3) and ``pd_xyz`` (N, 3).
+    block : int, optional
+        Candidate positions per block while building D (memory above).
+
+    Attributes
+    ----------
+    grid : FloorGrid
+        The floor elements (= candidate positions).
+    candidates_xy : ndarray (K, 2)
+        Candidate positions, m (floor-element centres, row-major, rows of constant y).
+    a : ndarray (M, K), b : ndarray (K, N)
+        Separable factors of the floor gain, 1/m^2; ``h[i,k,j] = c a[i,k] b[k,j]``.
+    c : float
+        ``rho_floor (m+1) A_s A_k / (2 pi^2)``, m^4.
+    empty_gain : ndarray (M, N)
+        ``sum_k h[i, k, j]``: empty-room received power per emitted watt (Eq. 6).
+    D : ndarray (K, M, N)
+        Signed per-LED change of the received power when the person stands at each
+        candidate, W per W.
+    """
+
+    def __init__(self, system, block: int = _BLOCK):
+        sc = system.scenario
+        self.system = system
+        self.scenario = sc
+        s, u = sc.sensing, sc.user
+        self.led_xyz = np.asarray(system.led_xyz, float)
+        self.pd_xyz = np.asarray(system.pd_xyz, float)
+        self.M, self.N = len(self.led_xyz), len(self.pd_xyz)
+        self.m = float(sc.leds.m)
+        self.fov_rad = math.radians(s.fov_deg)
+        self.g = concentrator_gain(s.refractive_index, self.fov_rad)
+        self.features = s.features
+        self.occlusion = s.occlusion
+        self.block = int(block)
+        self.grid = FloorGrid(sc.room.length_m, sc.room.width_m, s.floor_element_m)
+        self.candidates_xy = self.grid.xy
+        self.patches = BodyPatches(u.width_m, u.depth_m, u.height_m, u.patch_m)
+        self.a, self.b = floor_factors(self.led_xyz, self.pd_xyz, self.grid.xy, self.m, self.fov_rad,
+                                       s.refractive_index, s.filter_gain)
+        self.c = s.floor_reflectivity * (self.m + 1.0) * s.area_m2 * self.grid.area_m2 / (2.0 * math.pi**2)
+        self.empty_gain = self.c * (self.a @ self.b)  # (M, N)
+        self._prefix()
+        self.noise = NoiseParams.sensing_from_scenario(sc)
+        self.D = self.change_tensor(self.candidates_xy)
+        self._loc_cache: OrderedDict = OrderedDict()
+        self._d_cache: OrderedDict = OrderedDict()
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def K(self) -> int:
+        return self.grid.n
+
+    @property
+    def n_features(self) -> int:
+        """N for ``features = "aggregate"`` (paper), M N for ``"per-led"``."""
+        return self.N if self.features == "aggregate" else self.M * self.N
+
+    # ------------------------------------------------------------------ floor prefix sums
+    def _prefix(self) -> None:
+        """Row-wise prefix sums of ``w_ij[k] = c a_ik b_kj`` in three layouts for gathers."""
+        ny, nx = self.grid.shape
+        M, N = self.M, self.N
+        w = self.c * self.a[:, :, None] * self.b[None, :, :]  # (M, K, N)
+        w = w.reshape(M, ny, nx, N)
+        cs = np.zeros((M, ny, nx + 1, N))
+        np.cumsum(w, axis=2, out=cs[:, :, 1:, :])
+        self._W_led = np.ascontiguousarray(cs).reshape(-1, N)  # [(i, r, c), j]
+        self._W_pd = np.ascontiguousarray(cs.transpose(3, 1, 2, 0)).reshape(-1, M)  # [(j, r, c), i]
+        self._W_pair = np.ascontiguousarray(cs.transpose(0, 3, 1, 2)).reshape(-1)  # [(i, j, r, c)]
+
+    def removed_gain(self, xy) -> np.ndarray:
+        """Floor gain removed by a body at each position, ``(B, M, N)``, W per W (>= 0)."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        u = self.scenario.user
+        g = self.grid
+        ny, nx = g.shape
+        M, N = self.M, self.N
+        B = len(xy)
+        rows = np.arange(ny)
+        if self.occlusion == "footprint":
+            xl, xr = footprint_x_intervals(xy, u.width_m, u.depth_m, g.ys)
+            lo, hi = columns_in_interval(xl, xr, g.x0, g.side_m, nx)  # (B, 1, R)
+            lo = np.broadcast_to(lo, (B, M, ny))
+            hi = np.broadcast_to(hi, (B, M, ny))
+            base = (np.arange(M)[:, None] * ny + rows[None, :]) * (nx + 1)
+            Wl = self._W_led
+            return (Wl[base + hi] - Wl[base + lo]).sum(axis=2)
+        S = np.vstack([self.led_xyz, self.pd_xyz])
+        xl, xr = shadow_x_intervals(xy, S, u.width_m, u.depth_m, u.height_m, g.ys)
+        lo, hi = columns_in_interval(xl, xr, g.x0, g.side_m, nx)  # (B, M+N, R)
+        loL, hiL, loP, hiP = lo[:, :M], hi[:, :M], lo[:, M:], hi[:, M:]
+        base_l = (np.arange(M)[:, None] * ny + rows[None, :]) * (nx + 1)  # (M, R)
+        base_p = (np.arange(N)[:, None] * ny + rows[None, :]) * (nx + 1)  # (N, R)
+        t1 = (self._W_led[base_l + hiL] - self._W_led[base_l + loL]).sum(axis=2)  # (B, M, N)
+        t2 = (self._W_pd[base_p + hiP] - self._W_pd[base_p + loP]).sum(axis=2)  # (B, N, M)
+        lo3 = np.maximum(loL[:, :, None, :], loP[:, None, :, :])  # (B, M, N, R)
+        hi3 = np.maximum(np.minimum(hiL[:, :, None, :], hiP[:, None, :, :]), lo3)
+        base3 = ((np.arange(M)[:, None, None] * N + np.arange(N)[None, :, None]) * ny + rows) * (nx + 1)
+        Wp = self._W_pair
+        t3 = (Wp[base3 + hi3] - Wp[base3 + lo3]).sum(axis=3)
+        return t1 + t2.transpose(0, 2, 1) - t3
+
+    def body_gain(self, xy) -> np.ndarray:
+        """Gain added by the body's patches at each position, ``(B, M, N)``, W per W (Eq. 5)."""
+        s, u = self.scenario.sensing, self.scenario.user
+        return patch_sum_gain(xy, self.patches, self.led_xyz, self.pd_xyz, self.m, u.reflectivity,
+                              s.area_m2, self.fov_rad, self.g, s.filter_gain)
+
+    def change_tensor(self, xy) -> np.ndarray:
+        """Signed per-LED change ``D(x) = body gain - removed floor gain``, (B, M, N), W per W.
+
+        Exact for continuous (off-grid) positions; built in blocks of ``self.block``.
+        """
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        out = np.empty((len(xy), self.M, self.N))
+        for k0 in range(0, len(xy), self.block):
+            blk = xy[k0:k0 + self.block]
+            out[k0:k0 + len(blk)] = self.body_gain(blk) - self.removed_gain(blk)
+        return out
+
+    # ------------------------------------------------------------------ tables at a power vector
+    def _p(self, powers_w) -> np.ndarray:
+        p = np.asarray(powers_w, float).reshape(-1)
+        if p.shape != (self.M,):
+            raise ValueError(f"power vector must have {self.M} entries, got {p.shape}")
+        return p
+
+    def features_of(self, D, powers_w) -> np.ndarray:
+        """Noise-free features of change tensors ``D (B, M, N)`` at powers p: (B, F), W.
+
+        aggregate: ``|sum_i p_i D[., i, j]|`` (Eq. 8); per-led: ``|p_i D[., i, j]|`` flattened
+        as ``i * N + j``.
+        """
+        p = self._p(powers_w)
+        if self.features == "aggregate":
+            return np.abs(np.einsum("i,bij->bj", p, D))
+        return np.abs(D * p[None, :, None]).reshape(len(D), -1)
+
+    def predicted(self, powers_w) -> np.ndarray:
+        """Predicted change table at powers p, (K, F), W (Eq. 8 at every candidate)."""
+        return self.features_of(self.D, powers_w)
+
+    def empty_power(self, powers_w) -> np.ndarray:
+        """Empty-room received power at every PD ``P_r^(t0) = sum_i p_i sum_k h_ikj`` (Eq. 6), (N,), W."""
+        return self._p(powers_w) @ self.empty_gain
+
+    # ------------------------------------------------------------------ noise
+    def feature_noise_params(self) -> NoiseParams:
+        """Noise constants of one feature: the sensing PD at ``sensing_bandwidth_hz``; for
+        per-LED pilots each pilot gets ``1/M`` of that bandwidth."""
+        if self.features == "aggregate":
+            return self.noise
+        from dataclasses import replace
+
+        return replace(self.noise, bandwidth_hz=self.noise.bandwidth_hz / self.M)
+
+    def sample_sigma(self, received_w) -> np.ndarray:
+        """Std of one sample's noise, W-equivalent at the PD: ``sqrt(shot + thermal) / R``.
+
+        ``received_w`` (..., N) is the received optical power; returns (..., F).
+        """
+        npar = self.feature_noise_params()
+        var = shot_variance(received_w, npar) + thermal_variance(npar)
+        sig = np.sqrt(var) / npar.responsivity_a_per_w
+        if self.features == "per-led":
+            sig = np.broadcast_to(sig[..., None, :], sig.shape[:-1] + (self.M, self.N)).reshape(
+                sig.shape[:-1] + (self.M * self.N,))
+        return sig
+
+    def null_sigma(self, powers_w) -> np.ndarray:
+        """Std of the measured change in an empty room, (F,), W.
+
+        ``sigma_0 sqrt(1 + 1/n_ref)``: one sample at the empty-room power minus the reference
+        averaged over ``reference_samples`` samples.
+        """
+        n_ref = self.scenario.sensing.reference_samples
+        return self.sample_sigma(self.empty_power(powers_w)) * math.sqrt(1.0 + 1.0 / n_ref)
+
+    # ------------------------------------------------------------------ measurement / localiser
+    def change_at(self, xy) -> np.ndarray:
+        """D at one position (3,) with a small cache (a standing person is computed once)."""
+        key = (float(xy[0]), float(xy[1]))
+        D = self._d_cache.get(key)
+        if D is None:
+            D = self.change_tensor(np.array(key))[0]
+            self._d_cache[key] = D
+            if len(self._d_cache) > 256:
+                self._d_cache.popitem(last=False)
+        return D
+
+    def measure(self, xy, powers_w, rng):
+        """One simulated measured change (F,), W; see :func:`isci.sensing.measure.measure`."""
+        from .measure import measure
+
+        return measure(self, xy, powers_w, rng)
+
+    def measure_batch(self, xy, powers_w, rng):
+        """Simulated measured changes for positions ``xy`` (B, 2): (B, F), W."""
+        from .measure import measure_batch
+
+        return measure_batch(self, xy, powers_w, rng)
+
+    def localizer(self, powers_w, refine: str | None = None):
+        """:class:`~isci.sensing.localize.Localizer` of the table at powers p (cached per vector)."""
+        from .localize import Localizer
+
+        p = self._p(powers_w)
+        refine = refine or self.scenario.sensing.refine
+        key = (p.tobytes(), refine)
+        loc = self._loc_cache.get(key)
+        if loc is None:
+            loc = Localizer(self, p, refine=refine)
+            self._loc_cache[key] = loc
+            if len(self._loc_cache) > 8:
+                self._loc_cache.popitem(last=False)
+        return loc
