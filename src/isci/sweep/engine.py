@@ -1,0 +1,294 @@
+"""Execution engines: where the runs of a sweep are computed.
+
+An :class:`Engine` only knows how to *submit* a call and *wait* for the first of a set of
+futures; the run loop (:meth:`Engine.imap_unordered`, bounded number of runs in flight,
+results yielded as they complete) is written once in the base class and shared by
+
+- :class:`LocalProcessEngine` -- :class:`concurrent.futures.ProcessPoolExecutor` with the
+  ``spawn`` start method (default; lowest overhead on one machine);
+- :class:`DaskEngine` -- a ``distributed.Client`` connected to ``--scheduler tcp://...``, or
+  to a :class:`distributed.LocalCluster` of ``--workers`` single-threaded worker processes.
+
+Workers run single-threaded BLAS: ``OMP_NUM_THREADS`` etc. are set to 1 in the environment
+the worker processes are started with (before they import NumPy), so W processes do not
+oversubscribe W cores. The parent's own environment is restored when the engine closes.
+For a remote scheduler, start the workers with those variables set (Dask's nanny sets them
+by default, ``distributed.nanny.pre-spawn-environ``).
+
+Rows do not depend on the engine or the number of workers: every run is a pure function of
+``(spec, run_id)`` (see :mod:`isci.sweep.seeds`).
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
+from concurrent.futures import wait as _cf_wait
+from typing import Any
+
+from ..errors import InputError
+
+__all__ = [
+    "Engine",
+    "LocalProcessEngine",
+    "DaskEngine",
+    "make_engine",
+    "SINGLE_THREAD_ENV",
+    "worker_environment",
+]
+
+#: Environment of every worker process: one BLAS / OpenMP thread each.
+SINGLE_THREAD_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "VECLIB_MAXIMUM_THREADS": "1",
+    "NUMEXPR_NUM_THREADS": "1",
+}
+
+
+def worker_environment() -> dict[str, str | None]:
+    """The thread-count variables as a worker sees them (used by tests and benchmarks)."""
+    return {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
+
+
+def _worker_init() -> None:
+    """Pool initializer: keep the single-thread settings for anything the worker starts."""
+    os.environ.update(SINGLE_THREAD_ENV)
+
+
+class Engine(ABC):
+    """A back-end that runs ``fn(item)`` for many items, in parallel.
+
+    Use as a context manager (``with engine: ...``); subclasses implement :meth:`start`,
+    :meth:`close`, :meth:`submit` and :meth:`wait_first`.
+    """
+
+    name = "engine"
+
+    def __init__(self, workers: int | None = None):
+        if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+            raise InputError("--workers", workers, "must be an integer >= 1")
+        self.workers = workers if workers is not None else (os.cpu_count() or 1)
+
+    # ------------------------------------------------------------------ back-end API
+    @abstractmethod
+    def start(self) -> None:
+        """Start the workers (or connect to them)."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop the workers started by :meth:`start`; idempotent."""
+
+    @abstractmethod
+    def submit(self, fn: Callable[[Any], Any], item: Any) -> Any:
+        """Schedule ``fn(item)``; return a future with ``.result()`` and ``.cancel()``."""
+
+    @abstractmethod
+    def wait_first(self, futures: set) -> tuple[set, set]:
+        """Block until at least one future is done; return ``(done, not_done)``."""
+
+    def capacity(self) -> int:
+        """Number of calls that can run at the same time."""
+        return self.workers
+
+    # ------------------------------------------------------------------ shared run loop
+    def imap_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any], window: int | None = None) -> Iterator[Any]:
+        """Yield ``fn(item)`` for every item, in completion order.
+
+        At most ``window`` calls (default ``4 * capacity()``) are in flight, so a sweep of a
+        million runs does not create a million futures. When the consumer stops early
+        (exception, interrupt), the calls not yet started are cancelled.
+        """
+        it = iter(items)
+        window = window or 4 * max(1, self.capacity())
+        pending: set = set()
+
+        def fill() -> None:
+            while len(pending) < window:
+                try:
+                    item = next(it)
+                except StopIteration:
+                    return
+                pending.add(self.submit(fn, item))
+
+        try:
+            fill()
+            while pending:
+                done, rest = self.wait_first(pending)
+                pending.clear()
+                pending.update(rest)
+                for fut in done:
+                    yield fut.result()
+                fill()
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+    def describe(self) -> dict:
+        return {"engine": self.name, "workers": self.capacity()}
+
+    def __enter__(self) -> "Engine":
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _ThreadEnv:
+    """Set :data:`SINGLE_THREAD_ENV` in ``os.environ`` and restore the previous values."""
+
+    def __init__(self) -> None:
+        self._saved: dict[str, str | None] | None = None
+
+    def set(self) -> None:
+        if self._saved is None:
+            self._saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
+            os.environ.update(SINGLE_THREAD_ENV)
+
+    def restore(self) -> None:
+        if self._saved is not None:
+            for k, v in self._saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+            self._saved = None
+
+
+class LocalProcessEngine(Engine):
+    """Process pool on this machine (``spawn`` start method, single-threaded BLAS workers).
+
+    ``spawn`` is used rather than ``fork`` so every worker imports NumPy after the
+    thread-count variables are set, and does not inherit the parent's BLAS thread pool.
+    Worker processes are started on demand while the engine is open; the parent's
+    environment carries the single-thread settings only during that time.
+    """
+
+    name = "process"
+
+    def __init__(self, workers: int | None = None):
+        super().__init__(workers)
+        self._pool: ProcessPoolExecutor | None = None
+        self._env = _ThreadEnv()
+
+    def start(self) -> None:
+        if self._pool is None:
+            self._env.set()
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_worker_init,
+            )
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+        self._env.restore()
+
+    def submit(self, fn: Callable[[Any], Any], item: Any) -> Any:
+        assert self._pool is not None, "engine not started"
+        return self._pool.submit(fn, item)
+
+    def wait_first(self, futures: set) -> tuple[set, set]:
+        done, not_done = _cf_wait(futures, return_when=FIRST_COMPLETED)
+        return set(done), set(not_done)
+
+
+class DaskEngine(Engine):
+    """Dask distributed: an existing scheduler, or a local cluster of ``workers`` processes.
+
+    Parameters
+    ----------
+    scheduler : str or None
+        Address of a running scheduler (``tcp://host:8786``). ``None`` starts a
+        :class:`distributed.LocalCluster` with ``workers`` processes of one thread each.
+    workers : int or None
+        Local cluster size (ignored with ``scheduler``); default: the number of CPUs.
+    connect_timeout_s : float
+        How long to wait for the scheduler before giving up with ``InputError``.
+    """
+
+    name = "dask"
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None, connect_timeout_s: float = 20.0):
+        super().__init__(workers)
+        if scheduler is not None and not scheduler.strip():
+            raise InputError("--scheduler", scheduler, "must be an address such as tcp://host:8786")
+        self.scheduler = scheduler
+        self.connect_timeout_s = connect_timeout_s
+        self._client = None
+        self._cluster = None
+
+    def start(self) -> None:
+        if self._client is not None:
+            return
+        from distributed import Client, LocalCluster
+
+        if self.scheduler is not None:
+            try:
+                self._client = Client(self.scheduler, timeout=f"{self.connect_timeout_s}s")
+            except (OSError, TimeoutError) as err:
+                raise InputError("--scheduler", self.scheduler, f"cannot connect: {err}") from None
+            self._client.run(_worker_init)
+        else:
+            self._cluster = LocalCluster(
+                n_workers=self.workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+                env=dict(SINGLE_THREAD_ENV),
+            )
+            self._client = Client(self._cluster)
+
+    def capacity(self) -> int:
+        if self._client is None:
+            return self.workers
+        info = self._client.scheduler_info()
+        n = sum(int(w.get("nthreads", 1)) for w in info.get("workers", {}).values())
+        return max(1, n)
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        if self._cluster is not None:
+            self._cluster.close()
+            self._cluster = None
+
+    def submit(self, fn: Callable[[Any], Any], item: Any) -> Any:
+        assert self._client is not None, "engine not started"
+        return self._client.submit(fn, item, pure=False)
+
+    def wait_first(self, futures: set) -> tuple[set, set]:
+        from distributed import wait
+
+        res = wait(list(futures), return_when="FIRST_COMPLETED")
+        return set(res.done), set(res.not_done)
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d["scheduler"] = self.scheduler or "local-cluster"
+        return d
+
+
+def make_engine(engine: str | None = None, workers: int | None = None, scheduler: str | None = None) -> Engine:
+    """Engine from CLI choices: ``--scheduler`` implies Dask; default is the process pool."""
+    if engine not in (None, "process", "dask"):
+        raise InputError("--engine", engine, "must be 'process' or 'dask'")
+    if scheduler is not None:
+        if engine == "process":
+            raise InputError("--scheduler", scheduler, "needs --engine dask (or no --engine)")
+        if workers is not None:
+            raise InputError("--workers", workers, "give --workers or --scheduler, not both")
+        return DaskEngine(scheduler=scheduler)
+    if engine == "dask":
+        return DaskEngine(workers=workers)
+    return LocalProcessEngine(workers=workers)

@@ -1,0 +1,282 @@
+"""``isci sweep-report``: statistics of a sweep, feasibility shares, where the paper falls.
+
+For every parameter combination (``combo_index``):
+
+- **metrics** -- for every numeric metric column (not identification, parameter or timing
+  columns): ``n`` (non-null values), ``median``, ``q25``, ``q75``, ``iqr = q75 - q25``,
+  ``p05``, ``p95``, ``mean``, ``min``, ``max`` (numpy ``percentile``, linear interpolation).
+  Every stored value counts, also those of runs with an infeasible mode (a mode's columns
+  describe the powers the solver returned or its fallback; ``<mode>_feasible`` tells which).
+- **feasible_pct** -- share of the combination's layouts (runs) where each mode's
+  ``<mode>_feasible`` is true; runs that failed (``status = "error"``) count as not
+  feasible. ``status_counts`` gives ok / infeasible / error.
+- **paper** -- for each headline number of the paper (``parameters.md``, "What the paper
+  reports"), the column it corresponds to, the paper's value and its percentile among our
+  layouts: ``100 (#{x < v} + #{x = v} / 2) / n`` (mid-rank, so a value equal to every
+  layout is at 50 %, and values outside the range are at 0 % or 100 %).
+- **timing** -- the same statistics for the ``time_*_s`` columns (seconds per run).
+
+Outputs in ``--out`` (default ``DIR/report``): ``report.json`` (the above), ``report.md``
+(tables), ``figures/*.png`` (histogram and empirical CDF of every headline metric with the
+paper's value marked, one curve per combination; a feasibility bar chart).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from .pipeline import UNIT_SUFFIXES
+from .spec import SweepSpec
+from .storage import ID_COLUMNS, TIMING_PREFIX, read_rows, write_json_atomic
+
+__all__ = ["sweep_report", "PAPER_HEADLINES", "percentile_of", "describe", "column_unit"]
+
+#: (key, column, paper value, description) -- parameters.md "What the paper reports".
+PAPER_HEADLINES: list[tuple[str, str, float, str]] = [
+    ("reference_above_avg", "baseline_reference_snr_above_avg_pct", 57.85, "reference plane: PDs with SNR > Lambda_avg, %"),
+    ("reference_below_dev", "baseline_reference_snr_below_dev_pct", 10.91, "reference plane: PDs with SNR < Lambda_dev, %"),
+    ("mec_above_avg", "baseline_receiving_snr_above_avg_pct", 79.31, "MEC plane: PDs with SNR > Lambda_avg, %"),
+    ("mec_below_dev", "baseline_receiving_snr_below_dev_pct", 0.00, "MEC plane: PDs with SNR < Lambda_dev, %"),
+    ("mic_above_avg", "baseline_activity_snr_above_avg_pct", 100.0, "MIC activity area: PDs with SNR > Lambda_avg, %"),
+    ("mic_below_dev", "baseline_activity_snr_below_dev_pct", 0.00, "MIC activity area: PDs with SNR < Lambda_dev, %"),
+    ("baseline_snr_var", "baseline_receiving_snr_db_var_db2", 1.99, "SNR variance of the MEC plane, baseline, dB^2"),
+    ("uniformity_snr_var", "uniformity_receiving_snr_db_var_db2", 0.84, "SNR variance of the MEC plane, uniformity mode, dB^2"),
+    ("uniformity_improvement", "uniformity_improvement_snr_db_var_pct", 57.79, "uniformity improvement of the SNR (dB) variance, %"),
+    ("uniformity_illum_min", "uniformity_receiving_illuminance_min_lx", 300.00, "uniformity mode: minimum illuminance, lx"),
+    ("uniformity_illum_max", "uniformity_receiving_illuminance_max_lx", 776.15, "uniformity mode: maximum illuminance, lx"),
+    ("enhanced_illum_min", "enhanced_activity_illuminance_min_lx", 1502.87, "enhanced mode: minimum illuminance in the activity area, lx"),
+    ("enhanced_illum_max", "enhanced_activity_illuminance_max_lx", 2000.0, "enhanced mode: maximum illuminance in the activity area, lx"),
+    ("enhanced_total_power", "enhanced_total_power_w", 300.06, "enhanced mode: total power, W (unoptimised 361.60 W)"),
+    ("energy_saving", "energy_saving_pct", 53.59, "energy saving over the trajectory vs fixed power, %"),
+    ("error_mean", "error_mean_m", 0.071, "localisation error over the trajectory, mean, m"),
+    ("error_max", "error_max_m", 0.689, "localisation error over the trajectory, max, m"),
+]
+
+_STATS = ("n", "median", "q25", "q75", "iqr", "p05", "p95", "mean", "min", "max")
+
+
+def column_unit(name: str) -> str:
+    """Unit of a column from its suffix (``_pct`` -> ``%``, ``_db2`` -> ``dB^2``, none -> ``-``)."""
+    suffix = name.rsplit("_", 1)[-1] if "_" in name else ""
+    return {"pct": "%", "db": "dB", "db2": "dB^2", "m2": "m^2", "lx": "lx", "w": "W", "j": "J", "s": "s",
+            "m": "m", "hz": "Hz", "deg": "deg", "k": "K", "a": "A"}.get(suffix, "-") if suffix in UNIT_SUFFIXES else "-"
+
+
+def describe(values: np.ndarray) -> dict[str, float | int | None]:
+    """``n, median, q25, q75, iqr, p05, p95, mean, min, max`` of the finite values."""
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return {k: (0 if k == "n" else None) for k in _STATS}
+    q05, q25, q50, q75, q95 = np.percentile(x, [5, 25, 50, 75, 95])
+    return {"n": int(x.size), "median": float(q50), "q25": float(q25), "q75": float(q75), "iqr": float(q75 - q25),
+            "p05": float(q05), "p95": float(q95), "mean": float(x.mean()), "min": float(x.min()), "max": float(x.max())}
+
+
+def percentile_of(values: np.ndarray, v: float) -> float | None:
+    """Mid-rank percentile of ``v`` among the finite ``values``: ``100 (#{x<v} + #{x=v}/2) / n``."""
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return None
+    return float(100.0 * (np.count_nonzero(x < v) + 0.5 * np.count_nonzero(x == v)) / x.size)
+
+
+def _columns(table) -> tuple[list[str], list[str], list[str]]:
+    """(numeric metric columns, boolean columns, timing columns)."""
+    import pyarrow.types as pat
+
+    metrics, bools, timing = [], [], []
+    for name in table.column_names:
+        if name in ID_COLUMNS or name.startswith("param."):
+            continue
+        t = table.schema.field(name).type
+        if name.startswith(TIMING_PREFIX):
+            if pat.is_integer(t) or pat.is_floating(t):
+                timing.append(name)
+        elif pat.is_boolean(t):
+            bools.append(name)
+        elif pat.is_integer(t) or pat.is_floating(t):
+            metrics.append(name)
+    return metrics, bools, timing
+
+
+def _as_float(col) -> np.ndarray:
+    return np.array([np.nan if v is None else float(v) for v in col.to_pylist()], dtype=float)
+
+
+def sweep_report(directory: str | Path, out: str | Path | None = None, plots: bool = True) -> dict[str, Any]:
+    """Compute the report of a sweep directory and write it to ``out``.
+
+    Returns the report dict (as written to ``report.json``) plus ``"text"``, the Markdown
+    summary also written to ``report.md``.
+    """
+    d = Path(directory)
+    spec = SweepSpec.load(d)  # InputError when DIR is missing or not a sweep
+    table = read_rows(d)
+    if table.num_rows == 0:
+        raise InputError("DIR", str(d), "the sweep holds no rows yet")
+    out = Path(out) if out is not None else d / "report"
+    if out.exists() and not out.is_dir():
+        raise InputError("--out", str(out), "exists and is not a directory")
+    metrics, bools, timing = _columns(table)
+    combo = np.asarray(table.column("combo_index").to_pylist())
+    status = np.asarray(table.column("status").to_pylist(), dtype=object)
+    num = {c: _as_float(table.column(c)) for c in metrics + timing}
+    bol = {c: np.array([bool(v) if v is not None else False for v in table.column(c).to_pylist()]) for c in bools}
+    bol_defined = {c: np.array([v is not None for v in table.column(c).to_pylist()]) for c in bools}
+
+    combos = []
+    for ci in range(spec.n_combos):
+        sel = combo == ci
+        n = int(sel.sum())
+        if n == 0:
+            continue
+        st = {s: int(np.count_nonzero(status[sel] == s)) for s in ("ok", "infeasible", "error")}
+        feas = {c[: -len("_feasible")]: 100.0 * float(bol[c][sel].sum()) / n for c in bools if c.endswith("_feasible")}
+        shares = {c: (100.0 * float(bol[c][sel].sum()) / int(bol_defined[c][sel].sum())) if bol_defined[c][sel].any() else None
+                  for c in bools if not c.endswith("_feasible")}
+        paper = []
+        for key, col, value, desc in PAPER_HEADLINES:
+            if col not in num:
+                continue
+            x = num[col][sel]
+            st_x = describe(x)
+            paper.append({"key": key, "column": col, "unit": column_unit(col), "description": desc, "paper": value,
+                          "percentile": percentile_of(x, value), "n": st_x["n"], "median": st_x["median"],
+                          "p05": st_x["p05"], "p95": st_x["p95"]})
+        combos.append({
+            "combo_index": ci,
+            "params": spec.combo_params(ci),
+            "runs": n,
+            "status_counts": st,
+            "feasible_pct": feas,
+            "true_pct": shares,
+            "paper": paper,
+            "metrics": {c: describe(num[c][sel]) for c in metrics},
+            "timing_s": {c: describe(num[c][sel]) for c in timing},
+        })
+    report = {
+        "sweep": {"directory": str(d), "layouts": spec.layouts, "seed": spec.seed, "pipeline": spec.pipeline,
+                  "params": [[n, v] for n, v in spec.params], "n_combos": spec.n_combos, "runs_expected": spec.n_runs,
+                  "runs_stored": int(table.num_rows), "scenario_source": spec.scenario_source},
+        "definitions": {
+            "stats": "n non-null values; median, q25, q75, p05, p95 by numpy.percentile (linear); iqr = q75 - q25",
+            "feasible_pct": "100 * runs with <mode>_feasible true / runs of the combination (errors count as infeasible)",
+            "percentile": "mid-rank percentile of the paper value among the layouts: 100 (#{x<v} + #{x=v}/2) / n",
+        },
+        "units": {c: column_unit(c) for c in metrics + timing},
+        "combos": combos,
+    }
+    text = _markdown(report)
+    out.mkdir(parents=True, exist_ok=True)
+    figures: list[str] = []
+    if plots:
+        figures = _plots(out / "figures", spec, combo, num, combos)
+    report["figures"] = figures
+    write_json_atomic(out / "report.json", report)
+    (out / "report.md").write_text(text)
+    report["text"] = text
+    return report
+
+
+def _fmt(v: Any, nd: int = 3) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "-"
+        return f"{v:.{nd}g}" if abs(v) >= 1e4 or (abs(v) < 1e-2 and v != 0) else f"{v:.{nd}f}".rstrip("0").rstrip(".")
+    return str(v)
+
+
+def _markdown(rep: dict) -> str:
+    s = rep["sweep"]
+    lines = [f"# Sweep report: {s['directory']}", "",
+             f"{s['runs_stored']} of {s['runs_expected']} runs stored; {s['layouts']} layouts x {s['n_combos']} "
+             f"combination(s); sweep seed {s['seed']}; pipeline {s['pipeline']}; scenario {s['scenario_source']}.", ""]
+    for c in rep["combos"]:
+        params = ", ".join(f"{k} = {v}" for k, v in c["params"].items()) or "base scenario"
+        st = c["status_counts"]
+        lines += [f"## Combination {c['combo_index']}: {params}", "",
+                  f"runs {c['runs']}: ok {st['ok']}, infeasible {st['infeasible']}, error {st['error']}", ""]
+        if c["feasible_pct"]:
+            lines += ["| mode | feasible layouts |", "|---|---|"]
+            lines += [f"| {m} | {v:.1f} % |" for m, v in c["feasible_pct"].items()]
+            lines.append("")
+        if c["paper"]:
+            lines += ["| paper headline | paper | our median | our 5th-95th pct | paper's percentile among layouts |",
+                      "|---|---|---|---|---|"]
+            for h in c["paper"]:
+                pct = "-" if h["percentile"] is None else f"{h['percentile']:.1f}"
+                lines.append(f"| {h['description']} | {_fmt(h['paper'])} | {_fmt(h['median'])} | "
+                             f"{_fmt(h['p05'])} - {_fmt(h['p95'])} | {pct} |")
+            lines.append("")
+        if c["timing_s"]:
+            lines += ["| stage time per run | median s | p95 s |", "|---|---|---|"]
+            for k, v in c["timing_s"].items():
+                lines.append(f"| {k} | {_fmt(v['median'])} | {_fmt(v['p95'])} |")
+            lines.append("")
+    lines.append("All metrics (median, IQR, 5th/95th percentiles): see report.json.")
+    return "\n".join(lines) + "\n"
+
+
+def _plots(fig_dir: Path, spec: SweepSpec, combo: np.ndarray, num: dict, combos: list[dict]) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    labels = {c["combo_index"]: (", ".join(f"{k}={v}" for k, v in c["params"].items()) or "all layouts") for c in combos}
+    for key, col, value, desc in PAPER_HEADLINES:
+        if col not in num or not np.isfinite(num[col]).any():
+            continue
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(8.0, 3.0), dpi=80)
+        for ci, lab in labels.items():
+            x = num[col][combo == ci]
+            x = np.sort(x[np.isfinite(x)])
+            if x.size == 0:
+                continue
+            ax1.hist(x, bins=min(40, max(5, int(np.sqrt(x.size)))), histtype="step", label=lab)
+            ax2.step(x, np.arange(1, x.size + 1) / x.size, where="post", label=lab)
+        for ax in (ax1, ax2):
+            ax.axvline(value, color="k", ls="--", lw=1, label=f"paper {value:g}")
+            ax.set_xlabel(f"{col} [{column_unit(col)}]", fontsize=8)
+        ax1.set_ylabel("layouts")
+        ax2.set_ylabel("empirical CDF")
+        ax2.legend(fontsize=6, loc="lower right")
+        fig.suptitle(desc, fontsize=9)
+        fig.tight_layout()
+        name = f"{key}.png"
+        fig.savefig(fig_dir / name)
+        plt.close(fig)
+        written.append(f"figures/{name}")
+    feas = [(c["combo_index"], c["feasible_pct"]) for c in combos if c["feasible_pct"]]
+    if feas:
+        modes = sorted({m for _, f in feas for m in f})
+        fig, ax = plt.subplots(figsize=(6.0, 3.0), dpi=80)
+        w = 0.8 / max(1, len(feas))
+        for j, (ci, f) in enumerate(feas):
+            ax.bar(np.arange(len(modes)) + j * w, [f.get(m, 0.0) for m in modes], width=w, label=labels[ci])
+        ax.set_xticks(np.arange(len(modes)) + 0.4 - w / 2, modes)
+        ax.set_ylabel("feasible layouts [%]")
+        ax.set_ylim(0, 105)
+        ax.legend(fontsize=6)
+        fig.tight_layout()
+        fig.savefig(fig_dir / "feasibility.png")
+        plt.close(fig)
+        written.append("figures/feasibility.png")
+    return written
+
+
+def load_report(path: str | Path) -> dict:
+    """Read a ``report.json``."""
+    return json.loads(Path(path).read_text())
