@@ -187,6 +187,13 @@ def max_inscribed_circle(hull) -> Circle:
     """Largest circle inside a convex polygon: its Chebyshev centre (an LP, solved by HiGHS).
 
     ``max r  s.t.  A_k . c + r <= b_k`` (unit normals A_k), ``r >= 0``.
+
+    The radius is unique, the centre need not be: when two antiparallel edges bind (the
+    polygon's width in that direction is 2r), every point of a segment between them is
+    optimal — e.g. any rectangle that is not a square. The paper calls the MIC "uniquely
+    determined"; to keep it so, the centre is then the midpoint of that segment (two more
+    LPs, min and max of the position along the edges), which also keeps mirror-symmetric
+    layouts symmetric.
     """
     from scipy.optimize import linprog
 
@@ -197,8 +204,18 @@ def max_inscribed_circle(hull) -> Circle:
     if res.status != 0:  # pragma: no cover - a bounded, non-empty polygon always solves
         raise GeometryError("leds.positions_m", "hull", f"inscribed-circle LP failed: {res.message}")
     center = res.x[:2]
-    # The radius is the exact distance to the nearest edge at the LP's centre.
     r = float(np.min(b - A @ center))
+    scale = max(1.0, float(np.ptp(np.asarray(hull), axis=0).max()))
+    tight = np.nonzero(b - A @ center - r <= 1e-9 * scale)[0]
+    anti = [(i, j) for i in tight for j in tight if i < j and A[i] @ A[j] < -1 + 1e-9]
+    if anti:
+        i, _ = anti[0]
+        d = np.array([-A[i, 1], A[i, 0]])  # along the binding edges
+        lo = linprog(c=d, A_ub=A, b_ub=b - r, bounds=[(None, None)] * 2, method="highs")
+        hi = linprog(c=-d, A_ub=A, b_ub=b - r, bounds=[(None, None)] * 2, method="highs")
+        if lo.status == 0 and hi.status == 0:
+            center = (lo.x + hi.x) / 2.0
+            r = float(np.min(b - A @ center))
     return Circle(center, max(r, 0.0))
 
 

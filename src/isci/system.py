@@ -35,7 +35,7 @@ def shot_limited_snr_of_illuminance(sc: Scenario, illuminance_lx: float) -> floa
 
     so ``P_r = kappa E`` and ``SNR = R kappa E / (2 q B)`` (paper Sec. III simplification).
     With the paper defaults (A = 1 cm^2, n = 1.5, Psi = 90 deg, eta = 114.7 lm/W, R = 0.53 A/W,
-    B = 100 MHz), 1500 lx gives kappa = 1.96e-6 and SNR = 4.87e7 = 76.87 dB.
+    B = 100 MHz), 1500 lx gives kappa = A n^2 / eta = 1.962e-6 W/lx and SNR = 4.867e7 = 76.87 dB.
     """
     r, led = sc.receiver, sc.leds
     g = r.refractive_index**2 / math.sin(math.radians(r.fov_deg)) ** 2
