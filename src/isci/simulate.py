@@ -103,6 +103,33 @@ def _stats(x: np.ndarray) -> dict:
             "max": float(x.max())}
 
 
+def _premeasure(sensing, xy, occ, mode_powers: dict, rng) -> dict | None:
+    """Measurements (T, F) of every step under each mode's powers, or None (no batch API).
+
+    The body's change tensor D (paper Eqs. 5-7) is computed once per distinct position
+    (a standing person is one position) and shared by the three power vectors; the noise is
+    drawn independently per mode and step.
+    """
+    try:
+        from .sensing import measure as _meas
+    except ImportError:  # pragma: no cover - sensing layer absent (fakes in tests)
+        _meas = None
+    noisy = getattr(_meas, "noisy_change", None) or getattr(_meas, "_noisy", None)
+    change = getattr(sensing, "change_tensor", None)
+    if noisy is None or change is None or not hasattr(_meas, "signed_change"):
+        batch = getattr(sensing, "measure_batch", None)
+        if batch is None:
+            return None
+        xy_or_nan = np.where(occ[:, None], xy, np.nan)
+        return {m: np.asarray(batch(xy_or_nan, p, rng)) for m, p in mode_powers.items()}
+    T = len(xy)
+    D = np.zeros((T, sensing.M, sensing.N))  # (T, M, N) W/W: 824 x 8 x 8 x 8 B = 0.4 MB
+    if occ.any():
+        uniq, inv = np.unique(xy[occ], axis=0, return_inverse=True)
+        D[occ] = change(uniq)[inv.reshape(-1)]
+    return {m: noisy(sensing, _meas.signed_change(sensing, D, p), p, rng) for m, p in mode_powers.items()}
+
+
 def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random.Generator | None = None,
              sensing=None, modes: dict | None = None, energy_window: str = "entry_to_exit") -> SimulationResult:
     """Run the adaptive controller over a trajectory.
@@ -156,10 +183,20 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
     region = np.empty(T, dtype="<U12")
     fallback = np.zeros(T, bool)
     code = {m: i for i, m in enumerate(MODES)}
+    # -------------------------------------------------------------- measurements
+    # The measurement at step k depends on the powers in force, i.e. on the previous decision,
+    # which is one of the three mode vectors. With a batch simulator the measurements of every
+    # step under each mode's powers are drawn up front (3 batched calls, (T, F) each) and the
+    # loop picks the one of the mode in force; the unused draws are discarded, so each used
+    # measurement is still one independent noisy sample under the powers actually applied.
+    pre = _premeasure(sensing, xy, occ, {m: ctl.mode_powers(m) for m in MODES}, rng)
     # -------------------------------------------------------------- the closed loop (sequential:
-    # each measurement depends on the previous decision)
+    # each decision sets the powers of the next measurement)
     for k in range(T):
-        meas = sensing.measure(xy[k] if occ[k] else None, ctl.powers_w, rng)
+        if pre is not None:
+            meas = pre[ctl.mode][k]
+        else:
+            meas = sensing.measure(xy[k] if occ[k] else None, ctl.powers_w, rng)
         d = ctl.step(meas)
         detected[k] = d.detected
         est[k] = d.estimate_xy

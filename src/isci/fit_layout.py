@@ -1,0 +1,179 @@
+"""Recover a LED layout whose baseline statistics match the paper's (paper Sec. IV-A).
+
+The paper draws its M = 8 LEDs "randomly" and does not publish them. We search seeded
+uniform layouts (the scenario's ``layout = "random"`` generator: ``leds.seed``, ``count``,
+``wall_margin_m``) for the one whose baseline region statistics (every LED at
+``p_fixed_w``) are closest to the paper's:
+
+==========================================  ========
+reference plane: SNR > Lambda_avg / < dev   57.85 % / 10.91 %
+MEC plane I:     SNR > Lambda_avg / < dev   79.31 % / 0.00 %
+MIC area W:      SNR > Lambda_avg / < dev   100 % / 0.00 %
+SNR variance on I (dB^2)                    1.99
+==========================================  ========
+
+Distance (documented choice)::
+
+    D = sum_j (pct_j - paper_j)^2  +  w_var (var_I - 1.99)^2,      w_var = 100 pp^2 / dB^4,
+
+i.e. the six percentages in percentage points and the variance weighted so that 0.1 dB^2
+off costs as much as 1 percentage point off. Both lighting modes (uniformity QP and
+enhanced LP) must be feasible for a layout to be accepted.
+
+Speed: every seed is screened on a coarse grid (``screen_spacing_m``, default 0.1 m: the
+region statistics are area shares and move by well under a percentage point between 0.1 m
+and 0.05 m); the ``top`` best are confirmed at the scenario's own grid spacing (0.05 m) and
+checked for feasibility, best first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .scenario import Scenario, scenario_from_dict
+
+__all__ = ["PAPER_BASELINE", "VAR_WEIGHT", "baseline_stats", "layout_distance", "fit_layout", "FitResult",
+           "leds_toml_lines"]
+
+# parameters.md, "What the paper reports" (baseline, paper Sec. IV-A)
+PAPER_BASELINE = {
+    "ref_above_avg_pct": 57.85, "ref_below_dev_pct": 10.91,
+    "mec_above_avg_pct": 79.31, "mec_below_dev_pct": 0.00,
+    "mic_above_avg_pct": 100.0, "mic_below_dev_pct": 0.00,
+    "mec_var_db2": 1.99,
+}
+VAR_WEIGHT = 100.0  # pp^2 per (dB^2)^2
+
+
+def baseline_stats(system) -> dict:
+    """The seven baseline numbers of :data:`PAPER_BASELINE` for one system (%, dB^2)."""
+    r = system.region_metrics(system.baseline_powers())
+    return {
+        "ref_above_avg_pct": r["reference"]["snr_above_avg_pct"], "ref_below_dev_pct": r["reference"]["snr_below_dev_pct"],
+        "mec_above_avg_pct": r["receiving"]["snr_above_avg_pct"], "mec_below_dev_pct": r["receiving"]["snr_below_dev_pct"],
+        "mic_above_avg_pct": r["activity"]["snr_above_avg_pct"], "mic_below_dev_pct": r["activity"]["snr_below_dev_pct"],
+        "mec_var_db2": r["receiving"]["snr_db"]["var_db2"],
+    }
+
+
+def layout_distance(stats: dict) -> float:
+    """D = sum of squared percentage-point differences + VAR_WEIGHT (var - 1.99)^2 (see module)."""
+    d = 0.0
+    for k, target in PAPER_BASELINE.items():
+        v = stats[k]
+        if v is None:
+            return float("inf")
+        d += (VAR_WEIGHT if k == "mec_var_db2" else 1.0) * (float(v) - target) ** 2
+    return float(d)
+
+
+@dataclass
+class FitResult:
+    """Outcome of :func:`fit_layout`: the best accepted seed and its layout and statistics."""
+
+    seed: int
+    positions_m: list
+    stats: dict
+    distance: float
+    screened: int
+    confirmed: list = field(default_factory=list)  # [{seed, distance, screen_distance, feasible}]
+    settings: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"seed": self.seed, "positions_m": self.positions_m, "stats": self.stats, "distance": self.distance,
+                "paper": PAPER_BASELINE, "var_weight": VAR_WEIGHT, "screened": self.screened,
+                "confirmed": self.confirmed, "settings": self.settings}
+
+
+def _random_layout_scenario(base: Scenario, seed: int, count: int, margin: float, spacing: float | None) -> Scenario:
+    d = base.to_dict()
+    leds = d["leds"]
+    leds.pop("positions_m", None)
+    leds.update(layout="random", count=int(count), seed=int(seed), wall_margin_m=float(margin))
+    if spacing is not None:
+        d["receiver"]["grid_spacing_m"] = float(spacing)
+    return scenario_from_dict(d)
+
+
+def fit_layout(scenario: Scenario, count: int = 500, seed_start: int = 0, *, n_leds: int | None = None,
+               wall_margin_m: float = 0.25, screen_spacing_m: float = 0.1, top: int = 10,
+               progress: bool = True) -> FitResult:
+    """Search seeds ``seed_start .. seed_start + count - 1`` for the best-matching layout.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Everything but the layout (room, optics, noise, bounds) is taken from it.
+    count : int
+        Number of seeded layouts screened.
+    n_leds : int, optional
+        LEDs per layout (default: as many as the scenario has).
+    wall_margin_m : float
+        Random layouts keep LEDs this far from the walls, m.
+    screen_spacing_m : float
+        Grid spacing of the screening pass, m.
+    top : int
+        Best screened seeds confirmed at the scenario's grid spacing and checked for feasibility.
+    """
+    from .system import System
+
+    if count < 1:
+        raise InputError("--count", count, "must be >= 1")
+    if seed_start < 0:
+        raise InputError("--seed-start", seed_start, "must be >= 0")
+    if top < 1:
+        raise InputError("--top", top, "must be >= 1")
+    M = int(n_leds if n_leds is not None else len(scenario.led_xy()))
+    seeds = range(seed_start, seed_start + count)
+    it = seeds
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(seeds, desc="screening layouts", unit="layout", leave=False)
+    screen = []
+    for s in it:
+        try:
+            sys_c = System(_random_layout_scenario(scenario, s, M, wall_margin_m, screen_spacing_m))
+        except InputError:  # degenerate layout (collinear hull ...): skip
+            continue
+        screen.append((layout_distance(baseline_stats(sys_c)), s))
+    screen.sort()
+    from .optimize import solve_modes
+
+    confirmed, best = [], None
+    for dist_c, s in screen[:top]:
+        sc_s = _random_layout_scenario(scenario, s, M, wall_margin_m, None)
+        sys_f = System(sc_s)
+        st = baseline_stats(sys_f)
+        dist = layout_distance(st)
+        modes = solve_modes(sys_f)
+        feasible = all(modes[m].status == "optimal" for m in ("uniformity", "enhanced"))
+        confirmed.append({"seed": s, "screen_distance": dist_c, "distance": dist, "feasible": feasible})
+        if feasible and (best is None or dist < best[0]):
+            best = (dist, s, sys_f.led_xy, st)
+    if best is None:
+        raise InputError("--count", count, f"no layout among the {top} best screened has both modes feasible; "
+                                           "search more seeds")
+    dist, s, xy, st = best
+    return FitResult(seed=s, positions_m=[[round(float(x), 4), round(float(y), 4)] for x, y in xy], stats=st,
+                     distance=dist, screened=len(screen), confirmed=confirmed,
+                     settings={"count": count, "seed_start": seed_start, "n_leds": M, "wall_margin_m": wall_margin_m,
+                               "screen_spacing_m": screen_spacing_m, "top": top})
+
+
+def leds_toml_lines(res: FitResult) -> list[str]:
+    """TOML lines for the ``[leds]`` section: the layout as explicit coordinates, with provenance."""
+    st = res.settings
+    return [
+        f"# Layout recovered by `isci fit-layout --count {st['count']} --seed-start {st['seed_start']}`:",
+        f"# uniform random layouts (M = {st['n_leds']}, {st['wall_margin_m']} m from the walls, seeds "
+        f"{st['seed_start']}..{st['seed_start'] + st['count'] - 1}) screened at {st['screen_spacing_m']} m,",
+        f"# the best {st['top']} confirmed at the scenario grid; chosen: seed {res.seed}, distance D = {res.distance:.2f}",
+        "# (D = sum of squared differences of the six baseline percentages in pp + 100 (var - 1.99 dB^2)^2,",
+        "# both modes feasible; see docs/simulation.md).",
+        'layout = "explicit"',
+        "positions_m = [" + ", ".join(f"[{x:.4f}, {y:.4f}]" for x, y in res.positions_m) + "]",
+    ]

@@ -1,0 +1,102 @@
+"""The paper-vs-isci table: every number of the paper's Sec. IV beside the project's own.
+
+The paper's values are those listed in ``shared/reference/parameters.md`` ("What the paper
+reports"). The project's values are read from a ``report.json`` dict (the sections of
+``isci evaluate`` plus ``"trajectory"``), so the table can be rebuilt from a saved report.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["PAPER", "paper_table", "render_table"]
+
+# (key, quantity, unit, paper value, path into report.json) -- parameters.md, Sec. IV of the paper
+PAPER: list[tuple[str, str, str, float, tuple]] = [
+    ("ref_above_avg", "reference plane: SNR > Lambda_avg", "%", 57.85,
+     ("baseline", "regions", "reference", "snr_above_avg_pct")),
+    ("ref_below_dev", "reference plane: SNR < Lambda_dev", "%", 10.91,
+     ("baseline", "regions", "reference", "snr_below_dev_pct")),
+    ("mec_above_avg", "MEC plane I: SNR > Lambda_avg", "%", 79.31,
+     ("baseline", "regions", "receiving", "snr_above_avg_pct")),
+    ("mec_below_dev", "MEC plane I: SNR < Lambda_dev", "%", 0.00,
+     ("baseline", "regions", "receiving", "snr_below_dev_pct")),
+    ("mic_above_avg", "MIC activity area W: SNR > Lambda_avg", "%", 100.0,
+     ("baseline", "regions", "activity", "snr_above_avg_pct")),
+    ("mic_below_dev", "MIC activity area W: SNR < Lambda_dev", "%", 0.00,
+     ("baseline", "regions", "activity", "snr_below_dev_pct")),
+    ("var_baseline", "SNR variance on I, baseline", "dB^2", 1.99,
+     ("baseline", "regions", "receiving", "snr_db", "var_db2")),
+    ("var_uniformity", "SNR variance on I, uniformity mode", "dB^2", 0.84,
+     ("modes", "uniformity", "regions", "receiving", "snr_db", "var_db2")),
+    ("uniformity_gain", "SNR uniformity improvement", "%", 57.79, None),
+    ("e_min_u", "illuminance min on I, uniformity mode", "lx", 300.00,
+     ("modes", "uniformity", "regions", "receiving", "illuminance_lx", "min")),
+    ("e_max_u", "illuminance max on I, uniformity mode", "lx", 776.15,
+     ("modes", "uniformity", "regions", "receiving", "illuminance_lx", "max")),
+    ("e_min_e", "illuminance min on W, enhanced mode", "lx", 1502.87,
+     ("modes", "enhanced", "regions", "activity", "illuminance_lx", "min")),
+    ("e_max_e", "illuminance max on W, enhanced mode", "lx", 2000.0,
+     ("modes", "enhanced", "regions", "activity", "illuminance_lx", "max")),
+    ("p_enhanced", "total power, enhanced mode", "W", 300.06, ("modes", "enhanced", "total_power_w")),
+    ("p_fixed", "total power, unoptimised (fixed)", "W", 361.60, ("baseline", "total_power_w")),
+    ("energy_saving", "energy saving over the trajectory vs fixed power", "%", 53.59,
+     ("trajectory", "energy_saving_pct")),
+    ("err_mean", "localisation error over the trajectory, mean", "m", 0.071, ("trajectory", "error_m", "mean")),
+    ("err_max", "localisation error over the trajectory, max", "m", 0.689, ("trajectory", "error_m", "max")),
+]
+
+
+def _get(d: Any, path: tuple) -> float | None:
+    for k in path:
+        if not isinstance(d, dict) or k not in d or d[k] is None:
+            return None
+        d = d[k]
+    return float(d) if isinstance(d, (int, float)) else None
+
+
+def paper_table(report: dict) -> list[dict]:
+    """Rows ``{key, quantity, unit, paper, isci, diff}`` (``diff = isci - paper``; None if missing).
+
+    The uniformity improvement is ``100 (1 - var_uniformity / var_baseline)`` on the SNR in dB
+    (the paper's 1.99 -> 0.84 dB^2; see parameters.md).
+    """
+    rows = []
+    vals: dict[str, float | None] = {}
+    for key, q, unit, paper, path in PAPER:
+        if path is None:
+            vb, vu = vals.get("var_baseline"), vals.get("var_uniformity")
+            ours = 100.0 * (1.0 - vu / vb) if vb and vu is not None else None
+        else:
+            ours = _get(report, path)
+        vals[key] = ours
+        rows.append({"key": key, "quantity": q, "unit": unit, "paper": paper, "isci": ours,
+                     "diff": None if ours is None else ours - paper})
+    return rows
+
+
+def _fmt(v: float | None, unit: str) -> str:
+    if v is None:
+        return "-"
+    nd = 3 if unit == "m" else 2
+    return f"{v:.{nd}f}"
+
+
+def render_table(rows: list[dict]) -> str:
+    """Plain-text side-by-side table (quantity, unit, paper, isci, isci - paper)."""
+    header = ["quantity", "unit", "paper", "isci", "isci - paper"]
+    body = [[r["quantity"], r["unit"], _fmt(r["paper"], r["unit"]), _fmt(r["isci"], r["unit"]),
+             _fmt(r["diff"], r["unit"])] for r in rows]
+    w = [max(len(x[i]) for x in [header] + body) for i in range(len(header))]
+
+    def line(r):
+        return "  ".join(c.ljust(w[i]) if i < 2 else c.rjust(w[i]) for i, c in enumerate(r))
+    return "\n".join([line(header), "  ".join("-" * x for x in w)] + [line(r) for r in body])
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """The same table as Markdown (for the README)."""
+    out = ["| quantity | unit | paper | isci |", "|---|---|---:|---:|"]
+    out += [f"| {r['quantity']} | {r['unit']} | {_fmt(r['paper'], r['unit'])} | {_fmt(r['isci'], r['unit'])} |"
+            for r in rows]
+    return "\n".join(out)

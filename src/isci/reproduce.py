@@ -1,0 +1,91 @@
+"""The paper reproduction: regions, modes, closed-loop trajectory, table and figures.
+
+:func:`reproduce` runs the whole pipeline on one scenario (default: the embedded paper
+scenario) and returns the ``report.json`` dict:
+
+- ``scenario``, ``geometry``, ``baseline`` -- :meth:`isci.system.System.evaluate_dict`;
+- ``modes`` (and the optimisation layer's summary keys) -- :func:`isci.optimize.modes_section`;
+- ``trajectory`` -- :func:`isci.simulate.simulate` summary (steps, duration_s, energy_j,
+  fixed_energy_j, energy_saving_pct, error_m {mean, median, p95, max}, mode_accuracy_pct,
+  compliance_pct, ...);
+- ``timeline`` -- per-step columns (:func:`isci.simulate.timeline_json`);
+- ``paper_comparison`` -- rows of :func:`isci.report.paper_table`;
+- ``figures`` -- the PNG file names written (empty with ``figures=False``).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from .report import paper_table
+from .scenario import Scenario, load_scenario
+from .simulate import simulate, timeline_json
+from .system import System
+
+__all__ = ["reproduce", "run_pipeline"]
+
+
+def run_pipeline(system: System, *, sensing=None, modes=None, trajectory=None, rng=None):
+    """Modes, sensing model and closed-loop simulation of one system.
+
+    Returns
+    -------
+    (report, modes, sim) : (dict, dict, SimulationResult)
+        ``report`` holds the evaluate sections, ``trajectory`` and ``timeline``.
+    """
+    from .optimize import modes_section, solve_modes
+    from .sensing import SensingModel
+
+    modes = solve_modes(system) if modes is None else modes
+    report = system.evaluate_dict()
+    report.update(modes_section(system, modes))
+    sensing = SensingModel(system) if sensing is None else sensing
+    sim = simulate(system, trajectory, rng=rng, sensing=sensing, modes=modes)
+    report["trajectory"] = sim.summary
+    report["timeline"] = timeline_json(sim.timeline)
+    return report, modes, sim
+
+
+def reproduce(scenario: Scenario | str | Path | None = None, out_dir: str | Path | None = "out",
+              figures: bool = True) -> dict:
+    """Run the reproduction and write ``out_dir/report.json`` and the PNGs.
+
+    Parameters
+    ----------
+    scenario : Scenario or path, optional
+        Default: the embedded paper scenario.
+    out_dir : path or None
+        Folder for ``report.json`` and the figures; ``None`` writes nothing.
+    figures : bool
+        Make the PNG figures (imports matplotlib).
+
+    Returns
+    -------
+    dict
+        The report (see module docstring); ``timing_s`` has the wall time of each stage.
+    """
+    t0 = time.perf_counter()
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    system = System(sc)
+    t1 = time.perf_counter()
+    report, modes, sim = run_pipeline(system)
+    t2 = time.perf_counter()
+    report["paper_comparison"] = paper_table(report)
+    report["figures"] = []
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        if figures:
+            from .figures import all_figures
+
+            powers = {"baseline": system.baseline_powers(), "uniformity": modes["uniformity"].powers_w,
+                      "enhanced": modes["enhanced"].powers_w}
+            report["figures"] = [p.name for p in all_figures(system, powers, sim.timeline, out)]
+    t3 = time.perf_counter()
+    report["timing_s"] = {"system": t1 - t0, "modes_sensing_simulation": t2 - t1, "figures": t3 - t2}
+    if out_dir is not None:
+        from .cli._common import write_json
+
+        write_json(Path(out_dir) / "report.json", report)
+    return report
