@@ -262,8 +262,10 @@ class Scenario(_Strict):
             raise InputError("room.h_below_ceiling_m", r.h_below_ceiling_m,
                              "give receiver_height_m or h_below_ceiling_m, not both")
         if not 0 <= r.receiver_z_m < r.height_m:
-            raise InputError("room.receiver_height_m", r.receiver_z_m,
-                             f"receiving plane must lie in [0, {r.height_m}) m (below the ceiling)")
+            which = "room.h_below_ceiling_m" if r.h_below_ceiling_m is not None else "room.receiver_height_m"
+            given = r.h_below_ceiling_m if r.h_below_ceiling_m is not None else r.receiver_z_m
+            raise InputError(which, given,
+                             f"the receiving plane must lie between the floor and the ceiling ({r.height_m} m)")
         if led.semi_angle_deg is not None and led.lambertian_order is not None:
             raise InputError("leds.lambertian_order", led.lambertian_order,
                              "give semi_angle_deg or lambertian_order, not both")
