@@ -35,7 +35,7 @@ from ..errors import SolverError
 from .problems import GridProblem
 from .solvers import DEFAULT_LP_BACKEND, DenseProblem, HighsIncremental, SolverOutput, solve_dense
 
-__all__ = ["Violation", "violations", "max_violation", "initial_rows", "solve_grid", "solve_full", "GridResult"]
+__all__ = ["Violation", "violations", "max_violation", "initial_rows", "dominant_led", "solve_grid", "solve_full", "GridResult"]
 
 
 @dataclass
@@ -76,12 +76,27 @@ def max_violation(problem: GridProblem, p: np.ndarray, power_scale: float | None
     return max(worst, 0.0)
 
 
-def initial_rows(problem: GridProblem, per_side: int | None = None) -> dict[tuple[int, str], np.ndarray]:
-    """Starting working set: per side, the rows most binding at mid power plus a coarse sample.
+def dominant_led(A: np.ndarray) -> np.ndarray:
+    """Index of the LED contributing most to each row, shape (L,) (the row's "cluster")."""
+    return np.argmax(A, axis=1) if A.shape[0] else np.zeros(0, dtype=int)
 
-    For a lower bound these are the points darkest at ``p = (p_lo + p_hi) / 2``, for an upper
-    bound the brightest ones and, per LED, the point it lights most (where a single LED's
-    power is limited first); plus every ``L / per_side``-th point.
+
+def _per_cluster_extreme(score: np.ndarray, idx: np.ndarray, cluster: np.ndarray, k: int) -> np.ndarray:
+    """Among rows ``idx``: the highest-``score`` row of each cluster, the ``k`` best clusters first."""
+    if idx.size == 0:
+        return idx
+    order = idx[np.argsort(-score[idx], kind="stable")]
+    _, first = np.unique(cluster[order], return_index=True)
+    picks = order[np.sort(first)]  # one row per cluster, in decreasing score
+    return picks[:k]
+
+
+def initial_rows(problem: GridProblem, per_side: int | None = None) -> dict[tuple[int, str], np.ndarray]:
+    """Starting working set per side of every block.
+
+    Per LED cluster (rows grouped by their dominant LED, :func:`dominant_led`) the row most
+    binding at mid power ``(p_lo + p_hi) / 2`` (darkest for a lower bound, brightest for an
+    upper bound), plus a coarse sample of about ``per_side`` rows (default ``max(2 M, 16)``).
     """
     M = problem.M
     k = per_side if per_side is not None else max(2 * M, 16)
@@ -92,18 +107,21 @@ def initial_rows(problem: GridProblem, per_side: int | None = None) -> dict[tupl
         if L == 0:
             continue
         v = b.A @ p_mid
-        stride = max(L // k, 1)
-        coarse = np.arange(0, L, stride)
+        cl = _clusters(problem, bi)
+        coarse = np.arange(0, L, max(L // k, 1))
+        allrows = np.arange(L)
         for side in b.sides():
-            kk = min(k, L)
-            if side == "lo":
-                ext = np.argpartition(v, kk - 1)[:kk]
-                extra = np.argmin(b.A, axis=0)
-            else:
-                ext = np.argpartition(-v, kk - 1)[:kk]
-                extra = np.argmax(b.A, axis=0)
-            rows[(bi, side)] = np.unique(np.concatenate([ext, extra, coarse]))
+            score = -v if side == "lo" else v
+            ext = _per_cluster_extreme(score, allrows, cl, M)
+            rows[(bi, side)] = np.unique(np.concatenate([ext, coarse]))
     return rows
+
+
+def _clusters(problem: GridProblem, bi: int) -> np.ndarray:
+    cache = problem.meta.setdefault("_clusters", {})
+    if bi not in cache:
+        cache[bi] = dominant_led(problem.blocks[bi].A)
+    return cache[bi]
 
 
 @dataclass
@@ -207,7 +225,8 @@ def solve_grid(
     add_tol : float
         A row is added when its relative violation exceeds this.
     batch : int, optional
-        Rows added per side and iteration (default ``max(M, 8)``, most violated first).
+        Rows added per side and iteration (default ``max(M, 8)``): the most violated row of
+        each LED cluster (rows grouped by dominant LED), the most violated clusters first.
     max_iter : int
         Iteration cap; reaching it raises :class:`isci.errors.SolverError`.
 
@@ -253,9 +272,8 @@ def solve_grid(
             bad = np.setdiff1d(bad, have, assume_unique=False)
             if bad.size == 0:
                 continue
-            if bad.size > batch:
-                bad = bad[np.argpartition(-rel[bad], batch - 1)[:batch]]
-            new[(v.block, v.side)] = bad
+            # spread the new rows: the most violated row of each LED cluster, worst clusters first
+            new[(v.block, v.side)] = _per_cluster_extreme(rel, bad, _clusters(problem, v.block), batch)
         if not new:
             obj = s if slack else problem.objective(p)
             return GridResult("optimal", p, s, obj, it, _count(work), time.perf_counter() - t0, backend,
