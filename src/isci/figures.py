@@ -112,8 +112,8 @@ def fig2_maps(system, mode_powers: dict, out_dir) -> list[Path]:
         s_avg, s_dev = thresholds(snr[ref])
         e_avg, e_dev = thresholds(illum[ref])
         base = name == "baseline"
-        sc_ = [(float(snr_db(s_avg)), "red", "Lambda_avg"), (float(snr_db(s_dev)), "purple", "Lambda_dev")] if base else None
-        ec_ = [(e_avg, "red", "E_avg"), (e_dev, "purple", "E_dev")] if base else None
+        sc_ = [(float(snr_db(s_avg)), "red", "Lambda_avg"), (float(snr_db(s_dev)), "violet", "Lambda_dev")] if base else None
+        ec_ = [(e_avg, "red", "E_avg"), (e_dev, "violet", "E_dev")] if base else None
         tot = p.sum()
         paths.append(map_figure(system, snr_db(snr), out / f"fig2{next(letters)}.png",
                                 f"SNR, {name} (total {tot:.1f} W)", "SNR [dB]", sc_))

@@ -1,0 +1,42 @@
+"""``isci fit-layout [SCENARIO] [--count N] [--seed-start S] [--json FILE]``: recover a paper-like LED layout."""
+
+from __future__ import annotations
+
+from ._common import add_scenario_argument, check_output_path, fmt, scenario_from_args, table, write_json
+
+
+def register(sub) -> None:
+    p = sub.add_parser("fit-layout", help="search seeded random layouts for the paper's baseline statistics")
+    add_scenario_argument(p)
+    p.add_argument("--count", type=int, default=500, help="number of seeded layouts to screen (default 500)")
+    p.add_argument("--seed-start", type=int, default=0, help="first layout seed (default 0)")
+    p.add_argument("--leds", type=int, default=None, help="LEDs per layout (default: as in the scenario)")
+    p.add_argument("--wall-margin", type=float, default=0.25, help="LED distance from the walls, m (default 0.25)")
+    p.add_argument("--screen-spacing", type=float, default=0.1, help="screening grid spacing, m (default 0.1)")
+    p.add_argument("--top", type=int, default=10, help="best screened layouts confirmed at full resolution")
+    p.add_argument("--json", metavar="FILE", help="write the search result as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    from ..errors import InputError
+    from ..fit_layout import PAPER_BASELINE, fit_layout, leds_toml_lines
+
+    out = check_output_path(args.json) if args.json else None
+    if args.wall_margin < 0:
+        raise InputError("--wall-margin", args.wall_margin, "must be >= 0")
+    if args.screen_spacing <= 0:
+        raise InputError("--screen-spacing", args.screen_spacing, "must be > 0")
+    sc = scenario_from_args(args)
+    res = fit_layout(sc, args.count, args.seed_start, n_leds=args.leds, wall_margin_m=args.wall_margin,
+                     screen_spacing_m=args.screen_spacing, top=args.top, progress=not args.no_progress)
+    rows = [[k, fmt(PAPER_BASELINE[k]), fmt(res.stats[k])] for k in PAPER_BASELINE]
+    print(f"screened {res.screened} layouts; best seed {res.seed}, distance D = {res.distance:.3f}")
+    print(table(rows, ["baseline statistic", "paper", "best layout"]))
+    print()
+    print("[leds] lines for the scenario file:")
+    print("\n".join(leds_toml_lines(res)))
+    if out is not None:
+        write_json(out, res.to_dict())
+    return 0
