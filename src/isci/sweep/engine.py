@@ -225,11 +225,15 @@ class DaskEngine(Engine):
         self.connect_timeout_s = connect_timeout_s
         self._client = None
         self._cluster = None
+        self._env = _ThreadEnv()
 
     def start(self) -> None:
         if self._client is not None:
             return
         from distributed import Client, LocalCluster
+
+        # the nanny writes its pre-spawn environment into os.environ; restored on close
+        self._env.set()
 
         if self.scheduler is not None:
             try:
@@ -262,6 +266,7 @@ class DaskEngine(Engine):
         if self._cluster is not None:
             self._cluster.close()
             self._cluster = None
+        self._env.restore()
 
     def submit(self, fn: Callable[[Any], Any], item: Any) -> Any:
         assert self._client is not None, "engine not started"
