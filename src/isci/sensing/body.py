@@ -34,7 +34,8 @@ import math
 
 import numpy as np
 
-__all__ = ["BodyPatches", "body_patches", "patch_sum_gain", "shadow_x_intervals",
+__all__ = ["BodyPatches", "body_patches", "patch_sum_gain", "lattice_body_gain", "shadow_x_intervals",
+           "shadow_x_core", "shadow_y_extent",
            "footprint_x_intervals", "columns_in_interval"]
 
 
@@ -68,6 +69,9 @@ class BodyPatches:
         nz, pz, cz = split(h)
         cx = cx - w / 2
         cy = cy - d / 2
+        self.counts = (nx, ny, nz)
+        self.pitch = (px, py, pz)
+        self.centres = (cx, cy, cz)  # x, y offsets from the footprint centre; z above the floor
         offs, norms, areas, faces = [], [], [], []
         # top face, normal +z
         gx, gy = np.meshgrid(cx, cy, indexing="ij")
@@ -161,6 +165,120 @@ def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2
     return np.matmul(fa.transpose(0, 2, 1), fb)
 
 
+def _commensurate(side, pitch):
+    r = side / pitch
+    ri = int(round(r))
+    return ri if ri >= 1 and abs(r - ri) < 1e-9 * max(1.0, r) else None
+
+
+def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2, fov_rad, n,
+                      filter_gain=1.0):
+    """Body-patch gain at every candidate (floor-element centre) via lattice sums, (K, M, N).
+
+    Equivalent to :func:`patch_sum_gain` at ``grid.xy`` when the element side is an integer
+    multiple of the patch pitch along x and y (true for the defaults: 0.05 or 0.10 m elements,
+    0.05 m patches); returns ``None`` otherwise (the caller falls back to the direct sum).
+
+    Every patch of every candidate then lies on one of five lattices (one per face), e.g. the
+    +x faces of all candidates are the points ``(x_k + w/2, y0 + c_y0 + a p_y, z_b)``. The
+    factors a (LED -> patch) and b (patch -> PD) are computed once per lattice point, the
+    products are summed over the vertical patch columns by batched matrix products, and the
+    horizontal patch rows of each candidate are a window of a prefix sum.
+
+    Memory at 0.05 m elements (paper room, nx = 100, 105 lattice columns, 34 patch rows):
+    per side face a/b arrays of 100 x 105 x 34 x 8 float64 = 23 MB and (x 3) temporaries
+    in the factor functions; the column sums are 100 x 105 x 8 x 8 float64 = 5.4 MB.
+    """
+    from .nlos import emitter_factor, receiver_factor
+
+    s = grid.side_m
+    rx = _commensurate(s, patches.pitch[0])
+    ry = _commensurate(s, patches.pitch[1])
+    if rx is None or ry is None:
+        return None
+    led = np.asarray(led_xyz, float).reshape(-1, 3)
+    pd = np.asarray(pd_xyz, float).reshape(-1, 3)
+    M, N = len(led), len(pd)
+    (npx, npy, npz), (px, py, pz), (cx, cy, cz) = patches.counts, patches.pitch, patches.centres
+    w, d, h = patches.width_m, patches.depth_m, patches.height_m
+    nx, ny = grid.nx, grid.ny
+    Xl = grid.x0 + cx[0] + px * np.arange((nx - 1) * rx + npx)  # x lattice of top / +-y faces
+    Yl = grid.y0 + cy[0] + py * np.arange((ny - 1) * ry + npy)  # y lattice of top / +-x faces
+    k0 = rho * (m + 1.0) * pd_area_m2 / (2.0 * math.pi**2)
+    ix = np.arange(nx)
+    iy = np.arange(ny)
+
+    def factors(q, normal):
+        return emitter_factor(led, q, normal, m), receiver_factor(q, normal, pd, fov_rad, n, filter_gain)
+
+    def column_sums(q, normal):
+        """sum over the last lattice axis (the patch column) of a_i b_j: q (A, C, npz, 3) -> (A, C, M, N),
+        in slabs of ~4,000 lattice columns so the temporaries stay in cache."""
+        A, C = q.shape[:2]
+        out = np.empty((A, C, M, N))
+        step = max(1, 4096 // C)
+        for a0 in range(0, A, step):
+            a, b = factors(q[a0:a0 + step], normal)
+            G = np.matmul(a.reshape(-1, npz, M).transpose(0, 2, 1), b.reshape(-1, npz, N))
+            out[a0:a0 + step] = G.reshape(-1, C, M, N)
+        return out
+
+    out = np.zeros((ny, nx, M, N))
+    # top face: lattice (Xl, Yl) at z = h, 2-D window npx x npy with strides rx, ry
+    gx, gy = np.meshgrid(Xl, Yl, indexing="ij")
+    q = np.stack([gx, gy, np.full(gx.shape, h)], axis=-1)
+    a, b = factors(q, (0.0, 0.0, 1.0))
+    F = a[..., :, None] * b[..., None, :]  # (nXl, nYl, M, N)
+    P = np.zeros((F.shape[0] + 1, F.shape[1] + 1, M, N))
+    P[1:, 1:] = F.cumsum(0).cumsum(1)
+    x0i, y0i = ix * rx, iy * ry
+    X0, Y0 = np.meshgrid(x0i, y0i)  # (ny, nx)
+    top = P[X0 + npx, Y0 + npy] - P[X0, Y0 + npy] - P[X0 + npx, Y0] + P[X0, Y0]
+    out += top * (px * py)
+    # +-x faces: x = x_k +- w/2, lattice Yl, column of npz patches; window npy along y
+    for sign in (1.0, -1.0):
+        gx, gy, gz = np.meshgrid(grid.xs + sign * w / 2, Yl, cz, indexing="ij")
+        G = column_sums(np.stack([gx, gy, gz], axis=-1), (sign, 0.0, 0.0))  # (nx, nYl, M, N)
+        cs = np.zeros((len(Yl) + 1, nx, M, N))
+        np.cumsum(G.transpose(1, 0, 2, 3), axis=0, out=cs[1:])
+        out += (cs[y0i + npy] - cs[y0i]) * (py * pz)  # (ny, nx, M, N)
+    # +-y faces: y = y_k +- d/2, lattice Xl; window npx along x
+    for sign in (1.0, -1.0):
+        gx, gy, gz = np.meshgrid(Xl, grid.ys + sign * d / 2, cz, indexing="ij")
+        G = column_sums(np.stack([gx, gy, gz], axis=-1), (0.0, sign, 0.0))  # (nXl, ny, M, N)
+        cs = np.zeros((len(Xl) + 1, ny, M, N))
+        np.cumsum(G, axis=0, out=cs[1:])
+        win = cs[x0i + npx] - cs[x0i]  # (nx, ny, M, N)
+        out += win.transpose(1, 0, 2, 3) * (px * pz)
+    return (k0 * out).reshape(nx * ny, M, N)
+
+
+def shadow_x_core(ax0, ax1, ay0, ay1, sx, sy, tau, y):
+    """Elementwise (broadcasting) core of :func:`shadow_x_intervals`.
+
+    Footprint ``[ax0, ax1] x [ay0, ay1]``, ceiling point ``(sx, sy)`` with ``tau = h / z_S``,
+    floor row ``y``. Returns ``(xl, xr)``; ``xl = +inf, xr = -inf`` where the row is not
+    shadowed.
+    """
+    u = sy - y
+    u = np.where(u == 0.0, 1e-300, u)
+    inv_u = 1.0 / u
+    with np.errstate(over="ignore", invalid="ignore"):
+        ta = (ay0 - y) * inv_u
+        tb = (ay1 - y) * inv_u
+    t_lo = np.maximum(np.minimum(ta, tb), 0.0)
+    t_hi = np.minimum(np.maximum(ta, tb), tau)
+    empty = t_lo > t_hi
+    t_lo = np.where(empty, 0.0, t_lo)
+    t_hi = np.where(empty, 0.0, t_hi)
+    # right end: sx + (ax1 - sx)/(1 - t), increasing in t iff ax1 > sx (left end likewise)
+    r1 = ax1 - sx
+    l0 = ax0 - sx
+    xr = sx + r1 / (1.0 - np.where(r1 > 0, t_hi, t_lo))
+    xl = sx + l0 / (1.0 - np.where(l0 > 0, t_lo, t_hi))
+    return np.where(empty, np.inf, xl), np.where(empty, -np.inf, xr)
+
+
 def shadow_x_intervals(xy, src_xyz, width_m, depth_m, height_m, row_y):
     """Closed x-interval of each floor row inside the shadow of the body from each ceiling point.
 
@@ -185,25 +303,24 @@ def shadow_x_intervals(xy, src_xyz, width_m, depth_m, height_m, row_y):
     ax1 = (xy[:, 0] + width_m / 2)[:, None, None]
     ay0 = (xy[:, 1] - depth_m / 2)[:, None, None]
     ay1 = (xy[:, 1] + depth_m / 2)[:, None, None]
-    u = sy - y  # (1, S, R)
-    u = np.where(u == 0.0, 1e-300, u)
-    inv_u = 1.0 / u
-    with np.errstate(over="ignore", invalid="ignore"):
-        ta = (ay0 - y) * inv_u  # (B, S, R)
-        tb = (ay1 - y) * inv_u
-    t_lo = np.maximum(np.minimum(ta, tb), 0.0)
-    t_hi = np.minimum(np.maximum(ta, tb), tau)
-    empty = t_lo > t_hi
-    t_lo = np.where(empty, 0.0, t_lo)
-    t_hi = np.where(empty, 0.0, t_hi)
-    # right end: sx + (ax1 - sx)/(1 - t), increasing in t iff ax1 > sx
-    r1 = ax1 - sx
-    l0 = ax0 - sx
-    xr = sx + r1 / (1.0 - np.where(r1 > 0, t_hi, t_lo))
-    xl = sx + l0 / (1.0 - np.where(l0 > 0, t_lo, t_hi))
-    xl = np.where(empty, np.inf, xl)
-    xr = np.where(empty, -np.inf, xr)
-    return xl, xr
+    return shadow_x_core(ax0, ax1, ay0, ay1, sx, sy, tau, y)
+
+
+def shadow_y_extent(xy, src_xyz, depth_m, height_m):
+    """y-range ``[ymin, ymax]`` of the shadow polygons, (B, S) each, m.
+
+    The top face projects from S by the homothety of ratio ``z_S / (z_S - h)`` about S's
+    floor point; the shadow spans the footprint and the projected top face.
+    """
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    S = np.asarray(src_xyz, float).reshape(-1, 3)
+    lam = S[:, 2] / (S[:, 2] - height_m)
+    sy = S[:, 1]
+    ay0 = (xy[:, 1] - depth_m / 2)[:, None]
+    ay1 = (xy[:, 1] + depth_m / 2)[:, None]
+    by0 = sy + lam * (ay0 - sy)
+    by1 = sy + lam * (ay1 - sy)
+    return np.minimum(ay0, by0), np.maximum(ay1, by1)
 
 
 def footprint_x_intervals(xy, width_m, depth_m, row_y):

@@ -160,23 +160,29 @@ class Localizer:
 
     # ------------------------------------------------------------------ API
     def locate(self, meas) -> LocateResult:
-        """Presence decision and position estimate for measurements (F,) or (B, F), W."""
-        m = np.atleast_2d(np.asarray(meas, float))
-        if m.shape[1] != self.n_features:
-            raise ValueError(f"measurement must have {self.n_features} features, got {m.shape[1]}")
-        detected = self.statistic(m) > self.threshold
-        loss, idx = self.nearest(m)
+        """Presence decision and position estimate for measurements (F,) or (B, F), W.
+
+        Always returns arrays with a leading batch axis (B = 1 for one measurement).
+        """
+        m = np.asarray(meas, dtype=float)
+        if m.ndim == 1:
+            m = m[None, :]
+        if m.ndim != 2 or m.shape[1] != self.n_features:
+            raise ValueError(f"measurement must have {self.n_features} features, got shape {np.shape(meas)}")
+        z = m * self.inv_sigma0
+        detected = np.einsum("bf,bf->b", z, z) > self.threshold
+        dist, idx = self.tree.query(m * (1.0 / self.unit), k=1, workers=1 if len(m) < 64 else -1)
+        loss = (dist * self.unit) ** 2
         if self.refine == "none":
             xy = self.candidates_xy[idx]
-        elif self.refine == "quadratic":
-            xy = self._refine_quadratic(m, idx)
         else:
-            xy = self._refine_weighted(m)
-        if self.refine != "none":
+            xy = self._refine_quadratic(m, idx) if self.refine == "quadratic" else self._refine_weighted(m)
             xy = np.clip(xy, 0.0, self.room)
-        xy = np.where(detected[:, None], xy, np.nan)
-        return LocateResult(detected=detected, xy=xy, index=np.where(detected, idx, -1),
-                            loss=np.where(detected, loss, np.nan))
+        if not detected.all():
+            xy = np.where(detected[:, None], xy, np.nan)
+            idx = np.where(detected, idx, -1)
+            loss = np.where(detected, loss, np.nan)
+        return LocateResult(detected=detected, xy=xy, index=idx, loss=loss)
 
 
 def sample_positions(system, n: int, rng: np.random.Generator, only_receiving: bool = False) -> np.ndarray:

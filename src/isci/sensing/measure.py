@@ -44,20 +44,48 @@ def signed_change(model, D, powers_w) -> np.ndarray:
     return (D * p[None, :, None]).reshape(len(D), -1)
 
 
+def _noise_coefficients(model, powers_w):
+    """Per power vector (cached on the model): empty-room power P0 (N,), W, the reference
+    error std (F,), W, and ``(c0, c1, R)`` with the per-sample current variance
+    ``c0 + c1 P`` in A^2 (``c1 = 2 q R B``, ``c0 = 2 q I_B I_2 B + sigma_thermal^2``)."""
+    key = np.asarray(powers_w, float).tobytes()
+    hit = model._noise_cache.get(key)
+    if hit is None:
+        from ..noise import Q_E, thermal_variance
+
+        npar = model.feature_noise_params()
+        R, B = npar.responsivity_a_per_w, npar.bandwidth_hz
+        c1 = 2.0 * Q_E * R * B
+        c0 = 2.0 * Q_E * npar.background_current_a * npar.i2 * B + thermal_variance(npar)
+        p0 = model.empty_power(powers_w)
+        sig_ref = model.sample_sigma(p0) / math.sqrt(model.scenario.sensing.reference_samples)
+        hit = (p0, sig_ref, c0, c1, R)
+        model._noise_cache[key] = hit
+        if len(model._noise_cache) > 16:
+            model._noise_cache.pop(next(iter(model._noise_cache)))
+    return hit
+
+
 def _noisy(model, c, powers_w, rng):
-    """Add receiver, reference and relative noise to signed changes c (B, F); return |.|."""
-    s = model.scenario.sensing
-    p0 = model.empty_power(powers_w)  # (N,)
+    """Add receiver, reference and relative noise to signed changes c (B, F); return |.|.
+
+    The per-sample std is ``sqrt(c0 + c1 P_j) / R`` (the same shot + thermal variance as
+    :func:`isci.noise.shot_variance` + :func:`isci.noise.thermal_variance`, a test checks it)
+    with P_j the power received with the person present.
+    """
+    p0, sig_ref, c0, c1, R = _noise_coefficients(model, powers_w)
     if model.features == "aggregate":
-        rx = p0[None, :] + c
+        rx = p0 + c
     else:
-        rx = p0[None, :] + c.reshape(len(c), model.M, model.N).sum(axis=1)
-    sig = model.sample_sigma(rx)  # (B, F)
-    sig0 = model.sample_sigma(p0) / math.sqrt(s.reference_samples)  # (F,)
+        rx = p0 + c.reshape(len(c), model.M, model.N).sum(axis=1)
+    sig = np.sqrt(c0 + c1 * rx) * (1.0 / R)
+    if model.features == "per-led":
+        sig = np.repeat(sig[:, None, :], model.M, axis=1).reshape(len(c), -1)
     z = rng.standard_normal((2,) + c.shape)
-    out = c + sig * z[0] - sig0 * z[1]
-    if s.relative_noise > 0:
-        out = out + s.relative_noise * np.abs(c) * rng.standard_normal(c.shape)
+    out = c + sig * z[0] - sig_ref * z[1]
+    rel = model.scenario.sensing.relative_noise
+    if rel > 0:
+        out = out + rel * np.abs(c) * rng.standard_normal(c.shape)
     return np.abs(out)
 
 

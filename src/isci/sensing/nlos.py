@@ -88,6 +88,15 @@ def floor_grid(length_m: float, width_m: float, side_m: float) -> FloorGrid:
     return FloorGrid(length_m, width_m, side_m)
 
 
+def _rel(pts, q, nq):
+    """Components of ``pts - q`` (..., P) and ``n_q . (pts - q)`` for points (P, 3), surfaces q (..., 3)."""
+    vx = pts[:, 0] - q[..., 0:1]
+    vy = pts[:, 1] - q[..., 1:2]
+    vz = pts[:, 2] - q[..., 2:3]
+    dot = nq[..., 0:1] * vx + nq[..., 1:2] * vy + nq[..., 2:3] * vz
+    return vx, vy, vz, dot
+
+
 def emitter_factor(src_xyz, patch_xyz, patch_normal, m, src_normal=_DOWN):
     """Emitter -> surface factor ``a = cos^m(phi) cos(alpha) / d^2`` of Eq. 4, 1/m^2.
 
@@ -111,14 +120,16 @@ def emitter_factor(src_xyz, patch_xyz, patch_normal, m, src_normal=_DOWN):
     """
     s = np.asarray(src_xyz, float).reshape(-1, 3)
     q = np.asarray(patch_xyz, float)
-    nq = np.broadcast_to(np.asarray(patch_normal, float), q.shape)
-    v = s - q[..., None, :]  # (..., M, 3) element -> LED
-    d2 = np.einsum("...k,...k->...", v, v)
+    nq = np.asarray(patch_normal, float)
+    ns = np.asarray(src_normal, float)
+    vx, vy, vz, dot = _rel(s, q, nq)  # v: element -> LED
+    d2 = vx * vx + vy * vy + vz * vz
     d = np.sqrt(d2)
-    cos_phi = -(v @ np.asarray(src_normal, float)) / d
-    cos_alpha = np.einsum("...mk,...k->...m", v, nq) / d
+    cos_phi = -(ns[0] * vx + ns[1] * vy + ns[2] * vz) / d
+    cos_alpha = dot / d
     ok = (cos_phi > 0) & (cos_alpha > 0)
-    return np.where(ok, np.power(np.clip(cos_phi, 0, None), m) * cos_alpha / d2, 0.0)
+    cphi_m = cos_phi if m == 1.0 else np.power(np.maximum(cos_phi, 0.0), m)
+    return np.where(ok, cphi_m * cos_alpha / d2, 0.0)
 
 
 def receiver_factor(patch_xyz, patch_normal, rx_xyz, fov_rad, n, filter_gain=1.0, rx_normal=_DOWN):
@@ -133,15 +144,16 @@ def receiver_factor(patch_xyz, patch_normal, rx_xyz, fov_rad, n, filter_gain=1.0
     """
     r = np.asarray(rx_xyz, float).reshape(-1, 3)
     q = np.asarray(patch_xyz, float)
-    nq = np.broadcast_to(np.asarray(patch_normal, float), q.shape)
-    v = r - q[..., None, :]  # (..., N, 3) element -> PD
-    d2 = np.einsum("...k,...k->...", v, v)
+    nq = np.asarray(patch_normal, float)
+    nr = np.asarray(rx_normal, float)
+    vx, vy, vz, dot = _rel(r, q, nq)  # v: element -> PD
+    d2 = vx * vx + vy * vy + vz * vz
     d = np.sqrt(d2)
-    cos_beta = np.einsum("...nk,...k->...n", v, nq) / d
-    cos_psi = -(v @ np.asarray(rx_normal, float)) / d
+    cos_beta = dot / d
+    cos_psi = -(nr[0] * vx + nr[1] * vy + nr[2] * vz) / d
     g = concentrator_gain(n, fov_rad)
     ok = (cos_beta > 0) & (cos_psi > 0) & (cos_psi >= math.cos(fov_rad) - 1e-12)
-    return np.where(ok, cos_beta * cos_psi * filter_gain * g / d2, 0.0)
+    return np.where(ok, cos_beta * cos_psi * (filter_gain * g) / d2, 0.0)
 
 
 def reflection_gain(src_xyz, patch_xyz, patch_normal, patch_area_m2, rho, rx_xyz, m, rx_area_m2,

@@ -27,13 +27,13 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from functools import cached_property
 
 import numpy as np
 
 from ..lambertian import concentrator_gain
 from ..noise import NoiseParams, shot_variance, thermal_variance
-from .body import BodyPatches, columns_in_interval, footprint_x_intervals, patch_sum_gain, shadow_x_intervals
+from .body import (BodyPatches, columns_in_interval, footprint_x_intervals, lattice_body_gain, patch_sum_gain,
+                   shadow_x_core, shadow_x_intervals, shadow_y_extent)
 from .nlos import FloorGrid, floor_factors
 
 __all__ = ["SensingModel"]
@@ -91,8 +91,9 @@ class SensingModel:
         self.empty_gain = self.c * (self.a @ self.b)  # (M, N)
         self._prefix()
         self.noise = NoiseParams.sensing_from_scenario(sc)
-        self.D = self.change_tensor(self.candidates_xy)
+        self.D = self._build_table()
         self._loc_cache: OrderedDict = OrderedDict()
+        self._noise_cache: dict = {}
         self._d_cache: OrderedDict = OrderedDict()
 
     # ------------------------------------------------------------------ sizes
@@ -135,6 +136,93 @@ class SensingModel:
             base = (np.arange(M)[:, None] * ny + rows[None, :]) * (nx + 1)
             Wl = self._W_led
             return (Wl[base + hi] - Wl[base + lo]).sum(axis=2)
+        if B <= 8:  # one or a few positions: the dense form has less per-call overhead
+            return self._removed_shadow_dense(xy)
+        return self._removed_shadow(xy)
+
+    def _segments(self, xy, src):
+        """Shadow intervals on the rows each shadow can reach (ragged, flattened).
+
+        For every (position b, ceiling point s) the rows from the shadow's y-extent
+        (:func:`shadow_y_extent`, widened by one row against rounding) are listed one after
+        another; returns ``r0, n`` (B, S) first row and row count, and per-row arrays
+        ``row, lo, hi`` (E,) of the column interval ``[lo, hi)``.
+        """
+        u = self.scenario.user
+        g = self.grid
+        ny, nx = g.shape
+        ymin, ymax = shadow_y_extent(xy, src, u.depth_m, u.height_m)
+        r0 = np.clip(np.floor((ymin - g.y0) / g.side_m), 0, ny - 1).astype(np.intp)
+        r1 = np.clip(np.ceil((ymax - g.y0) / g.side_m), 0, ny - 1).astype(np.intp)
+        n = r1 - r0 + 1  # (B, S), >= 1
+        nf = n.ravel()
+        start = np.cumsum(nf) - nf
+        E = int(nf.sum())
+        seg = np.repeat(np.arange(nf.size), nf)
+        row = r0.ravel()[seg] + (np.arange(E) - start[seg])
+        B, S = n.shape
+        bb, ss = np.divmod(seg, S)
+        y = g.ys[row]
+        tau = u.height_m / src[ss, 2]
+        xl, xr = shadow_x_core(xy[bb, 0] - u.width_m / 2, xy[bb, 0] + u.width_m / 2,
+                               xy[bb, 1] - u.depth_m / 2, xy[bb, 1] + u.depth_m / 2,
+                               src[ss, 0], src[ss, 1], tau, y)
+        lo, hi = columns_in_interval(xl, xr, g.x0, g.side_m, nx)
+        return r0, n, start.reshape(B, S), row, lo, hi
+
+    def _removed_shadow(self, xy):
+        """Removed floor gain with shadow occlusion, (B, M, N): sum over the union of the
+        LED-i and PD-j shadows of ``w_ij``, via ragged row lists (only rows a shadow reaches).
+
+        Work: E_L + E_P gathers of N- (M-) vectors and E_pair scalar gathers, where E counts
+        (position, point, row) triples inside the shadows' y-extents; about 18 % (12 % for
+        pairs) of the dense B x S x R count in the paper room.
+        """
+        g = self.grid
+        ny, nx = g.shape
+        M, N = self.M, self.N
+        B = len(xy)
+        r0L, nL, sL, rowL, loL, hiL = self._segments(xy, self.led_xyz)
+        r0P, nP, sP, rowP, loP, hiP = self._segments(xy, self.pd_xyz)
+        iL = np.repeat(np.tile(np.arange(M), B), nL.ravel())
+        jP = np.repeat(np.tile(np.arange(N), B), nP.ravel())
+        bl = (iL * ny + rowL) * (nx + 1)
+        Wl = self._W_led
+        t1 = np.add.reduceat(Wl[bl + hiL] - Wl[bl + loL], sL.ravel(), axis=0).reshape(B, M, N)
+        bp = (jP * ny + rowP) * (nx + 1)
+        Wq = self._W_pd
+        t2 = np.add.reduceat(Wq[bp + hiP] - Wq[bp + loP], sP.ravel(), axis=0).reshape(B, N, M)
+        # intersections: pair (b, i, j) on rows common to both extents
+        a0 = np.maximum(r0L[:, :, None], r0P[:, None, :])  # (B, M, N)
+        a1 = np.minimum((r0L + nL)[:, :, None], (r0P + nP)[:, None, :])
+        n3 = np.maximum(a1 - a0, 0).ravel()
+        t3 = np.zeros(B * M * N)
+        E3 = int(n3.sum())
+        if E3:
+            seg = np.repeat(np.arange(n3.size), n3)
+            st3 = np.cumsum(n3) - n3
+            row = a0.ravel()[seg] + (np.arange(E3) - st3[seg])
+            b_, rem = np.divmod(seg, M * N)
+            i_, j_ = np.divmod(rem, N)
+            eL = sL[b_, i_] + (row - r0L[b_, i_])
+            eP = sP[b_, j_] + (row - r0P[b_, j_])
+            lo3 = np.maximum(loL[eL], loP[eP])
+            hi3 = np.maximum(np.minimum(hiL[eL], hiP[eP]), lo3)
+            base = ((i_ * N + j_) * ny + row) * (nx + 1)
+            Wp = self._W_pair
+            vals = Wp[base + hi3] - Wp[base + lo3]
+            nz = n3 > 0
+            t3[nz] = np.add.reduceat(vals, st3[nz])
+        return t1 + t2.transpose(0, 2, 1) - t3.reshape(B, M, N)
+
+    def _removed_shadow_dense(self, xy):
+        """Dense reference of :meth:`_removed_shadow` (every row of every shadow), (B, M, N)."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        u = self.scenario.user
+        g = self.grid
+        ny, nx = g.shape
+        M, N = self.M, self.N
+        rows = np.arange(ny)
         S = np.vstack([self.led_xyz, self.pd_xyz])
         xl, xr = shadow_x_intervals(xy, S, u.width_m, u.depth_m, u.height_m, g.ys)
         lo, hi = columns_in_interval(xl, xr, g.x0, g.side_m, nx)  # (B, M+N, R)
@@ -166,6 +254,23 @@ class SensingModel:
         for k0 in range(0, len(xy), self.block):
             blk = xy[k0:k0 + self.block]
             out[k0:k0 + len(blk)] = self.body_gain(blk) - self.removed_gain(blk)
+        return out
+
+    def _build_table(self) -> np.ndarray:
+        """D at every candidate: lattice sums for the body patches when the element side is a
+        multiple of the patch pitch (:func:`lattice_body_gain`), else the direct sum; the
+        removed floor gain in blocks of ``4 * block`` candidates."""
+        s, u = self.scenario.sensing, self.scenario.user
+        xy = self.candidates_xy
+        body = lattice_body_gain(self.grid, self.patches, self.led_xyz, self.pd_xyz, self.m, u.reflectivity,
+                                 s.area_m2, self.fov_rad, s.refractive_index, s.filter_gain)
+        self.table_method = "lattice" if body is not None else "direct"
+        out = np.empty((len(xy), self.M, self.N))
+        step = 4 * self.block
+        for k0 in range(0, len(xy), step):
+            blk = xy[k0:k0 + step]
+            rem = self.removed_gain(blk)
+            out[k0:k0 + len(blk)] = (body[k0:k0 + len(blk)] if body is not None else self.body_gain(blk)) - rem
         return out
 
     # ------------------------------------------------------------------ tables at a power vector
