@@ -7,7 +7,7 @@ matplotlib is imported inside the functions (Agg backend), so importing this mod
 - ``fig2a``..``fig2f``: SNR (dB) and illuminance (lx) maps for the baseline, uniformity and
   enhanced modes on the receiving-plane grid, with the hull C, the MEC (receiving plane I)
   and the MIC (activity area W); on the baseline maps the Lambda_avg (red) and Lambda_dev
-  (purple) contours of paper Sec. IV-A (E_avg / E_dev on the illuminance map).
+  (violet; the paper's purple, lighter to show on dark colours) contours of paper Sec. IV-A (E_avg / E_dev on the illuminance map).
 - ``fig3``: actual (blue solid) vs estimated (red dashed) trajectory on the floor plan.
 - ``fig4``: localisation error over time.
 - ``timeline``: chosen and true mode, and total optical power, over time.
@@ -126,7 +126,7 @@ def fig2_maps(system, mode_powers: dict, out_dir) -> list[Path]:
 def trajectory_figure(system, timeline: dict, path) -> Path:
     """fig3: actual (blue solid) and estimated (red dashed) trajectory on the floor plan."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.2, 5.0))
+    fig, ax = plt.subplots(figsize=(6.4, 5.0))
     reg = system.regions
     from matplotlib.patches import Circle
 
@@ -142,7 +142,7 @@ def trajectory_figure(system, timeline: dict, path) -> Path:
     occ = np.flatnonzero(timeline["occupied"])
     if occ.size:
         ax.plot(*xy[occ[0]], "o", color="tab:blue", ms=6, label="enter / exit")
-    ax.legend(loc="upper right", fontsize=7, framealpha=0.85)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, framealpha=0.85)
     ax.set_title("Actual and estimated user trajectory", fontsize=10)
     fig.tight_layout()
     p = Path(path)
