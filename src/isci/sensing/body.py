@@ -15,8 +15,10 @@ A floor path LED i -> element k -> PD j is blocked when the segment from the ele
 to the LED, or from the element centre to the PD, passes through the box. For a ceiling
 point S (height ``z_S > h``) the set of blocked floor points is the central projection of
 the box from S onto the floor, i.e. the convex hull of the footprint and of the top face
-projected from S (a bounded convex polygon). "In the shadow" means: the element *centre*
-lies inside that closed polygon (boundary included, with a 1e-9 relative tolerance).
+projected from S (a bounded convex polygon). How much of a floor element is "in the
+shadow" is decided row by row: on the centre line of its element row the polygon is one
+x-interval, and the element counts with the fraction of its x-extent inside that interval
+(see :class:`isci.sensing.table.SensingModel`).
 
 Row by row the polygon is one interval. It is computed in closed form: a floor point
 ``(x, y, 0)`` sees S through the box iff some ``t`` in ``[0, h / z_S]`` puts the point
@@ -36,7 +38,7 @@ import numpy as np
 
 __all__ = ["BodyPatches", "body_patches", "patch_sum_gain", "lattice_body_gain", "shadow_x_intervals",
            "shadow_x_core", "shadow_y_extent",
-           "footprint_x_intervals", "columns_in_interval"]
+           "footprint_x_intervals"]
 
 
 class BodyPatches:
@@ -331,18 +333,3 @@ def footprint_x_intervals(xy, width_m, depth_m, row_y):
     xl = np.where(inside, xy[:, 0:1] - width_m / 2, np.inf)
     xr = np.where(inside, xy[:, 0:1] + width_m / 2, -np.inf)
     return xl[:, None, :], xr[:, None, :]
-
-
-def columns_in_interval(xl, xr, x0, side, nx, tol=1e-9):
-    """Element columns whose centre ``x0 + c side`` lies in ``[xl, xr]``: half-open ``[lo, hi)``.
-
-    Returns int arrays ``lo, hi`` of the shape of ``xl`` with ``0 <= lo <= hi <= nx``.
-    """
-    with np.errstate(invalid="ignore"):
-        fl = (xl - x0) / side
-        fr = (xr - x0) / side
-        lo = np.ceil(np.clip(fl - tol, -1.0, nx + 1.0))
-        hi = np.floor(np.clip(fr + tol, -2.0, nx)) + 1.0
-    lo = np.clip(lo, 0, nx).astype(np.intp)
-    hi = np.clip(hi, 0, nx).astype(np.intp)
-    return lo, np.maximum(hi, lo)

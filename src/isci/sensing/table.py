@@ -10,12 +10,17 @@ the floor paths the body removes. D is linear-in-power data, so the table follow
 LED powers are in use: ``predicted(p)`` is one (K, M) x (M, N) contraction.
 
 Removed floor paths (``occlusion = "shadow"``): path i -> k -> j is removed when element k
-is in the shadow of the body seen from LED i (s_ik = 1) or from PD j (t_jk = 1); the
-removed gain is ``sum_k c a_ik b_kj (s_ik + t_jk - s_ik t_jk)``. Each shadow is one
-interval per floor row (:func:`isci.sensing.body.shadow_x_intervals`), so each term is a
-difference of row-wise prefix sums of the separable weights ``w_ij[k] = c a_ik b_kj``;
-``s_ik t_jk`` is the intersection of two intervals per row. ``occlusion = "footprint"``
-removes only the elements under the body (the literal set K of Eq. 6).
+is in the shadow of the body seen from LED i (s_ik) or from PD j (t_jk); the removed gain
+is ``sum_k c a_ik b_kj (s_ik + t_jk - s_ik t_jk)``. Each shadow is one interval per floor
+row (:func:`isci.sensing.body.shadow_x_intervals`, evaluated on the row's centre line), so
+each term is a difference of row-wise prefix sums of the separable weights
+``w_ij[k] = c a_ik b_kj``; ``s_ik t_jk`` is the intersection of two intervals per row.
+Along x the coverage is fractional: s_ik is the fraction of element k's x-extent inside the
+interval (1 for an element whose whole x-extent is shadowed, 0 for one wholly outside), so
+D is continuous as the person moves along x and mirror-symmetric even when the body's
+edges fall on element centres; along y an element row counts when its centre line is
+shadowed. ``occlusion = "footprint"`` removes only the elements under the body (the literal
+set K of Eq. 6), with the same coverage rule.
 
 Memory (paper room, 0.05 m elements, K = 10,000, M = N = 8, R = 100 rows of nx = 100):
 D is K M N float64 = 5.1 MB; the prefix sums are three copies of M N R (nx + 1) float64
@@ -32,7 +37,7 @@ import numpy as np
 
 from ..lambertian import concentrator_gain
 from ..noise import NoiseParams, shot_variance, thermal_variance
-from .body import (BodyPatches, columns_in_interval, footprint_x_intervals, lattice_body_gain, patch_sum_gain,
+from .body import (BodyPatches, footprint_x_intervals, lattice_body_gain, patch_sum_gain,
                    shadow_x_core, shadow_x_intervals, shadow_y_extent)
 from .nlos import FloorGrid, floor_factors
 
@@ -108,16 +113,42 @@ class SensingModel:
 
     # ------------------------------------------------------------------ floor prefix sums
     def _prefix(self) -> None:
-        """Row-wise prefix sums of ``w_ij[k] = c a_ik b_kj`` in three layouts for gathers."""
+        """Row-wise prefix sums C and weights w of ``w_ij[k] = c a_ik b_kj``, three layouts.
+
+        Along a row, the removed weight of the x-interval [xl, xr] is ``F(u_r) - F(u_l)`` with
+        ``u = (x - x_0) / s + 1/2`` in element units and ``F(u) = C[floor u] + frac(u) w[floor u]``
+        (the prefix sum, linearly interpolated): an element counts with the fraction of its
+        x-extent inside the interval. Stored as (C, w) pairs so that one gather fetches both.
+        """
         ny, nx = self.grid.shape
         M, N = self.M, self.N
         w = self.c * self.a[:, :, None] * self.b[None, :, :]  # (M, K, N)
         w = w.reshape(M, ny, nx, N)
-        cs = np.zeros((M, ny, nx + 1, N))
-        np.cumsum(w, axis=2, out=cs[:, :, 1:, :])
-        self._W_led = np.ascontiguousarray(cs).reshape(-1, N)  # [(i, r, c), j]
-        self._W_pd = np.ascontiguousarray(cs.transpose(3, 1, 2, 0)).reshape(-1, M)  # [(j, r, c), i]
-        self._W_pair = np.ascontiguousarray(cs.transpose(0, 3, 1, 2)).reshape(-1)  # [(i, j, r, c)]
+        cw = np.zeros((M, ny, nx + 1, 2, N))
+        np.cumsum(w, axis=2, out=cw[:, :, 1:, 0, :])
+        cw[:, :, :nx, 1, :] = w
+        self._W_led = np.ascontiguousarray(cw).reshape(-1, 2, N)  # [(i, r, c), C|w, j]
+        self._W_pd = np.ascontiguousarray(cw.transpose(4, 1, 2, 3, 0)).reshape(-1, 2, M)  # [(j, r, c), C|w, i]
+        self._W_pair = np.ascontiguousarray(cw.transpose(0, 4, 1, 2, 3)).reshape(-1, 2)  # [(i, j, r, c), C|w]
+
+    @staticmethod
+    def _F(W, base, u):
+        """Interpolated prefix sum at fractional column u (>= 0) of the rows ``base``."""
+        i = u.astype(np.intp)
+        f = u - i
+        X = W[base + i]
+        if X.ndim == u.ndim + 1:  # pair layout: (..., 2)
+            return X[..., 0] + f * X[..., 1]
+        return X[..., 0, :] + f[..., None] * X[..., 1, :]
+
+    def _ucols(self, xl, xr):
+        """Fractional column coordinates ``u_l <= u_r`` in [0, nx] of x-intervals (empty: equal)."""
+        g = self.grid
+        with np.errstate(invalid="ignore"):
+            ul = np.clip((xl - g.x0) / g.side_m + 0.5, 0.0, g.nx)
+            ur = np.clip((xr - g.x0) / g.side_m + 0.5, 0.0, g.nx)
+        ul = np.nan_to_num(ul, nan=0.0)
+        return ul, np.maximum(np.nan_to_num(ur, nan=0.0), ul)
 
     def removed_gain(self, xy) -> np.ndarray:
         """Floor gain removed by a body at each position, ``(B, M, N)``, W per W (>= 0)."""
@@ -125,17 +156,16 @@ class SensingModel:
         u = self.scenario.user
         g = self.grid
         ny, nx = g.shape
-        M, N = self.M, self.N
+        M = self.M
         B = len(xy)
-        rows = np.arange(ny)
         if self.occlusion == "footprint":
             xl, xr = footprint_x_intervals(xy, u.width_m, u.depth_m, g.ys)
-            lo, hi = columns_in_interval(xl, xr, g.x0, g.side_m, nx)  # (B, 1, R)
-            lo = np.broadcast_to(lo, (B, M, ny))
-            hi = np.broadcast_to(hi, (B, M, ny))
-            base = (np.arange(M)[:, None] * ny + rows[None, :]) * (nx + 1)
+            ul, ur = self._ucols(xl, xr)  # (B, 1, R)
+            ul = np.broadcast_to(ul, (B, M, ny))
+            ur = np.broadcast_to(ur, (B, M, ny))
+            base = (np.arange(M)[:, None] * ny + np.arange(ny)[None, :]) * (nx + 1)
             Wl = self._W_led
-            return (Wl[base + hi] - Wl[base + lo]).sum(axis=2)
+            return (self._F(Wl, base, ur) - self._F(Wl, base, ul)).sum(axis=2)
         if B <= 8:  # one or a few positions: the dense form has less per-call overhead
             return self._removed_shadow_dense(xy)
         return self._removed_shadow(xy)
@@ -145,12 +175,12 @@ class SensingModel:
 
         For every (position b, ceiling point s) the rows from the shadow's y-extent
         (:func:`shadow_y_extent`, widened by one row against rounding) are listed one after
-        another; returns ``r0, n`` (B, S) first row and row count, and per-row arrays
-        ``row, lo, hi`` (E,) of the column interval ``[lo, hi)``.
+        another; returns ``r0, n, start`` (B, S) first row, row count and offset into the
+        flat list, and per-row arrays ``row, ul, ur`` (E,) (fractional column interval).
         """
         u = self.scenario.user
         g = self.grid
-        ny, nx = g.shape
+        ny = g.ny
         ymin, ymax = shadow_y_extent(xy, src, u.depth_m, u.height_m)
         r0 = np.clip(np.floor((ymin - g.y0) / g.side_m), 0, ny - 1).astype(np.intp)
         r1 = np.clip(np.ceil((ymax - g.y0) / g.side_m), 0, ny - 1).astype(np.intp)
@@ -162,37 +192,38 @@ class SensingModel:
         row = r0.ravel()[seg] + (np.arange(E) - start[seg])
         B, S = n.shape
         bb, ss = np.divmod(seg, S)
-        y = g.ys[row]
         tau = u.height_m / src[ss, 2]
         xl, xr = shadow_x_core(xy[bb, 0] - u.width_m / 2, xy[bb, 0] + u.width_m / 2,
                                xy[bb, 1] - u.depth_m / 2, xy[bb, 1] + u.depth_m / 2,
-                               src[ss, 0], src[ss, 1], tau, y)
-        lo, hi = columns_in_interval(xl, xr, g.x0, g.side_m, nx)
-        return r0, n, start.reshape(B, S), row, lo, hi
+                               src[ss, 0], src[ss, 1], tau, g.ys[row])
+        ul, ur = self._ucols(xl, xr)
+        return r0, n, start.reshape(B, S), row, ul, ur
 
     def _removed_shadow(self, xy):
-        """Removed floor gain with shadow occlusion, (B, M, N): sum over the union of the
-        LED-i and PD-j shadows of ``w_ij``, via ragged row lists (only rows a shadow reaches).
+        """Removed floor gain with shadow occlusion, (B, M, N): over the union of the LED-i and
+        PD-j shadows, ``sum_k w_ij[k] (s_ik + t_jk - s_ik t_jk)``, via ragged row lists (only
+        the rows a shadow reaches).
 
-        Work: E_L + E_P gathers of N- (M-) vectors and E_pair scalar gathers, where E counts
-        (position, point, row) triples inside the shadows' y-extents; about 18 % (12 % for
+        Work: E_L + E_P gathers of 2N (2M) values and E_pair gathers of 2 values, E counting
+        (position, point, row) triples inside the shadows' y-extents: about 18 % (12 % for
         pairs) of the dense B x S x R count in the paper room.
         """
         g = self.grid
         ny, nx = g.shape
         M, N = self.M, self.N
         B = len(xy)
-        r0L, nL, sL, rowL, loL, hiL = self._segments(xy, self.led_xyz)
-        r0P, nP, sP, rowP, loP, hiP = self._segments(xy, self.pd_xyz)
+        r0L, nL, sL, rowL, ulL, urL = self._segments(xy, self.led_xyz)
+        r0P, nP, sP, rowP, ulP, urP = self._segments(xy, self.pd_xyz)
+        F = self._F
         iL = np.repeat(np.tile(np.arange(M), B), nL.ravel())
         jP = np.repeat(np.tile(np.arange(N), B), nP.ravel())
         bl = (iL * ny + rowL) * (nx + 1)
         Wl = self._W_led
-        t1 = np.add.reduceat(Wl[bl + hiL] - Wl[bl + loL], sL.ravel(), axis=0).reshape(B, M, N)
+        t1 = np.add.reduceat(F(Wl, bl, urL) - F(Wl, bl, ulL), sL.ravel(), axis=0).reshape(B, M, N)
         bp = (jP * ny + rowP) * (nx + 1)
         Wq = self._W_pd
-        t2 = np.add.reduceat(Wq[bp + hiP] - Wq[bp + loP], sP.ravel(), axis=0).reshape(B, N, M)
-        # intersections: pair (b, i, j) on rows common to both extents
+        t2 = np.add.reduceat(F(Wq, bp, urP) - F(Wq, bp, ulP), sP.ravel(), axis=0).reshape(B, N, M)
+        # intersections: pair (b, i, j) on the rows common to both extents
         a0 = np.maximum(r0L[:, :, None], r0P[:, None, :])  # (B, M, N)
         a1 = np.minimum((r0L + nL)[:, :, None], (r0P + nP)[:, None, :])
         n3 = np.maximum(a1 - a0, 0).ravel()
@@ -206,11 +237,11 @@ class SensingModel:
             i_, j_ = np.divmod(rem, N)
             eL = sL[b_, i_] + (row - r0L[b_, i_])
             eP = sP[b_, j_] + (row - r0P[b_, j_])
-            lo3 = np.maximum(loL[eL], loP[eP])
-            hi3 = np.maximum(np.minimum(hiL[eL], hiP[eP]), lo3)
+            ul3 = np.maximum(ulL[eL], ulP[eP])
+            ur3 = np.maximum(np.minimum(urL[eL], urP[eP]), ul3)
             base = ((i_ * N + j_) * ny + row) * (nx + 1)
             Wp = self._W_pair
-            vals = Wp[base + hi3] - Wp[base + lo3]
+            vals = F(Wp, base, ur3) - F(Wp, base, ul3)
             nz = n3 > 0
             t3[nz] = np.add.reduceat(vals, st3[nz])
         return t1 + t2.transpose(0, 2, 1) - t3.reshape(B, M, N)
@@ -225,17 +256,18 @@ class SensingModel:
         rows = np.arange(ny)
         S = np.vstack([self.led_xyz, self.pd_xyz])
         xl, xr = shadow_x_intervals(xy, S, u.width_m, u.depth_m, u.height_m, g.ys)
-        lo, hi = columns_in_interval(xl, xr, g.x0, g.side_m, nx)  # (B, M+N, R)
-        loL, hiL, loP, hiP = lo[:, :M], hi[:, :M], lo[:, M:], hi[:, M:]
+        ul, ur = self._ucols(xl, xr)  # (B, M+N, R)
+        ulL, urL, ulP, urP = ul[:, :M], ur[:, :M], ul[:, M:], ur[:, M:]
+        F = self._F
         base_l = (np.arange(M)[:, None] * ny + rows[None, :]) * (nx + 1)  # (M, R)
         base_p = (np.arange(N)[:, None] * ny + rows[None, :]) * (nx + 1)  # (N, R)
-        t1 = (self._W_led[base_l + hiL] - self._W_led[base_l + loL]).sum(axis=2)  # (B, M, N)
-        t2 = (self._W_pd[base_p + hiP] - self._W_pd[base_p + loP]).sum(axis=2)  # (B, N, M)
-        lo3 = np.maximum(loL[:, :, None, :], loP[:, None, :, :])  # (B, M, N, R)
-        hi3 = np.maximum(np.minimum(hiL[:, :, None, :], hiP[:, None, :, :]), lo3)
+        t1 = (F(self._W_led, base_l, urL) - F(self._W_led, base_l, ulL)).sum(axis=2)  # (B, M, N)
+        t2 = (F(self._W_pd, base_p, urP) - F(self._W_pd, base_p, ulP)).sum(axis=2)  # (B, N, M)
+        ul3 = np.maximum(ulL[:, :, None, :], ulP[:, None, :, :])  # (B, M, N, R)
+        ur3 = np.maximum(np.minimum(urL[:, :, None, :], urP[:, None, :, :]), ul3)
         base3 = ((np.arange(M)[:, None, None] * N + np.arange(N)[None, :, None]) * ny + rows) * (nx + 1)
         Wp = self._W_pair
-        t3 = (Wp[base3 + hi3] - Wp[base3 + lo3]).sum(axis=3)
+        t3 = (F(Wp, base3, ur3) - F(Wp, base3, ul3)).sum(axis=3)
         return t1 + t2.transpose(0, 2, 1) - t3
 
     def body_gain(self, xy) -> np.ndarray:
