@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-__all__ = ["measure", "measure_batch", "signed_change"]
+__all__ = ["measure", "measure_batch", "signed_change", "noisy_change"]
 
 
 def signed_change(model, D, powers_w) -> np.ndarray:
@@ -109,3 +109,8 @@ def measure(model, xy, powers_w, rng: np.random.Generator) -> np.ndarray:
     else:
         c = signed_change(model, model.change_at(xy)[None], powers_w)
     return _noisy(model, c, powers_w, rng)[0]
+
+
+#: Public name of the noise step (signed changes (B, F) -> measured |changes|), for callers
+#: that compute D once per position and measure it under several power vectors.
+noisy_change = _noisy

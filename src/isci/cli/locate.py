@@ -1,0 +1,62 @@
+"""``isci locate [SCENARIO] [--positions N] [--seed S] [--only-receiving] [--json FILE]``.
+
+Draws N random true positions (in the room, or only in the receiving plane I), simulates
+the sensing measurement of a person standing at each under the baseline powers (paper
+Eq. 8 with receiver noise), locates them (Eqs. 9-10) and prints the error statistics.
+"""
+
+from __future__ import annotations
+
+from ..errors import InputError
+from ..system import System
+from ._common import add_scenario_argument, check_output_path, fmt, scenario_from_args, table, write_json
+
+
+def _int_arg(name: str, lo: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise InputError(name, text, "must be an integer") from None
+        if v < lo:
+            raise InputError(name, v, f"must be >= {lo}")
+        return v
+
+    return parse
+
+
+def register(sub) -> None:
+    p = sub.add_parser("locate", help="device-free localisation error at random positions")
+    add_scenario_argument(p)
+    p.add_argument("--positions", type=_int_arg("--positions", 1), default=1000, metavar="N",
+                   help="number of random true positions (default 1000)")
+    p.add_argument("--seed", type=_int_arg("--seed", 0), default=None, metavar="S",
+                   help="seed of positions and noise (default: the scenario's 'locate' stream)")
+    p.add_argument("--only-receiving", action="store_true",
+                   help="draw positions only inside the receiving plane I (MEC n room)")
+    p.add_argument("--json", metavar="FILE", help="write {'scenario', 'localization'} as JSON")
+    p.set_defaults(handler=run)
+
+
+def render(loc: dict, sc) -> str:
+    s = sc.sensing
+    e = loc["error_m"]
+    head = (f"localisation: {loc['positions']} positions, {loc['candidates']} candidates "
+            f"({loc['floor_element_m']:.3f} m elements), occlusion '{s.occlusion}', features '{s.features}', "
+            f"refine '{s.refine}'")
+    rows = [["error [m]", fmt(e["mean"], 4), fmt(e["median"], 4), fmt(e["p95"], 4), fmt(e["max"], 4),
+             fmt(loc["detected_pct"], 2)]]
+    return head + "\n" + table(rows, ["", "mean", "median", "p95", "max", "detected [%]"])
+
+
+def run(args) -> int:
+    from ..sensing import localization_study
+
+    out = check_output_path(args.json) if args.json else None
+    sc = scenario_from_args(args)
+    system = System(sc)
+    loc = localization_study(system, positions=args.positions, seed=args.seed, only_receiving=args.only_receiving)
+    print(render(loc, sc))
+    if out is not None:
+        write_json(out, {"scenario": system.resolved_scenario(), "localization": loc})
+    return 0
