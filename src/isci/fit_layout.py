@@ -30,8 +30,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from .errors import InputError
 from .scenario import Scenario, scenario_from_dict
 
