@@ -26,8 +26,9 @@ from isci.sweep.storage import chunk_files, stored_run_ids
 
 N = 20
 K = 6
+MARGIN = "leds.wall_margin_m=0.25"  # random LEDs (and their PDs at +0.1 m) stay inside the room
 CMD = ["sweep", "--layouts", str(N), "--seed", "3", "--pipeline", "stand-in", "--workers", "2",
-       "--chunk-rows", "1", "--no-progress"]
+       "--param", MARGIN, "--chunk-rows", "1", "--no-progress"]
 
 
 def _isci(args: list[str], env: dict | None = None, **kw) -> subprocess.Popen:
@@ -37,7 +38,7 @@ def _isci(args: list[str], env: dict | None = None, **kw) -> subprocess.Popen:
 
 def _uninterrupted(tmp_path: Path) -> object:
     d = tmp_path / "uninterrupted"
-    run_sweep(SweepSpec.build(None, N, seed=3, pipeline="stand-in"), d, LocalProcessEngine(workers=2), progress=False)
+    run_sweep(SweepSpec.build(None, N, seed=3, params=[MARGIN], pipeline="stand-in"), d, LocalProcessEngine(workers=2), progress=False)
     return comparable(read_rows(d))
 
 

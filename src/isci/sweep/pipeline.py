@@ -137,8 +137,11 @@ def paper_pipeline(sc: Scenario) -> dict[str, Any]:
         powers = getattr(r, "powers_w", None)
         if powers is not None:
             row.update(flatten(system.region_metrics(np.asarray(powers, dtype=float)), f"{mode}_"))
+        diag = getattr(r, "diagnosis", None)
+        if isinstance(diag, dict) and diag.get("failing_families") is not None:
+            row[f"{mode}_failing"] = ",".join(str(f) for f in diag["failing_families"])
         if not feasible:
-            problems.append(f"{mode} {r.status}{_diagnosis_text(getattr(r, 'diagnosis', None))}")
+            problems.append(f"{mode} {r.status}{_diagnosis_text(diag)}")
     # headline figures of modes_section (its per-mode "modes" part is covered above)
     row.update(flatten({k: v for k, v in section.items() if k != "modes"}))
     sim = simulate(system, sensing=sensing, modes=results)
@@ -167,6 +170,8 @@ def _diagnosis_text(diag: Any) -> str:
     """Short one-line summary of a diagnosis dict (its scalar fields)."""
     if not isinstance(diag, dict) or not diag:
         return ""
+    if isinstance(diag.get("message"), str):
+        return ": " + " ".join(diag["message"].split())
     parts = []
     for k, v in flatten(diag).items():
         if isinstance(v, float):
@@ -259,8 +264,10 @@ def run_scenario(spec: SweepSpec, run_id: int) -> tuple[Scenario, dict[str, Any]
         ident[f"param.{name}"] = value if not isinstance(value, list) else json.dumps(value)
     overrides: dict[str, Any] = dict(task.params)
     overrides.update({"leds.layout": "random", "leds.seed": seeds["leds_seed"], "seed": seeds["run_seed"]})
-    if spec.scenario.get("leds", {}).get("positions_m") is not None:
+    positions = spec.scenario.get("leds", {}).get("positions_m")
+    if positions is not None:  # explicit base layout: draw as many LEDs at random instead
         overrides["leds.positions_m"] = None
+        overrides.setdefault("leds.count", len(positions))
     sc = spec.base_scenario().with_overrides(overrides)
     return sc, ident
 

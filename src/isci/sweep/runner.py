@@ -43,6 +43,7 @@ class SweepSummary:
     runs_per_s: float | None = None
     engine: dict[str, Any] = field(default_factory=dict)
     chunks_written: int = 0
+    code: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -59,6 +60,25 @@ class SweepSummary:
         if feas:
             lines.append(f"feasible layouts: {feas}")
         return "\n".join(lines)
+
+
+def code_version() -> dict[str, Any]:
+    """Package version and, when run from a git checkout, its commit (recorded in summary.json)."""
+    import subprocess
+    from importlib import metadata
+
+    out: dict[str, Any] = {}
+    try:
+        out["isci_version"] = metadata.version("isci")
+    except metadata.PackageNotFoundError:
+        out["isci_version"] = None
+    try:
+        res = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True,
+                             text=True, timeout=5)
+        out["git_commit"] = res.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        out["git_commit"] = None
+    return out
 
 
 def _all_status(directory: Path) -> tuple[dict[str, int], dict[str, float]]:
@@ -139,6 +159,7 @@ def run_sweep(
             runs_per_s=(new / wall) if new and wall > 0 else None,
             engine=engine.describe(),
             chunks_written=writer.chunks_written,
+            code=code_version(),
         )
         storage.write_json_atomic(d / "summary.json", summary.to_dict())
     return summary
