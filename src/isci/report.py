@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["PAPER", "paper_table", "render_table"]
+__all__ = ["PAPER", "paper_table", "render_table", "markdown_table"]
 
 # (key, quantity, unit, paper value, path into report.json) -- parameters.md, Sec. IV of the paper
 PAPER: list[tuple[str, str, str, float, tuple]] = [

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from ._common import add_scenario_argument, check_output_path, fmt, scenario_from_args, write_json
 
 
@@ -53,6 +55,10 @@ def run(args) -> int:
     report = reproduce(sc, out_dir=out, figures=not args.no_figures)
     print(render(report))
     print(f"wrote {out / 'report.json'}")
+    for name, m in report.get("modes", {}).items():
+        if m.get("status") not in (None, "optimal"):
+            print(f"isci: warning: mode {name} is {m['status']}; its fallback powers were used"
+                  f"{' (fallback)' if m.get('fallback') else ''}", file=sys.stderr)
     if js is not None:
         write_json(js, report)
     return 0
