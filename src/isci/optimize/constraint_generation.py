@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import SolverError
 from .problems import GridProblem
-from .solvers import DEFAULT_LP_BACKEND, DenseProblem, HighsIncremental, SolverOutput, solve_dense
+from .solvers import DIAGNOSIS_LP_BACKEND, DenseProblem, HighsIncremental, SolverOutput, solve_dense
 
 __all__ = ["Violation", "violations", "max_violation", "initial_rows", "dominant_led", "solve_grid", "solve_full", "GridResult"]
 
@@ -201,7 +201,7 @@ def _slack_cap(problem: GridProblem) -> float:
 
 def solve_grid(
     problem: GridProblem,
-    backend: str = DEFAULT_LP_BACKEND,
+    backend: str = DIAGNOSIS_LP_BACKEND,
     slack: bool = False,
     add_tol: float = 1e-9,
     batch: int | None = None,
@@ -295,7 +295,7 @@ def _count(work: dict) -> int:
     return int(sum(int(v.size) for v in work.values()))
 
 
-def solve_full(problem: GridProblem, backend: str = DEFAULT_LP_BACKEND, slack: bool = False) -> GridResult:
+def solve_full(problem: GridProblem, backend: str = DIAGNOSIS_LP_BACKEND, slack: bool = False) -> GridResult:
     """Straightforward solve with every grid row handed to the solver at once (comparison)."""
     t0 = time.perf_counter()
     work = {(bi, side): np.arange(b.A.shape[0]) for bi, b in enumerate(problem.blocks) for side in b.sides()}

@@ -31,7 +31,7 @@ import numpy as np
 from ..noise import NoiseParams, snr, snr_db
 from .constraint_generation import solve_grid, violations
 from .problems import FAMILY_SNR, GridProblem
-from .solvers import DEFAULT_LP_BACKEND
+from .solvers import DIAGNOSIS_LP_BACKEND
 
 __all__ = ["diagnose", "violation_report"]
 
@@ -51,7 +51,7 @@ def _snr_db_of(pr_w: float, noise: NoiseParams | None) -> float | None:
     return float(snr_db(snr(pr_w, noise)))
 
 
-def diagnose(problem: GridProblem, noise: NoiseParams | None = None, backend: str = DEFAULT_LP_BACKEND,
+def diagnose(problem: GridProblem, noise: NoiseParams | None = None, backend: str = DIAGNOSIS_LP_BACKEND,
              region: str = "") -> dict:
     """Explain why ``problem`` is infeasible.
 

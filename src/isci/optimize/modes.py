@@ -34,7 +34,7 @@ from ..errors import SolverError
 from .constraint_generation import max_violation, solve_grid
 from .diagnosis import diagnose, violation_report
 from .problems import GridProblem, enhanced_problem, snr_per_watt, uniformity_problem
-from .solvers import DEFAULT_LP_BACKEND, DEFAULT_QP_BACKEND
+from .solvers import AUTO_CHAIN, DEFAULT_LP_BACKEND, DEFAULT_QP_BACKEND, DIAGNOSIS_LP_BACKEND
 
 __all__ = [
     "MODES",
@@ -127,8 +127,23 @@ def _check(problem: GridProblem, p: np.ndarray, allowed: float, tol: float, what
     return v
 
 
-def solve_problem(problem: GridProblem, mode: str, backend: str, tol: float = DEFAULT_TOL, noise=None,
-                  region: str = "", lp_backend: str = DEFAULT_LP_BACKEND) -> ModeResult:
+def _solve_chain(problem: GridProblem, backend: str, tol: float, what: str):
+    """Constraint generation with ``backend`` ("auto": DAQP, then HiGHS if DAQP fails), verified."""
+    chain = AUTO_CHAIN if backend == "auto" else (backend,)
+    err: Exception | None = None
+    for b in chain:
+        try:
+            r = solve_grid(problem, b)
+            if r.status == "optimal":
+                _check(problem, r.p, 0.0, tol, what, b)
+            return r, b
+        except SolverError as e:  # try the next back-end; re-raised if it was the last
+            err = e
+    raise err  # type: ignore[misc]
+
+
+def solve_problem(problem: GridProblem, mode: str, backend: str = "auto", tol: float = DEFAULT_TOL, noise=None,
+                  region: str = "", lp_backend: str = DIAGNOSIS_LP_BACKEND) -> ModeResult:
     """Solve one mode's :class:`GridProblem`, verify it, and diagnose / fall back if infeasible.
 
     Parameters
@@ -137,7 +152,8 @@ def solve_problem(problem: GridProblem, mode: str, backend: str, tol: float = DE
     mode : str
         Name recorded in the result.
     backend : str
-        Back-end of the mode's own problem (see :mod:`isci.optimize.solvers`).
+        Back-end of the mode's own problem (see :mod:`isci.optimize.solvers`); ``"auto"``
+        tries DAQP, then HiGHS if DAQP fails or its result fails verification.
     tol : float
         Relative violation accepted on the full grid.
     noise : NoiseParams, optional
@@ -148,20 +164,20 @@ def solve_problem(problem: GridProblem, mode: str, backend: str, tol: float = DE
         Back-end of the diagnosis and minimum-violation LPs.
     """
     t0 = time.perf_counter()
-    r = solve_grid(problem, backend)
+    r, used = _solve_chain(problem, backend, tol, f"{mode} solution")
     if r.status == "optimal":
-        v = _check(problem, r.p, 0.0, tol, f"{mode} solution", backend)
+        v = max_violation(problem, r.p)
         return ModeResult(mode, "optimal", r.p, float(r.p.sum()), v, time.perf_counter() - t0, None, False,
-                          problem.objective(r.p), backend, r.iterations, r.rows)
+                          problem.objective(r.p), used, r.iterations, r.rows)
     diag = diagnose(problem, noise, lp_backend, region)
     s_res = solve_grid(problem, lp_backend, slack=True)
     if s_res.status != "optimal":  # cannot happen: power bounds are validated non-empty
         raise SolverError(f"{lp_backend}: minimum-violation problem of {mode} not solved ({s_res.status})")
     s_star = s_res.s
     relaxed = problem.relaxed(s_star * (1.0 + 1e-6) + 1e-9)
-    r2 = solve_grid(relaxed, backend)
+    r2, used = _solve_chain(relaxed, backend, tol, f"{mode} fallback")
     p = r2.p if r2.status == "optimal" else s_res.p
-    v = _check(problem, p, s_star, 10 * tol + 2e-6 * s_star, f"{mode} fallback", backend)
+    v = _check(problem, p, s_star, 10 * tol + 2e-6 * s_star, f"{mode} fallback", used)
     diag["fallback"] = {
         "kind": "minimum-violation",
         "description": "power bounds held; the largest relative violation of the illuminance/SNR bounds "
@@ -170,7 +186,7 @@ def solve_problem(problem: GridProblem, mode: str, backend: str, tol: float = DE
         "violated": violation_report(problem, p, tol),
     }
     return ModeResult(mode, "infeasible", p, float(p.sum()), v, time.perf_counter() - t0, diag, True,
-                      problem.objective(p), backend, r.iterations + s_res.iterations + r2.iterations,
+                      problem.objective(p), used, r.iterations + s_res.iterations + r2.iterations,
                       max(r.rows, s_res.rows, r2.rows))
 
 
@@ -236,9 +252,9 @@ def solve_modes(system, qp_backend: str = DEFAULT_QP_BACKEND, lp_backend: str = 
     return {
         "no_user": solve_no_user(system.n_leds, system.scenario.leds.p_min_w),
         "uniformity": solve_problem(probs["uniformity"], "uniformity", qp_backend, tol, system.noise,
-                                    "the receiving plane", lp_backend),
+                                    "the receiving plane"),
         "enhanced": solve_problem(probs["enhanced"], "enhanced", lp_backend, tol, system.noise,
-                                  "the activity area", lp_backend),
+                                  "the activity area"),
     }
 
 

@@ -38,11 +38,19 @@ __all__ = [
     "BACKENDS",
     "DEFAULT_LP_BACKEND",
     "DEFAULT_QP_BACKEND",
+    "AUTO_CHAIN",
+    "DIAGNOSIS_LP_BACKEND",
 ]
 
 BACKENDS = ("highs", "scipy", "daqp", "clarabel", "osqp")
-DEFAULT_LP_BACKEND = "highs"
-DEFAULT_QP_BACKEND = "daqp"
+#: Chosen by measurement (benchmarks/bench_optimize.py, docs/optimisation.md): DAQP is the
+#: fastest on both modes and both problem sizes; HiGHS is the fallback back-end when DAQP fails
+#: (``"auto"`` in :func:`isci.optimize.modes.solve_problem`) and the back-end of the diagnosis
+#: and minimum-violation LPs (simplex: exact vertices, warm-started row addition).
+DEFAULT_QP_BACKEND = "auto"
+DEFAULT_LP_BACKEND = "auto"
+AUTO_CHAIN = ("daqp", "highs")
+DIAGNOSIS_LP_BACKEND = "highs"
 
 _INF = np.inf
 
