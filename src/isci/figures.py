@@ -83,7 +83,7 @@ def map_figure(system, values, path, title: str, cbar_label: str, contours=None,
     ax.legend(h + handles, lab + [x.get_label() for x in handles], loc="upper right", fontsize=6.5,
               framealpha=0.8, facecolor="0.85")
     ax.set_title(title, fontsize=9.5)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.11, right=0.97, bottom=0.1, top=0.93)  # fixed layout: one draw per PNG
     p = Path(path)
     fig.savefig(p, dpi=_DPI)
     plt.close(fig)
