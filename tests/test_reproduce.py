@@ -199,3 +199,23 @@ def test_csv_trajectory_through_simulate(stack, tmp_path):
     assert isinstance(tr, TrajectoryData) and tr.occupied.tolist() == [False, True, True, False]
     res = simulate(system, tr, sensing=sensing, modes=modes, rng=np.random.default_rng(0))
     assert res.timeline["mode"][1:3].tolist() == ["enhanced", "enhanced"]
+
+
+def test_infeasible_enhanced_uses_fallback_and_says_so(fast_scenario):
+    """An SNR threshold no allowed power can reach (5000 lx equivalent > e_max_e): the enhanced
+    mode is infeasible, the controller applies its fallback powers and flags every such step."""
+    from isci.optimize import solve_modes
+    from isci.sensing import SensingModel
+    from isci.simulate import simulate
+
+    sc = fast_scenario.with_overrides({"modes.snr_threshold_equiv_lx": 5000.0})
+    system = System(sc)
+    modes = solve_modes(system)
+    assert modes["enhanced"].status == "infeasible" and modes["enhanced"].fallback
+    res = simulate(system, sensing=SensingModel(system), modes=modes, rng=np.random.default_rng(0))
+    tl = res.timeline
+    enh = tl["mode"] == "enhanced"
+    assert enh.any()
+    np.testing.assert_array_equal(tl["fallback"], enh)
+    assert res.summary["fallback_steps"] == int(enh.sum())
+    np.testing.assert_allclose(tl["total_power_w"][enh], modes["enhanced"].powers_w.sum())

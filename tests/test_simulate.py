@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from isci.control import mode_of_region
 from isci.scenario import default_scenario
@@ -93,3 +94,18 @@ def test_dwell_in_W_is_enhanced(system):
     res = simulate(system, tr, sensing=OracleSensing(), modes=fake_modes(system.n_leds))
     dwell = np.flatnonzero(tr.phase == "dwell")
     assert set(res.timeline["mode"][dwell[1:]]) == {"enhanced"}
+
+
+
+@settings(max_examples=50, deadline=None)
+@given(p=st.lists(st.floats(0, 640), min_size=1, max_size=30), k=st.floats(0.1, 10), dt=st.floats(0.01, 2))
+def test_energy_invariants(p, k, dt):
+    """Energy is linear in power and in time; the fixed system saves nothing against itself."""
+    dts = np.full(len(p), dt)
+    a = energy_summary(p, dts, 8, 45.2)
+    b = energy_summary(np.asarray(p) * k, dts, 8, 45.2)
+    assert b["energy_j"] == pytest.approx(k * a["energy_j"], rel=1e-9, abs=1e-9)
+    c = energy_summary(p, 2 * dts, 8, 45.2)
+    assert c["energy_j"] == pytest.approx(2 * a["energy_j"], rel=1e-9, abs=1e-9)
+    f = energy_summary(np.full(len(p), 8 * 45.2), dts, 8, 45.2)
+    assert f["energy_saving_pct"] == pytest.approx(0.0, abs=1e-9)
