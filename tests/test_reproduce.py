@@ -219,3 +219,34 @@ def test_infeasible_enhanced_uses_fallback_and_says_so(fast_scenario):
     np.testing.assert_array_equal(tl["fallback"], enh)
     assert res.summary["fallback_steps"] == int(enh.sum())
     np.testing.assert_allclose(tl["total_power_w"][enh], modes["enhanced"].powers_w.sum())
+
+
+def test_noise_free_continuous_positions_mode_matches_away_from_boundaries():
+    """Issue item 2: with noise-free sensing at 1000 random continuous positions (the paper
+    scenario's 0.1 m candidate grid), the chosen mode equals the true mode except within one
+    candidate cell (its diagonal, 0.141 m) of a region boundary, whatever mode's powers the
+    measurement was taken under."""
+    from isci.optimize import solve_modes
+    from isci.sensing import SensingModel
+    from isci.sensing.measure import signed_change
+
+    system = System(default_scenario().with_overrides({"receiver.grid_spacing_m": 0.1}))
+    sensing, modes = SensingModel(system), solve_modes(system)
+    reg = system.regions
+    rng = np.random.default_rng(0)
+    xy = np.column_stack([rng.uniform(0.2, 4.8, 1000), rng.uniform(0.2, 4.8, 1000)])
+    D = sensing.change_tensor(xy)
+    true = mode_of_region(classify_regions(reg, xy))
+    cell = system.scenario.sensing.floor_element_m * np.sqrt(2)
+    d_mec = np.abs(np.hypot(*(xy - reg.mec.center).T) - reg.mec.radius)
+    d_mic = np.abs(np.hypot(*(xy - reg.mic.center).T) - reg.mic.radius)
+    near = np.minimum(d_mec, d_mic) <= cell
+    ctl = Controller(system, sensing, modes)
+    for mode in ("no_user", "uniformity", "enhanced"):
+        meas = np.abs(signed_change(sensing, D, ctl.mode_powers(mode)))
+        chosen = []
+        for j in range(len(xy)):
+            ctl.mode = mode
+            chosen.append(ctl.step(meas[j]).mode)
+        bad = np.asarray(chosen) != true
+        assert not (bad & ~near).any(), xy[bad & ~near]
