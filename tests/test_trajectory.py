@@ -130,3 +130,18 @@ def test_rwp_bad_duration(system):
 def test_lengths_must_agree():
     with pytest.raises(InputError):
         TrajectoryData(np.arange(3.0), np.zeros((2, 2)), np.array(["a"] * 3), "csv", 1.0)
+
+
+@settings(max_examples=12, deadline=None)
+@given(wall=st.sampled_from(["x0", "x1", "y0", "y1"]), offset=st.floats(0.0, 5.0), seed=st.integers(0, 1000))
+def test_representative_any_door(system, wall, offset, seed):
+    """Any door position: start and end at the door, wander only in the non-activity area."""
+    sys2 = System(system.scenario.with_overrides({"trajectory.door_wall": wall, "trajectory.door_offset_m": offset,
+                                                  "receiver.grid_spacing_m": 0.5}))
+    tr = generate_trajectory(sys2, np.random.default_rng(seed))
+    idx = np.flatnonzero(tr.occupied)
+    door = door_point(sys2.scenario)
+    v_dt = sys2.scenario.trajectory.walk_speed_m_s * sys2.scenario.trajectory.dt_s
+    assert np.hypot(*(tr.xy[idx[0]] - door)) <= v_dt + 1e-9
+    assert np.hypot(*(tr.xy[idx[-1]] - door)) <= v_dt + 1e-9
+    assert set(classify_regions(sys2.regions, tr.xy)[tr.phase == "wander"]) == {"non_activity"}
