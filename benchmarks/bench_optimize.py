@@ -37,7 +37,7 @@ TARGETS = {"paper_mode_median_s": 0.020, "office_mode_median_s": 1.0, "full_solv
 # "auto" is the default pipeline (DAQP, HiGHS if DAQP fails); the others are forced back-ends.
 QP_BACKENDS = ("auto", "daqp", "highs", "clarabel", "osqp")
 LP_BACKENDS = ("auto", "daqp", "highs", "scipy", "clarabel", "osqp")
-SKIP_LARGE = {"osqp"}  # OSQP cannot reach 1e-9 on these LPs (max iterations); measured on the paper only
+SKIP_LARGE = {"osqp"}  # OSQP's ADMM hit its iteration limit on LPs (office, and an 8-LED random layout)
 
 
 def office_scenario():
@@ -154,7 +154,7 @@ def _bench_system(system: System, repeats: int, budget_s: float, slow_budget_s: 
         objs = {}
         for b in backends:
             if large and mode == "enhanced" and b in SKIP_LARGE:
-                per[b] = {"median_s": None, "skipped": "fails on the paper LP already (max iterations)"}
+                per[b] = {"median_s": None, "skipped": "ADMM hits its iteration limit on LPs of this kind"}
                 continue
             try:
                 solve_problem(prob, mode, b)  # warm-up (imports, HiGHS initialisation)
@@ -171,9 +171,14 @@ def _bench_system(system: System, repeats: int, budget_s: float, slow_budget_s: 
             for b, o in objs.items():
                 per[b]["objective_rel_diff_vs_default"] = abs(o - ref) / max(abs(ref), 1e-300)
         g = solve_grid(prob, "daqp")
+        # cold: problem built from the System (slices, Q, LED clusters) and solved, nothing cached
+        cold, n_cold, _ = _median(lambda: solve_problem(system_problems(system)[mode], mode, default),
+                                  max(3, repeats // 3), budget_s)
         out[mode] = {
             "default_backend": default,
             "median_s": per[default]["median_s"],
+            "cold_median_s": cold,
+            "cold_repeats": n_cold,
             "rows_total": int(sum(bk.A.shape[0] * len(bk.sides()) for bk in prob.blocks)),
             "cg_iterations": g.iterations,
             "cg_rows_used": g.rows,

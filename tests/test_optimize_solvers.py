@@ -83,10 +83,12 @@ def test_single_led_enhanced_infeasible_when_upper_bound_below_forced_minimum():
 
 
 # ----------------------------------------------------------------------------- independent solvers
-def _layout_systems(n_wanted=5, max_seed=40):
+def _layout_systems(max_seed=14):
     out = []
     for seed in range(max_seed):
-        s = System(default_scenario().with_overrides({"leds.seed": seed, "receiver.grid_spacing_m": 0.1}))
+        s = System(default_scenario().with_overrides({
+            "leds.layout": "random", "leds.positions_m": None, "leds.count": 8, "leds.seed": seed,
+            "leds.wall_margin_m": 0.25, "receiver.grid_spacing_m": 0.1}))
         probs = system_problems(s)
         out.append((seed, s, probs))
     return out
@@ -197,7 +199,11 @@ def test_lp_invariant_under_led_permutation_and_unit_scaling(seed, scale, perm_s
     assert base.status == permuted.status == scaled.status
     assert permuted.objective == pytest.approx(base.objective, rel=1e-7)
     assert scaled.objective == pytest.approx(base.objective, rel=1e-7)
-    for r in (base, permuted, scaled):
-        prob = enhanced_problem(E, H, *args)
-        if r is base and r.status == "optimal":
-            assert max_violation(prob, r.powers_w) <= 1e-6
+    if base.status == "optimal":
+        assert max_violation(enhanced_problem(E, H, *args), base.powers_w) <= 1e-6
+        np.testing.assert_allclose(scaled.powers_w.sum(), base.powers_w.sum(), rtol=1e-7)
+
+
+def test_random_layouts_really_differ(layouts):
+    xy = [s.led_xy for _, s, _ in layouts[:5]]
+    assert all(not np.allclose(xy[0], other) for other in xy[1:])
