@@ -207,3 +207,17 @@ def test_lp_invariant_under_led_permutation_and_unit_scaling(seed, scale, perm_s
 def test_random_layouts_really_differ(layouts):
     xy = [s.led_xy for _, s, _ in layouts[:5]]
     assert all(not np.allclose(xy[0], other) for other in xy[1:])
+
+
+def test_false_infeasibility_claim_is_an_error(monkeypatch):
+    """A back-end that claims 'infeasible' for a feasible problem is caught by the
+    minimum-violation LP (HiGHS), which finds powers meeting every row."""
+
+    def pessimist(prob, x0=None):
+        return solvers_mod.SolverOutput("infeasible", None, None, "pessimist", 0.0)
+
+    monkeypatch.setitem(solvers_mod._DISPATCH, "pessimist", pessimist)
+    e, _ = _one_led(seed=7)
+    prob = uniformity_problem(e, e, 20.0, 1e6, 1.0, 80.0)
+    with pytest.raises(SolverError):
+        solve_problem(prob, "uniformity", "pessimist")

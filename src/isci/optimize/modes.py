@@ -131,11 +131,13 @@ def _solve_chain(problem: GridProblem, backend: str, tol: float, what: str):
     """Constraint generation with ``backend`` ("auto": DAQP, then HiGHS if DAQP fails), verified."""
     chain = AUTO_CHAIN if backend == "auto" else (backend,)
     err: Exception | None = None
-    for b in chain:
+    for k, b in enumerate(chain):
         try:
             r = solve_grid(problem, b)
             if r.status == "optimal":
                 _check(problem, r.p, 0.0, tol, what, b)
+            elif k + 1 < len(chain):
+                continue  # "auto": an infeasibility claim is confirmed by the next back-end
             return r, b
         except SolverError as e:  # try the next back-end; re-raised if it was the last
             err = e
@@ -164,7 +166,7 @@ def solve_problem(problem: GridProblem, mode: str, backend: str = "auto", tol: f
         Back-end of the diagnosis and minimum-violation LPs.
     """
     t0 = time.perf_counter()
-    r, used = _solve_chain(problem, backend, tol, f"{mode} solution")
+    r, used = _solve_chain(problem, backend, tol, f"{mode} solution")  # verified on the full grid
     if r.status == "optimal":
         v = max_violation(problem, r.p)
         return ModeResult(mode, "optimal", r.p, float(r.p.sum()), v, time.perf_counter() - t0, None, False,
@@ -174,6 +176,9 @@ def solve_problem(problem: GridProblem, mode: str, backend: str = "auto", tol: f
     if s_res.status != "optimal":  # cannot happen: power bounds are validated non-empty
         raise SolverError(f"{lp_backend}: minimum-violation problem of {mode} not solved ({s_res.status})")
     s_star = s_res.s
+    if s_star <= 1e-9:
+        raise SolverError(f"{used} reported the {mode} problem infeasible, but the minimum-violation LP "
+                          f"found powers meeting every row (largest relative violation {s_star:.2g})")
     relaxed = problem.relaxed(s_star * (1.0 + 1e-6) + 1e-9)
     r2, used = _solve_chain(relaxed, backend, tol, f"{mode} fallback")
     p = r2.p if r2.status == "optimal" else s_res.p
