@@ -5,8 +5,10 @@ For every parameter combination (``combo_index``):
 - **metrics** -- for every numeric metric column (not identification, parameter or timing
   columns): ``n`` (non-null values), ``median``, ``q25``, ``q75``, ``iqr = q75 - q25``,
   ``p05``, ``p95``, ``mean``, ``min``, ``max`` (numpy ``percentile``, linear interpolation).
-  Every stored value counts, also those of runs with an infeasible mode (a mode's columns
-  describe the powers the solver returned or its fallback; ``<mode>_feasible`` tells which).
+  A column of one mode (``<mode>_...``, e.g. ``enhanced_total_power_w``) is described over
+  the layouts where that mode is feasible (``<mode>_feasible``), because an infeasible mode's
+  columns describe the solver's minimum-violation fallback, not a solution; the same
+  statistics over all layouts are under ``metrics_all``. Other columns use every run.
 - **feasible_pct** -- share of the combination's layouts (runs) where each mode's
   ``<mode>_feasible`` is true; runs that failed (``status = "error"``) count as not
   feasible. ``status_counts`` gives ok / infeasible / error.
@@ -107,6 +109,16 @@ def _columns(table) -> tuple[list[str], list[str], list[str]]:
     return metrics, bools, timing
 
 
+def _condition(col: str, bools: list[str]) -> str | None:
+    """``<mode>_feasible`` when ``col`` belongs to a mode with a feasibility column."""
+    for b in bools:
+        if b.endswith("_feasible"):
+            mode = b[: -len("_feasible")]
+            if col.startswith(mode + "_") and col != b:
+                return b
+    return None
+
+
 def _as_float(col) -> np.ndarray:
     return np.array([np.nan if v is None else float(v) for v in col.to_pylist()], dtype=float)
 
@@ -132,6 +144,8 @@ def sweep_report(directory: str | Path, out: str | Path | None = None, plots: bo
     bol = {c: np.array([bool(v) if v is not None else False for v in table.column(c).to_pylist()]) for c in bools}
     bol_defined = {c: np.array([v is not None for v in table.column(c).to_pylist()]) for c in bools}
 
+    cond = {c: _condition(c, bools) for c in metrics}
+    cmask = {c: bol[cond[c]] if cond[c] else np.ones(table.num_rows, bool) for c in metrics}
     combos = []
     for ci in range(spec.n_combos):
         sel = combo == ci
@@ -142,13 +156,15 @@ def sweep_report(directory: str | Path, out: str | Path | None = None, plots: bo
         feas = {c[: -len("_feasible")]: 100.0 * float(bol[c][sel].sum()) / n for c in bools if c.endswith("_feasible")}
         shares = {c: (100.0 * float(bol[c][sel].sum()) / int(bol_defined[c][sel].sum())) if bol_defined[c][sel].any() else None
                   for c in bools if not c.endswith("_feasible")}
+        keep = {c: sel & cmask[c] for c in metrics}
         paper = []
         for key, col, value, desc in PAPER_HEADLINES:
             if col not in num:
                 continue
-            x = num[col][sel]
+            x = num[col][keep[col]]
             st_x = describe(x)
             paper.append({"key": key, "column": col, "unit": column_unit(col), "description": desc, "paper": value,
+                          "over": f"layouts with {cond[col]}" if cond[col] else "all layouts",
                           "percentile": percentile_of(x, value), "n": st_x["n"], "median": st_x["median"],
                           "p05": st_x["p05"], "p95": st_x["p95"]})
         combos.append({
@@ -159,7 +175,9 @@ def sweep_report(directory: str | Path, out: str | Path | None = None, plots: bo
             "feasible_pct": feas,
             "true_pct": shares,
             "paper": paper,
-            "metrics": {c: describe(num[c][sel]) for c in metrics},
+            "metrics": {c: describe(num[c][keep[c]]) for c in metrics},
+            "metrics_conditioned_on": {c: cond[c] for c in metrics if cond[c]},
+            "metrics_all": {c: describe(num[c][sel]) for c in metrics if cond[c]},
             "timing_s": {c: describe(num[c][sel]) for c in timing},
         })
     report = {
@@ -178,7 +196,7 @@ def sweep_report(directory: str | Path, out: str | Path | None = None, plots: bo
     out.mkdir(parents=True, exist_ok=True)
     figures: list[str] = []
     if plots:
-        figures = _plots(out / "figures", spec, combo, num, combos)
+        figures = _plots(out / "figures", combo, num, cmask, cond, combos)
     report["figures"] = figures
     write_json_atomic(out / "report.json", report)
     (out / "report.md").write_text(text)
@@ -211,12 +229,12 @@ def _markdown(rep: dict) -> str:
             lines += [f"| {m} | {v:.1f} % |" for m, v in c["feasible_pct"].items()]
             lines.append("")
         if c["paper"]:
-            lines += ["| paper headline | paper | our median | our 5th-95th pct | paper's percentile among layouts |",
-                      "|---|---|---|---|---|"]
+            lines += ["| paper headline | paper | our median | our 5th-95th pct | paper's percentile | over |",
+                      "|---|---|---|---|---|---|"]
             for h in c["paper"]:
                 pct = "-" if h["percentile"] is None else f"{h['percentile']:.1f}"
                 lines.append(f"| {h['description']} | {_fmt(h['paper'])} | {_fmt(h['median'])} | "
-                             f"{_fmt(h['p05'])} - {_fmt(h['p95'])} | {pct} |")
+                             f"{_fmt(h['p05'])} - {_fmt(h['p95'])} | {pct} | {h['over']} (n = {h['n']}) |")
             lines.append("")
         if c["timing_s"]:
             lines += ["| stage time per run | median s | p95 s |", "|---|---|---|"]
@@ -227,7 +245,7 @@ def _markdown(rep: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _plots(fig_dir: Path, spec: SweepSpec, combo: np.ndarray, num: dict, combos: list[dict]) -> list[str]:
+def _plots(fig_dir: Path, combo: np.ndarray, num: dict, cmask: dict, cond: dict, combos: list[dict]) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -241,7 +259,7 @@ def _plots(fig_dir: Path, spec: SweepSpec, combo: np.ndarray, num: dict, combos:
             continue
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(8.0, 3.0), dpi=80)
         for ci, lab in labels.items():
-            x = num[col][combo == ci]
+            x = num[col][(combo == ci) & cmask[col]]
             x = np.sort(x[np.isfinite(x)])
             if x.size == 0:
                 continue
@@ -253,7 +271,7 @@ def _plots(fig_dir: Path, spec: SweepSpec, combo: np.ndarray, num: dict, combos:
         ax1.set_ylabel("layouts")
         ax2.set_ylabel("empirical CDF")
         ax2.legend(fontsize=6, loc="lower right")
-        fig.suptitle(desc, fontsize=9)
+        fig.suptitle(desc + (f" (layouts with {cond[col]})" if cond.get(col) else ""), fontsize=9)
         fig.tight_layout()
         name = f"{key}.png"
         fig.savefig(fig_dir / name)
