@@ -175,8 +175,9 @@ class SensingModel:
 
         For every (position b, ceiling point s) the rows from the shadow's y-extent
         (:func:`shadow_y_extent`, widened by one row against rounding) are listed one after
-        another; returns ``r0, n, start`` (B, S) first row, row count and offset into the
-        flat list, and per-row arrays ``row, ul, ur`` (E,) (fractional column interval).
+        another (ordered by point, then position, then row); returns ``r0, n, start`` (B, S)
+        first row, row count and offset into the flat list, and per-row arrays ``row, ul, ur,
+        point`` (E,) (row, fractional column interval, index of the ceiling point).
         """
         u = self.scenario.user
         g = self.grid
@@ -185,19 +186,19 @@ class SensingModel:
         r0 = np.clip(np.floor((ymin - g.y0) / g.side_m), 0, ny - 1).astype(np.intp)
         r1 = np.clip(np.ceil((ymax - g.y0) / g.side_m), 0, ny - 1).astype(np.intp)
         n = r1 - r0 + 1  # (B, S), >= 1
-        nf = n.ravel()
+        B, S = n.shape
+        nf = n.T.ravel()  # entries ordered (point s, position b, row): each point's rows contiguous
         start = np.cumsum(nf) - nf
         E = int(nf.sum())
         seg = np.repeat(np.arange(nf.size), nf)
-        row = r0.ravel()[seg] + (np.arange(E) - start[seg])
-        B, S = n.shape
-        bb, ss = np.divmod(seg, S)
+        row = r0.T.ravel()[seg] + (np.arange(E) - start[seg])
+        ss, bb = np.divmod(seg, B)
         tau = u.height_m / src[ss, 2]
         xl, xr = shadow_x_core(xy[bb, 0] - u.width_m / 2, xy[bb, 0] + u.width_m / 2,
                                xy[bb, 1] - u.depth_m / 2, xy[bb, 1] + u.depth_m / 2,
                                src[ss, 0], src[ss, 1], tau, g.ys[row])
         ul, ur = self._ucols(xl, xr)
-        return r0, n, start.reshape(B, S), row, ul, ur
+        return r0, n, start.reshape(S, B).T, row, ul, ur, ss
 
     def _removed_shadow(self, xy):
         """Removed floor gain with shadow occlusion, (B, M, N): over the union of the LED-i and
@@ -212,39 +213,44 @@ class SensingModel:
         ny, nx = g.shape
         M, N = self.M, self.N
         B = len(xy)
-        r0L, nL, sL, rowL, ulL, urL = self._segments(xy, self.led_xyz)
-        r0P, nP, sP, rowP, ulP, urP = self._segments(xy, self.pd_xyz)
+        r0L, nL, sL, rowL, ulL, urL, iL = self._segments(xy, self.led_xyz)
+        r0P, nP, sP, rowP, ulP, urP, jP = self._segments(xy, self.pd_xyz)
         F = self._F
-        iL = np.repeat(np.tile(np.arange(M), B), nL.ravel())
-        jP = np.repeat(np.tile(np.arange(N), B), nP.ravel())
         bl = (iL * ny + rowL) * (nx + 1)
         Wl = self._W_led
-        t1 = np.add.reduceat(F(Wl, bl, urL) - F(Wl, bl, ulL), sL.ravel(), axis=0).reshape(B, M, N)
+        t1 = np.add.reduceat(F(Wl, bl, urL) - F(Wl, bl, ulL), sL.T.ravel(), axis=0)  # (M B, N)
+        t1 = t1.reshape(M, B, N).transpose(1, 0, 2)
         bp = (jP * ny + rowP) * (nx + 1)
         Wq = self._W_pd
-        t2 = np.add.reduceat(F(Wq, bp, urP) - F(Wq, bp, ulP), sP.ravel(), axis=0).reshape(B, N, M)
-        # intersections: pair (b, i, j) on the rows common to both extents
-        a0 = np.maximum(r0L[:, :, None], r0P[:, None, :])  # (B, M, N)
-        a1 = np.minimum((r0L + nL)[:, :, None], (r0P + nP)[:, None, :])
-        n3 = np.maximum(a1 - a0, 0).ravel()
-        t3 = np.zeros(B * M * N)
-        E3 = int(n3.sum())
-        if E3:
-            seg = np.repeat(np.arange(n3.size), n3)
-            st3 = np.cumsum(n3) - n3
-            row = a0.ravel()[seg] + (np.arange(E3) - st3[seg])
-            b_, rem = np.divmod(seg, M * N)
-            i_, j_ = np.divmod(rem, N)
-            eL = sL[b_, i_] + (row - r0L[b_, i_])
-            eP = sP[b_, j_] + (row - r0P[b_, j_])
-            ul3 = np.maximum(ulL[eL], ulP[eP])
-            ur3 = np.maximum(np.minimum(urL[eL], urP[eP]), ul3)
-            base = ((i_ * N + j_) * ny + row) * (nx + 1)
-            Wp = self._W_pair
-            vals = F(Wp, base, ur3) - F(Wp, base, ul3)
-            nz = n3 > 0
-            t3[nz] = np.add.reduceat(vals, st3[nz])
-        return t1 + t2.transpose(0, 2, 1) - t3.reshape(B, M, N)
+        t2 = np.add.reduceat(F(Wq, bp, urP) - F(Wq, bp, ulP), sP.T.ravel(), axis=0)  # (N B, M)
+        t2 = t2.reshape(N, B, M).transpose(1, 2, 0)  # (B, M, N)
+        # intersections: pair (i, j) by pair (each pair's prefix sums, 2 (nx+1) ny values, stay
+        # in cache), ragged over (b, row) on the rows common to both y-extents
+        t3 = np.zeros((B, M, N))
+        Wp = self._W_pair
+        endL, endP = r0L + nL, r0P + nP
+        offL, offP = sL - r0L, sP - r0P  # entry index = off + row
+        bidx = np.arange(B)
+        stride = ny * (nx + 1)
+        for i in range(M):
+            for j in range(N):
+                a0 = np.maximum(r0L[:, i], r0P[:, j])
+                n3 = np.maximum(np.minimum(endL[:, i], endP[:, j]) - a0, 0)
+                E3 = int(n3.sum())
+                if not E3:
+                    continue
+                st3 = np.cumsum(n3) - n3
+                seg = np.repeat(bidx, n3)
+                row = a0[seg] + (np.arange(E3) - st3[seg])
+                eL = offL[seg, i] + row
+                eP = offP[seg, j] + row
+                ul3 = np.maximum(ulL[eL], ulP[eP])
+                ur3 = np.maximum(np.minimum(urL[eL], urP[eP]), ul3)
+                base = (i * N + j) * stride + row * (nx + 1)
+                vals = F(Wp, base, ur3) - F(Wp, base, ul3)
+                nz = n3 > 0
+                t3[nz, i, j] = np.add.reduceat(vals, st3[nz])
+        return t1 + t2 - t3
 
     def _removed_shadow_dense(self, xy):
         """Dense reference of :meth:`_removed_shadow` (every row of every shadow), (B, M, N)."""
