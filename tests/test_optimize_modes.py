@@ -220,3 +220,19 @@ def test_symmetric_layout_gives_symmetric_powers():
     e1 = s.illum_per_w[I].sum(axis=1).min()
     expected = max(s.scenario.modes.e_min_u / e1, s.scenario.leds.p_min_w)
     assert u.powers_w.mean() == pytest.approx(expected, rel=1e-6)
+
+
+# ----------------------------------------------------------------------------- CLI (item 3)
+def test_cli_exit_status_3_and_one_line_per_infeasible_mode(tmp_path, capsys):
+    from isci.cli import main
+
+    path = tmp_path / "dark.toml"
+    path.write_text(default_scenario().with_overrides({"modes.e_min_u": 5000.0, "modes.e_max_u": 10000.0,
+                                                       "receiver.grid_spacing_m": 0.1}).to_toml())
+    out_json = tmp_path / "out.json"
+    rc = main(["evaluate", str(path), "--json", str(out_json)])
+    err = capsys.readouterr().err
+    assert rc == 3
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if "uniformity" in ln]
+    assert len(lines) == 1 and "illuminance_lower" in lines[0]

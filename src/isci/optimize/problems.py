@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..noise import Q_E, NoiseParams, required_received_power
+from ..noise import Q_E, NoiseParams
 
 __all__ = [
     "RowBlock",
@@ -215,7 +215,3 @@ def enhanced_problem(E, H, pr_min, e_min, e_max, p_min, p_max, xy=None) -> GridP
     ]
     return GridProblem(blocks, p_lo, p_hi, np.ones(M), None, {"mode": "enhanced"})
 
-
-def required_power_for_threshold(snr_lin: float, noise: NoiseParams) -> float:
-    """``P_r,req`` such that ``SNR(P_r) >= Lambda_th  <=>  P_r >= P_r,req`` (either noise model), W."""
-    return float(required_received_power(snr_lin, noise))
