@@ -84,3 +84,20 @@ def test_make_engine_choices():
         make_engine("spark")
     with pytest.raises(InputError):
         LocalProcessEngine(workers=0)
+
+
+def test_dask_engine_with_a_scheduler_address(tmp_path):
+    """The --scheduler path: connect to a running scheduler (here a local one) by address."""
+    from distributed import LocalCluster
+
+    spec = SweepSpec.build(None, 6, seed=2, params=["leds.wall_margin_m=0.25"], pipeline="stand-in")
+    run_sweep(spec, tmp_path / "p", LocalProcessEngine(workers=1), progress=False)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        eng = make_engine(None, None, cluster.scheduler_address)
+        run_sweep(spec, tmp_path / "d", eng, progress=False)
+    assert comparable(read_rows(tmp_path / "d")).equals(comparable(read_rows(tmp_path / "p")))
+
+
+def test_unreachable_scheduler_is_input_error():
+    with pytest.raises(InputError, match="cannot connect"):
+        DaskEngine(scheduler="tcp://127.0.0.1:9", connect_timeout_s=1.0).start()

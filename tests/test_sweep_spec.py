@@ -195,3 +195,10 @@ def test_describe_by_hand():
     # sorted 1..5: median 3; linear percentiles q25 = 2, q75 = 4, p05 = 1.2, p95 = 4.8
     assert d["n"] == 5 and d["median"] == 3.0 and d["q25"] == 2.0 and d["q75"] == 4.0 and d["iqr"] == 2.0
     assert d["p05"] == pytest.approx(1.2) and d["p95"] == pytest.approx(4.8) and d["mean"] == 3.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=1, max_size=6, unique=True))
+def test_parse_param_round_trips_floats(values):
+    name, parsed = parse_param("sensing.floor_element_m=" + ",".join(repr(v) for v in values))
+    assert name == "sensing.floor_element_m" and parsed == [float(v) for v in values]

@@ -18,15 +18,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from concurrent.futures.process import BrokenProcessPool
+
 import pyarrow.compute as pc
 
-from ..errors import InputError
+from ..errors import InputError, IsciError
 from . import storage
 from .engine import Engine, LocalProcessEngine
 from .pipeline import execute_run
 from .spec import SweepSpec
 
-__all__ = ["run_sweep", "rerun", "SweepSummary", "rows_equal"]
+__all__ = ["run_sweep", "rerun", "SweepSummary", "rows_equal", "WorkerLostError"]
+
+
+class WorkerLostError(IsciError):
+    """A worker process died (killed, out of memory, crashed in native code).
+
+    The rows stored so far are kept; running the same command again resumes the sweep.
+    """
+
+    exit_code = 1
 
 
 @dataclass
@@ -144,6 +155,10 @@ def run_sweep(
                         writer.add(row)
                         new += 1
                         bar.update(1)
+                except BrokenProcessPool as err:
+                    raise WorkerLostError(
+                        f"a worker process died ({err}); {len(done) + new} runs are stored in {d}, "
+                        "run the same command again to resume") from None
                 finally:
                     writer.flush()  # keep what finished, also on Ctrl-C
         wall = time.perf_counter() - t0
