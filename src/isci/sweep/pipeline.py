@@ -46,7 +46,7 @@ from ..scenario import Scenario
 from .seeds import run_seeds
 from .spec import SweepSpec
 
-__all__ = ["run_one", "execute_run", "flatten", "PIPELINES", "paper_pipeline", "stand_in_pipeline", "UNIT_SUFFIXES"]
+__all__ = ["run_one", "run_ident", "run_scenario", "execute_run", "flatten", "PIPELINES", "paper_pipeline", "stand_in_pipeline", "UNIT_SUFFIXES"]
 
 #: Unit suffixes recognised in metric names (the column's unit is its last suffix).
 UNIT_SUFFIXES = ("m", "m2", "lx", "db", "db2", "w", "j", "s", "pct", "hz", "deg", "k", "a")
@@ -249,8 +249,8 @@ PIPELINES: dict[str, Callable[[Scenario], dict[str, Any]]] = {
 
 
 # ---------------------------------------------------------------------- one run
-def run_scenario(spec: SweepSpec, run_id: int) -> tuple[Scenario, dict[str, Any]]:
-    """The scenario of run ``run_id`` and its identification columns."""
+def run_ident(spec: SweepSpec, run_id: int) -> dict[str, Any]:
+    """Identification columns of run ``run_id``: ids, derived seeds, ``param.<name>`` values."""
     task = spec.task(run_id)
     seeds = run_seeds(spec.seed, task.layout_index)
     ident: dict[str, Any] = {
@@ -262,14 +262,19 @@ def run_scenario(spec: SweepSpec, run_id: int) -> tuple[Scenario, dict[str, Any]
     }
     for name, value in task.params.items():
         ident[f"param.{name}"] = value if not isinstance(value, list) else json.dumps(value)
-    overrides: dict[str, Any] = dict(task.params)
-    overrides.update({"leds.layout": "random", "leds.seed": seeds["leds_seed"], "seed": seeds["run_seed"]})
+    return ident
+
+
+def run_scenario(spec: SweepSpec, run_id: int) -> tuple[Scenario, dict[str, Any]]:
+    """The validated scenario of run ``run_id`` and its identification columns."""
+    ident = run_ident(spec, run_id)
+    overrides: dict[str, Any] = dict(spec.task(run_id).params)
+    overrides.update({"leds.layout": "random", "leds.seed": ident["leds_seed"], "seed": ident["run_seed"]})
     positions = spec.scenario.get("leds", {}).get("positions_m")
     if positions is not None:  # explicit base layout: draw as many LEDs at random instead
         overrides["leds.positions_m"] = None
         overrides.setdefault("leds.count", len(positions))
-    sc = spec.base_scenario().with_overrides(overrides)
-    return sc, ident
+    return spec.base_scenario().with_overrides(overrides), ident
 
 
 def _one_line(err: BaseException) -> str:
@@ -296,18 +301,13 @@ def run_one(spec: SweepSpec, run_id: int, pipeline: Callable[[Scenario], dict] |
         ``run_seed``, ``param.<name>``), ``status`` ("ok" | "infeasible" | "error"),
         ``reason`` (empty when ok) and the pipeline's metric and ``time_*_s`` columns.
     """
-    spec.task(run_id)  # validates run_id before anything else
+    ident = run_ident(spec, run_id)  # validates run_id before anything else
     fn = pipeline or PIPELINES[spec.pipeline]
     t0 = time.perf_counter()
     try:
-        sc, ident = run_scenario(spec, run_id)
+        sc, _ = run_scenario(spec, run_id)
         metrics = fn(sc)
     except Exception as err:  # a failing run is a row, never an aborted sweep
-        task = spec.task(run_id)
-        seeds = run_seeds(spec.seed, task.layout_index)
-        ident = {"run_id": run_id, "combo_index": task.combo_index, "layout_index": task.layout_index, **seeds}
-        for name, value in task.params.items():
-            ident[f"param.{name}"] = value if not isinstance(value, list) else json.dumps(value)
         metrics = {"status": "error", "reason": _one_line(err)}
     row = dict(ident)
     row["status"] = metrics.pop("status", "ok")

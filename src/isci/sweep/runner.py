@@ -74,7 +74,7 @@ class SweepSummary:
 
 
 def code_version() -> dict[str, Any]:
-    """Package version and, when run from a git checkout, its commit (recorded in summary.json)."""
+    """Package version and, in a git checkout, ``git describe --always --dirty`` (taken when the sweep starts)."""
     import subprocess
     from importlib import metadata
 
@@ -84,8 +84,8 @@ def code_version() -> dict[str, Any]:
     except metadata.PackageNotFoundError:
         out["isci_version"] = None
     try:
-        res = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True,
-                             text=True, timeout=5)
+        res = subprocess.run(["git", "describe", "--always", "--dirty", "--abbrev=12"], cwd=Path(__file__).parent,
+                             capture_output=True, text=True, timeout=5)
         out["git_commit"] = res.stdout.strip() or None
     except (OSError, subprocess.SubprocessError):
         out["git_commit"] = None
@@ -136,6 +136,7 @@ def run_sweep(
         Also written to ``DIR/summary.json``.
     """
     d = Path(directory)
+    code = code_version()  # the code the workers will import
     engine = engine or LocalProcessEngine()
     writer = storage.ChunkWriter(d, chunk_rows=chunk_rows, flush_s=flush_s)
     with storage.locked(d):
@@ -174,7 +175,7 @@ def run_sweep(
             runs_per_s=(new / wall) if new and wall > 0 else None,
             engine=engine.describe(),
             chunks_written=writer.chunks_written,
-            code=code_version(),
+            code=code,
         )
         storage.write_json_atomic(d / "summary.json", summary.to_dict())
     return summary

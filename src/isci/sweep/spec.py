@@ -14,7 +14,6 @@ spec and skips the stored runs.
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 from dataclasses import dataclass, field
@@ -209,8 +208,13 @@ class SweepSpec:
         """Overrides of combination ``combo_index`` (row-major over ``params``, last fastest)."""
         if not self.params:
             return {}
-        values = list(itertools.product(*[v for _, v in self.params]))[combo_index]
-        return dict(zip(self.param_names, values))
+        if not 0 <= combo_index < self.n_combos:
+            raise IndexError(combo_index)
+        picked, rest = {}, combo_index
+        for name, values in reversed(self.params):  # mixed-radix digits, last parameter fastest
+            rest, digit = divmod(rest, len(values))
+            picked[name] = values[digit]
+        return {n: picked[n] for n in self.param_names}
 
     def task(self, run_id: int) -> RunTask:
         """The run with id ``run_id`` (``InputError`` if out of range)."""
