@@ -101,3 +101,20 @@ def test_dask_engine_with_a_scheduler_address(tmp_path):
 def test_unreachable_scheduler_is_input_error():
     with pytest.raises(InputError, match="cannot connect"):
         DaskEngine(scheduler="tcp://127.0.0.1:9", connect_timeout_s=1.0).start()
+
+
+def test_dead_worker_keeps_stored_rows_and_resumes(tmp_path, monkeypatch):
+    from isci.sweep.runner import WorkerLostError
+    from isci.sweep.seeds import run_seeds
+    from isci.sweep.storage import stored_run_ids
+
+    spec = SweepSpec.build(None, 6, seed=4, params=["leds.wall_margin_m=0.25"], pipeline="stand-in")
+    monkeypatch.setenv("ISCI_SWEEP_STANDIN_EXIT", str(run_seeds(4, 3)["leds_seed"]))
+    with pytest.raises(WorkerLostError, match="run the same command again"):
+        # one worker runs the ids in order: 0, 1, 2 are stored before run 3 kills it
+        run_sweep(spec, tmp_path, LocalProcessEngine(workers=1), chunk_rows=1, progress=False)
+    assert stored_run_ids(tmp_path) == {0, 1, 2}
+    monkeypatch.delenv("ISCI_SWEEP_STANDIN_EXIT")
+    summary = run_sweep(spec, tmp_path, LocalProcessEngine(workers=1), progress=False)
+    assert (summary.runs_stored_before, summary.runs_new, summary.runs_total) == (3, 3, 6)
+    assert read_rows(tmp_path).column("run_id").to_pylist() == list(range(6))

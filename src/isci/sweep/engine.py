@@ -122,8 +122,16 @@ class Engine(ABC):
                 done, rest = self.wait_first(pending)
                 pending.clear()
                 pending.update(rest)
-                for fut in done:
-                    yield fut.result()
+                failed = None
+                for fut in done:  # deliver every finished result before reporting a failure
+                    try:
+                        res = fut.result()
+                    except BaseException as err:  # noqa: BLE001 - re-raised below
+                        failed = failed or err
+                        continue
+                    yield res
+                if failed is not None:
+                    raise failed
                 fill()
         finally:
             for fut in pending:

@@ -210,7 +210,11 @@ def stand_in_pipeline(sc: Scenario) -> dict[str, Any]:
     Test hook: with ``ISCI_SWEEP_STANDIN_GATE=<path>`` set, runs whose ``leds.seed`` is not
     listed in ``ISCI_SWEEP_STANDIN_FREE`` (comma-separated) wait until ``<path>`` exists --
     used by the kill/resume test to stop a sweep part-way without relying on timing.
+    ``ISCI_SWEEP_STANDIN_EXIT=<leds seed>`` makes the worker process of that run exit at once
+    (a dead worker, as after an out-of-memory kill).
     """
+    if os.environ.get("ISCI_SWEEP_STANDIN_EXIT") == str(sc.leds.seed):
+        os._exit(3)
     gate = os.environ.get("ISCI_SWEEP_STANDIN_GATE")
     if gate:
         free = {int(s) for s in os.environ.get("ISCI_SWEEP_STANDIN_FREE", "").split(",") if s.strip()}
