@@ -26,7 +26,7 @@ $(BSTAMP): pyproject.toml | $(BIN)/python
 	touch $@ $(TSTAMP) $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/isci evaluate --json $(OUT)/evaluate.json
+	$(BIN)/isci reproduce --out $(OUT)
 
 test: $(TSTAMP)
 	$(BIN)/python -m pytest -q

@@ -59,11 +59,11 @@ BAD = {
     "negative power": lambda d: d["leds"].update(p_min_w=-3.0),
     "p_min > p_max": lambda d: d["leds"].update(p_min_w=85.0),
     "LED outside": lambda d: (d["leds"].update(layout="explicit", positions_m=[[1, 1], [2, 7], [4, 1]]),
-                              [d["leds"].pop(k) for k in ("count", "seed", "wall_margin_m")]),
+                              [d["leds"].pop(k, None) for k in ("count", "seed", "wall_margin_m")]),
     "FOV 0": lambda d: d["receiver"].update(fov_deg=0.0),
     "FOV 95": lambda d: d["receiver"].update(fov_deg=95.0),
     "collinear LEDs": lambda d: (d["leds"].update(layout="explicit", positions_m=[[1, 1], [2, 2], [3, 3]]),
-                                 [d["leds"].pop(k) for k in ("count", "seed", "wall_margin_m")]),
+                                 [d["leds"].pop(k, None) for k in ("count", "seed", "wall_margin_m")]),
 }
 
 
@@ -95,7 +95,7 @@ def test_bad_arguments_exit_2():
 
 def test_scenario_show_and_validate(tmp_path):
     r = isci("scenario", "show")
-    assert r.returncode == 0 and tomllib.loads(r.stdout)["leds"]["count"] == 8
+    assert r.returncode == 0 and len(tomllib.loads(r.stdout)["leds"]["positions_m"]) == 8
     f = tmp_path / "s.toml"
     f.write_text(r.stdout)
     v = isci("scenario", "validate", f)

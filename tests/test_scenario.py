@@ -39,13 +39,14 @@ def test_toml_round_trip(tmp_path, paper):
 
 
 def test_random_layout_is_seeded_and_inside(paper):
-    a = paper.with_overrides({"leds.seed": 3}).led_xy()
-    b = paper.with_overrides({"leds.seed": 3}).led_xy()
-    c = paper.with_overrides({"leds.seed": 4}).led_xy()
+    rnd = {"leds.layout": "random", "leds.positions_m": None, "leds.count": 8, "leds.wall_margin_m": 0.25}
+    a = paper.with_overrides({**rnd, "leds.seed": 3}).led_xy()
+    b = paper.with_overrides({**rnd, "leds.seed": 3}).led_xy()
+    c = paper.with_overrides({**rnd, "leds.seed": 4}).led_xy()
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
-    m = paper.leds.wall_margin_m
-    assert np.all((a >= m) & (a <= 5 - m))
+    assert a.shape == (8, 2)
+    assert np.all((a >= 0.25) & (a <= 5 - 0.25))
 
 
 def test_rng_streams_are_independent_and_reproducible(paper):
