@@ -6,7 +6,7 @@
 * ``fixes_per_s_kdtree``: :meth:`Localizer.locate` (presence test + exact argmin of Eq. 9 by
   the k-d tree, all cores) on a batch of 100,000 noisy measurements at 0.05 m.
   ``fixes_per_s_bruteforce``: the same argmin by explicit NumPy evaluation of all K losses
-  (BLAS, blocks of 4,096). Target: >= 100,000 fixes/s.
+  (BLAS, blocks of 256; timed on 20,000 of them). Target: >= 100,000 fixes/s.
 * ``single_*_us``: per-call latency of the controller's path (one measurement, one locate).
 
 Measurements for the throughput test: 2,000 continuous random positions (D computed
@@ -43,9 +43,11 @@ def run() -> dict:
     for e, reps in ((0.10, 5), (0.05, 3)):
         s = sc.with_overrides({"sensing.floor_element_m": e, "sensing.occlusion": "shadow"})
         system = System(s)
+        c0 = time.process_time()
         t = _time(lambda: SensingModel(system), reps)
         key = f"{e:.2f}m".replace(".", "p")
         res[f"build_{key}_median_s"] = statistics.median(t)
+        res[f"build_{key}_cpu_mean_s"] = (time.process_time() - c0) / reps
         res[f"build_{key}_candidates"] = int(SensingModel(system).K) if e == 0.10 else None
         if e == 0.05:
             model = SensingModel(system)
@@ -62,15 +64,17 @@ def run() -> dict:
     loc.locate(meas[:1000])  # warm-up
     t_tree = statistics.median(_time(lambda: loc.locate(meas), 5))
     t_nn = statistics.median(_time(lambda: loc.nearest(meas), 5))
-    t_bf = statistics.median(_time(lambda: loc.brute_force(meas), 3))
-    _, i_t = loc.nearest(meas)
-    _, i_b = loc.brute_force(meas)
+    sub = meas[:20_000]  # the brute force is slow: timed on 20,000 of the measurements
+    t_bf = statistics.median(_time(lambda: loc.brute_force(sub), 3)) * len(meas) / len(sub)
+    _, i_t = loc.nearest(sub)
+    _, i_b = loc.brute_force(sub)
     res.update({
         "batch_measurements": int(len(meas)),
         "fixes_per_s_kdtree": len(meas) / t_tree,
         "argmin_per_s_kdtree": len(meas) / t_nn,
         "fixes_per_s_bruteforce": len(meas) / t_bf,
         "kdtree_equals_bruteforce_pct": float(100.0 * np.mean(i_t == i_b)),
+        "load_average_1min": float(__import__("os").getloadavg()[0]),
     })
     # controller path: one measurement + one locate per step
     x0 = np.array([2.31, 1.77])

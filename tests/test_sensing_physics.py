@@ -131,10 +131,11 @@ def test_lattice_table_equals_direct_patch_sum(element):
     np.testing.assert_allclose(model.D[idx], direct, rtol=1e-9, atol=1e-12 * np.abs(direct).max())
 
 
-def test_ragged_shadow_rows_equal_dense_rows():
+@pytest.mark.parametrize("n", [5, 40])  # flat (B <= 32) and pair-looped intersection terms
+def test_ragged_shadow_rows_equal_dense_rows(n):
     sc = small([(0.7, 0.6), (2.2, 1.7), (1.4, 1.2)], [(0.8, 0.6), (2.1, 1.7), (1.5, 1.1)])
     model = SensingModel(bare(sc))
-    xy = np.random.default_rng(1).random((40, 2)) * [3.0, 2.4]
+    xy = np.random.default_rng(1).random((n, 2)) * [3.0, 2.4]
     np.testing.assert_allclose(model._removed_shadow(xy), model._removed_shadow_dense(xy), rtol=1e-10, atol=1e-20)
 
 
@@ -179,9 +180,10 @@ def test_removed_gain_equals_brute_force_ray_tests():
     for xy in ([1.43, 1.17], [2.05, 0.71]):
         xy = np.array(xy)
         ref = brute_removed(model, xy)
-        got = model.removed_gain(np.tile(xy, (9, 1)))[0]  # ragged path (B > 8)
+        got = model.removed_gain(np.tile(xy, (40, 1)))[0]  # ragged rows, pair-looped
         np.testing.assert_allclose(got, ref, rtol=5e-3)
-        np.testing.assert_allclose(model.removed_gain(xy[None])[0], ref, rtol=5e-3)  # dense path
+        np.testing.assert_allclose(model.removed_gain(xy[None])[0], ref, rtol=5e-3)  # ragged, flat pairs
+        np.testing.assert_allclose(model._removed_shadow_dense(xy[None])[0], ref, rtol=5e-3)  # dense rows
 
 
 def test_shadow_removes_element_behind_tall_body_from_low_led_only():

@@ -264,8 +264,8 @@ def shadow_x_core(ax0, ax1, ay0, ay1, sx, sy, tau, y):
     """
     u = sy - y
     u = np.where(u == 0.0, 1e-300, u)
-    inv_u = 1.0 / u
-    with np.errstate(over="ignore", invalid="ignore"):
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        inv_u = 1.0 / u  # +-inf for a row (numerically) through S's floor point: fine below
         ta = (ay0 - y) * inv_u
         tb = (ay1 - y) * inv_u
     t_lo = np.maximum(np.minimum(ta, tb), 0.0)

@@ -108,12 +108,12 @@ class Localizer:
     def brute_force(self, meas):
         """Reference argmin of Eq. 9 by explicit NumPy evaluation of all K losses, (loss, index)."""
         m = np.atleast_2d(meas)
-        # L = |t|^2 - 2 t.m + |m|^2, evaluated in blocks of 4096 measurements: (4096, K) float64
+        # L = |t|^2 - 2 t.m + |m|^2, in blocks of 256 measurements: (256, K) float64 (20 MB at K = 10^4)
         t2 = np.einsum("kf,kf->k", self.table, self.table)
         out_i = np.empty(len(m), np.intp)
         out_l = np.empty(len(m))
-        for b0 in range(0, len(m), 4096):
-            mb = m[b0:b0 + 4096]
+        for b0 in range(0, len(m), 256):
+            mb = m[b0:b0 + 256]
             L = t2[None, :] - 2.0 * (mb @ self.table.T) + np.einsum("bf,bf->b", mb, mb)[:, None]
             i = np.argmin(L, axis=1)
             out_i[b0:b0 + len(mb)] = i

@@ -14,7 +14,7 @@ Empty-room reference P(t0): measured while the room is empty, for the power vect
 (the controller keeps one reference per lighting mode), as the mean of
 ``sensing.reference_samples`` samples. Its error has std ``sigma_j(P^(t0)) / sqrt(n_ref)``;
 it is included, drawn independently for every simulated sample (so the detection statistic
-is exactly chi-square, see :mod:`isci.sensing.localize`). With n_ref = 1000 it adds 0.05 %
+is exactly chi-square, see :mod:`isci.sensing.localize`). With n_ref = 1000 it adds 0.1 %
 to the noise variance.
 
 Measured change: ``DeltaP_j = | P_j[n] - Pbar_j^(t0) |`` (Eq. 8). The optional

@@ -166,8 +166,6 @@ class SensingModel:
             base = (np.arange(M)[:, None] * ny + np.arange(ny)[None, :]) * (nx + 1)
             Wl = self._W_led
             return (self._F(Wl, base, ur) - self._F(Wl, base, ul)).sum(axis=2)
-        if B <= 8:  # one or a few positions: the dense form has less per-call overhead
-            return self._removed_shadow_dense(xy)
         return self._removed_shadow(xy)
 
     def _segments(self, xy, src):
@@ -224,8 +222,20 @@ class SensingModel:
         Wq = self._W_pd
         t2 = np.add.reduceat(F(Wq, bp, urP) - F(Wq, bp, ulP), sP.T.ravel(), axis=0)  # (N B, M)
         t2 = t2.reshape(N, B, M).transpose(1, 2, 0)  # (B, M, N)
-        # intersections: pair (i, j) by pair (each pair's prefix sums, 2 (nx+1) ny values, stay
-        # in cache), ragged over (b, row) on the rows common to both y-extents
+        if B <= 32:
+            t3 = self._pairs_flat(B, r0L, nL, sL, ulL, urL, r0P, nP, sP, ulP, urP)
+        else:
+            t3 = self._pairs_looped(B, r0L, nL, sL, ulL, urL, r0P, nP, sP, ulP, urP)
+        return t1 + t2 - t3
+
+    def _pairs_looped(self, B, r0L, nL, sL, ulL, urL, r0P, nP, sP, ulP, urP):
+        """Intersection term ``sum_k w_ij s_ik t_jk`` (B, M, N), pair (i, j) by pair: each pair's
+        prefix sums (2 (nx+1) ny values) stay in cache; ragged over (b, row) on the rows
+        common to both y-extents. For large blocks."""
+        g = self.grid
+        ny, nx = g.shape
+        M, N = self.M, self.N
+        F = self._F
         t3 = np.zeros((B, M, N))
         Wp = self._W_pair
         endL, endP = r0L + nL, r0P + nP
@@ -250,7 +260,34 @@ class SensingModel:
                 vals = F(Wp, base, ur3) - F(Wp, base, ul3)
                 nz = n3 > 0
                 t3[nz, i, j] = np.add.reduceat(vals, st3[nz])
-        return t1 + t2 - t3
+        return t3
+
+    def _pairs_flat(self, B, r0L, nL, sL, ulL, urL, r0P, nP, sP, ulP, urP):
+        """Same as :meth:`_pairs_looped` in one flat ragged list over (b, i, j, row): fewer
+        NumPy calls, for one or a few positions."""
+        g = self.grid
+        ny, nx = g.shape
+        M, N = self.M, self.N
+        a0 = np.maximum(r0L[:, :, None], r0P[:, None, :])  # (B, M, N)
+        a1 = np.minimum((r0L + nL)[:, :, None], (r0P + nP)[:, None, :])
+        n3 = np.maximum(a1 - a0, 0).ravel()
+        t3 = np.zeros(B * M * N)
+        E3 = int(n3.sum())
+        if E3:
+            seg = np.repeat(np.arange(n3.size), n3)
+            st3 = np.cumsum(n3) - n3
+            row = a0.ravel()[seg] + (np.arange(E3) - st3[seg])
+            b_, rem = np.divmod(seg, M * N)
+            i_, j_ = np.divmod(rem, N)
+            eL = sL[b_, i_] + (row - r0L[b_, i_])
+            eP = sP[b_, j_] + (row - r0P[b_, j_])
+            ul3 = np.maximum(ulL[eL], ulP[eP])
+            ur3 = np.maximum(np.minimum(urL[eL], urP[eP]), ul3)
+            base = ((i_ * N + j_) * ny + row) * (nx + 1)
+            vals = self._F(self._W_pair, base, ur3) - self._F(self._W_pair, base, ul3)
+            nz = n3 > 0
+            t3[nz] = np.add.reduceat(vals, st3[nz])
+        return t3.reshape(B, M, N)
 
     def _removed_shadow_dense(self, xy):
         """Dense reference of :meth:`_removed_shadow` (every row of every shadow), (B, M, N)."""
