@@ -103,12 +103,34 @@ def measure_batch(model, xy, powers_w, rng: np.random.Generator) -> np.ndarray:
 
 
 def measure(model, xy, powers_w, rng: np.random.Generator) -> np.ndarray:
-    """One simulated measured change (F,), W, for a person at ``xy`` (m) or ``None`` (empty room)."""
+    """One simulated measured change (F,), W, for a person at ``xy`` (m) or ``None`` (empty room).
+
+    Same model as :func:`measure_batch`; D(xy) is cached per position (a standing person
+    costs one evaluation) and the noise constants per power vector.
+    """
+    p = np.asarray(powers_w, dtype=float)
+    p0, sig_ref, c0, c1, R = _noise_coefficients(model, p)
+    F = model.n_features
     if xy is None:
-        c = np.zeros((1, model.n_features))
+        c = np.zeros(F)
+        rx = p0
     else:
-        c = signed_change(model, model.change_at(xy)[None], powers_w)
-    return _noisy(model, c, powers_w, rng)[0]
+        D = model.change_at(xy)
+        if model.features == "aggregate":
+            c = p @ D
+            rx = p0 + c
+        else:
+            c = (D * p[:, None]).ravel()
+            rx = p0 + p @ D
+    sig = np.sqrt(c0 + c1 * rx) * (1.0 / R)
+    if model.features == "per-led":
+        sig = np.tile(sig, model.M)
+    z = rng.standard_normal(2 * F)
+    out = c + sig * z[:F] - sig_ref * z[F:]
+    rel = model.scenario.sensing.relative_noise
+    if rel > 0:
+        out = out + rel * np.abs(c) * rng.standard_normal(F)
+    return np.abs(out)
 
 
 #: Public name of the noise step (signed changes (B, F) -> measured |changes|), for callers
