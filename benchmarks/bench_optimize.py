@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from isci.optimize import solve_grid, solve_problem, system_problems
+from isci.optimize import enhanced_from_system, solve_grid, solve_problem, system_problems, uniformity_from_system
 from isci.optimize.problems import GridProblem, RowBlock
 from isci.scenario import default_scenario
 from isci.system import System
@@ -172,13 +172,15 @@ def _bench_system(system: System, repeats: int, budget_s: float, slow_budget_s: 
                 per[b]["objective_rel_diff_vs_default"] = abs(o - ref) / max(abs(ref), 1e-300)
         g = solve_grid(prob, "daqp")
         # cold: problem built from the System (slices, Q, LED clusters) and solved, nothing cached
-        cold, n_cold, _ = _median(lambda: solve_problem(system_problems(system)[mode], mode, default),
-                                  max(3, repeats // 3), budget_s)
+        build = uniformity_from_system if mode == "uniformity" else enhanced_from_system
+        cold, n_cold, _ = _median(lambda: solve_problem(build(system), mode, default), max(3, repeats // 3), budget_s)
+        t_build, _, _ = _median(lambda: build(system), 3, budget_s)
         out[mode] = {
             "default_backend": default,
             "median_s": per[default]["median_s"],
             "cold_median_s": cold,
             "cold_repeats": n_cold,
+            "build_problem_s": t_build,
             "rows_total": int(sum(bk.A.shape[0] * len(bk.sides()) for bk in prob.blocks)),
             "cg_iterations": g.iterations,
             "cg_rows_used": g.rows,

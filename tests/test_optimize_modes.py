@@ -26,9 +26,23 @@ from isci.system import System
 
 REL = 1e-6
 
+# Tests that need particular numbers (a binding SNR row, a joint conflict) use this pinned
+# layout and efficacy rather than whatever paper.toml holds (fit-layout may change it).
+PINNED = {
+    "leds.layout": "explicit",
+    "leds.positions_m": [[3.4638, 0.4187], [1.5239, 3.0548], [4.2167, 1.3066], [1.3424, 3.8906],
+                         [1.2719, 3.5324], [3.1114, 4.2706], [4.2213, 2.0165], [3.8706, 2.7486]],
+    "leds.eta_lm_per_w": 114.7,
+    "modes.snr_threshold_db": None,
+}
+
 
 def _sys(**ov) -> System:
     return System(default_scenario().with_overrides(ov))
+
+
+def _pinned(**ov) -> System:
+    return System(default_scenario().with_overrides({**PINNED, **ov}))
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +117,7 @@ def test_enhanced_agrees_with_a_full_solve_on_the_paper_grid(paper):
 def test_full_noise_model_binding_points_have_snr_at_threshold():
     """Full model: SNR >= Lambda_th is P_r >= required_received_power (the quadratic's root), so at
     the LP optimum the binding points sit at Lambda_th exactly (70 dB keeps the SNR row binding)."""
-    s = _sys(**{"noise.model": "full", "modes.snr_threshold_db": 70.0})
+    s = _pinned(**{"noise.model": "full", "modes.snr_threshold_db": 70.0})
     r = solve_modes(s)["enhanced"]
     assert r.status == "optimal"
     W = s.masks["activity"]
@@ -116,7 +130,7 @@ def test_full_noise_model_binding_points_have_snr_at_threshold():
 
 def test_full_model_default_threshold_is_unreachable_and_diagnosed():
     """76.87 dB (shot-limited 1500 lx) needs ~3300 lx under the full model's thermal noise."""
-    s = _sys(**{"noise.model": "full"})
+    s = _pinned(**{"noise.model": "full"})
     r = solve_modes(s)["enhanced"]
     assert r.status == "infeasible" and r.fallback
     d = r.diagnosis
@@ -154,7 +168,7 @@ def test_unreachable_minimum_illuminance_is_infeasible_with_diagnosis():
 
 def test_joint_conflict_is_named_with_attainable_values():
     """1000-1050 lx over W: each bound alone is attainable, together they are not."""
-    s = _sys(**{"modes.e_min_e": 1000.0, "modes.e_max_e": 1050.0, "modes.snr_threshold_db": 60.0})
+    s = _pinned(**{"modes.e_min_e": 1000.0, "modes.e_max_e": 1050.0, "modes.snr_threshold_db": 60.0})
     r = solve_modes(s)["enhanced"]
     assert r.status == "infeasible"
     d = r.diagnosis

@@ -23,6 +23,8 @@ from .modes import (
     solve_problem,
     solve_uniformity,
     system_problems,
+    uniformity_from_system,
+    enhanced_from_system,
 )
 from .problems import GridProblem, RowBlock, enhanced_problem, snr_per_watt, uniformity_problem, variance_matrix
 from .report import modes_section, power_saving_pct, uniformity_improvement
@@ -30,7 +32,7 @@ from .solvers import BACKENDS, DEFAULT_LP_BACKEND, DEFAULT_QP_BACKEND, DenseProb
 
 __all__ = [
     "solve_modes", "ModeResult", "modes_section", "infeasibility_line", "solve_uniformity", "solve_enhanced",
-    "solve_no_user", "solve_problem", "system_problems", "MODES", "DEFAULT_TOL",
+    "solve_no_user", "solve_problem", "system_problems", "uniformity_from_system", "enhanced_from_system", "MODES", "DEFAULT_TOL",
     "GridProblem", "RowBlock", "uniformity_problem", "enhanced_problem", "variance_matrix", "snr_per_watt",
     "solve_grid", "solve_full", "GridResult", "violations", "max_violation", "diagnose", "violation_report",
     "uniformity_improvement", "power_saving_pct", "BACKENDS", "DEFAULT_LP_BACKEND", "DEFAULT_QP_BACKEND",

@@ -26,6 +26,7 @@ the ones the mode prefers. The rows they still miss are listed in
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,7 +34,7 @@ import numpy as np
 from ..errors import SolverError
 from .constraint_generation import max_violation, solve_grid
 from .diagnosis import diagnose, violation_report
-from .problems import GridProblem, enhanced_problem, snr_per_watt, uniformity_problem
+from .problems import GridProblem, enhanced_problem, snr_per_watt, uniformity_problem, variance_matrix
 from .solvers import AUTO_CHAIN, DEFAULT_LP_BACKEND, DEFAULT_QP_BACKEND, DIAGNOSIS_LP_BACKEND
 
 __all__ = [
@@ -45,6 +46,8 @@ __all__ = [
     "solve_uniformity",
     "solve_enhanced",
     "system_problems",
+    "uniformity_from_system",
+    "enhanced_from_system",
     "solve_modes",
     "infeasibility_line",
 ]
@@ -223,23 +226,59 @@ def solve_enhanced(E, H, pr_min, e_min, e_max, p_min, p_max, xy=None, backend: s
                          noise=noise, region="the activity area")
 
 
-def system_problems(system) -> dict[str, GridProblem]:
-    """The uniformity and enhanced :class:`GridProblem` of a :class:`isci.system.System`.
+_PROBLEM_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
-    Uniformity rows: illuminance over ``masks["receiving"]`` (I); objective: variance of the
-    shot-limited linear SNR ``R H p / (2 q B)`` over I (either noise model). Enhanced rows:
-    illuminance and ``H p >= system.required_received_power_w`` over ``masks["activity"]`` (W).
-    Copies two (L_I, M) and two (L_W, M) float64 slices of the system's matrices.
+
+def uniformity_from_system(system) -> GridProblem:
+    """Uniformity QP of a :class:`isci.system.System` (Eqs. 18-20).
+
+    Rows: illuminance over ``masks["receiving"]`` (I). Objective: variance over I of the
+    shot-limited linear SNR ``R H p / (2 q B)`` (either noise model), i.e.
+    ``Q = (R / 2qB)^2 variance_matrix(H_I)``. Copies the (L_I, M) illuminance slice; Q costs
+    ``L_I M^2`` flops (1.3 GFlop for the office benchmark).
     """
     sc = system.scenario
     led, md = sc.leds, sc.modes
     I = system.masks["receiving"]
+    c = float(snr_per_watt(np.ones(1), system.noise)[0])  # R / (2 q B), 1/W
+    E = system.illum_per_w[I]
+    prob = uniformity_problem(E, np.zeros((0, E.shape[1])), md.e_min_u, md.e_max_u, led.p_min_w, led.p_max_w,
+                              system.xy[I])
+    prob.Q = c * c * variance_matrix(system.gain[I])
+    return prob
+
+
+def enhanced_from_system(system) -> GridProblem:
+    """Enhanced LP of a :class:`isci.system.System` (Eqs. 21-22).
+
+    Rows over ``masks["activity"]`` (W): illuminance bounds and ``H p >= required_received_power_w``
+    (the SNR threshold under the scenario's noise model). Copies two (L_W, M) slices.
+    """
+    sc = system.scenario
+    led, md = sc.leds, sc.modes
     W = system.masks["activity"]
-    uni = uniformity_problem(system.illum_per_w[I], snr_per_watt(system.gain[I], system.noise),
-                             md.e_min_u, md.e_max_u, led.p_min_w, led.p_max_w, system.xy[I])
-    enh = enhanced_problem(system.illum_per_w[W], system.gain[W], system.required_received_power_w,
-                           md.e_min_e, md.e_max_e, led.p_min_w, led.p_max_w, system.xy[W])
-    return {"uniformity": uni, "enhanced": enh}
+    return enhanced_problem(system.illum_per_w[W], system.gain[W], system.required_received_power_w,
+                            md.e_min_e, md.e_max_e, led.p_min_w, led.p_max_w, system.xy[W])
+
+
+def system_problems(system, cache: bool = True) -> dict[str, GridProblem]:
+    """``{"uniformity": GridProblem, "enhanced": GridProblem}`` of a System.
+
+    Built once per System object and reused (a weak-keyed cache; a System is not modified
+    after construction); ``cache=False`` rebuilds.
+    """
+    if cache:
+        try:
+            return _PROBLEM_CACHE[system]
+        except (KeyError, TypeError):
+            pass
+    probs = {"uniformity": uniformity_from_system(system), "enhanced": enhanced_from_system(system)}
+    if cache:
+        try:
+            _PROBLEM_CACHE[system] = probs
+        except TypeError:  # pragma: no cover - object without weak-reference support
+            pass
+    return probs
 
 
 def solve_modes(system, qp_backend: str = DEFAULT_QP_BACKEND, lp_backend: str = DEFAULT_LP_BACKEND,

@@ -185,7 +185,8 @@ def uniformity_problem(E, A, e_min, e_max, p_min, p_max, xy=None) -> GridProblem
     xy = np.zeros((L, 2)) if xy is None else np.asarray(xy, dtype=float)
     p_lo, p_hi = _power_bounds(M, p_min, p_max)
     blocks = [RowBlock("illuminance", E, float(e_min), float(e_max), xy, "lx")]
-    return GridProblem(blocks, p_lo, p_hi, np.zeros(M), variance_matrix(A), {"mode": "uniformity"})
+    Q = variance_matrix(A) if np.shape(A)[0] else np.zeros((M, M))
+    return GridProblem(blocks, p_lo, p_hi, np.zeros(M), Q, {"mode": "uniformity"})
 
 
 def enhanced_problem(E, H, pr_min, e_min, e_max, p_min, p_max, xy=None) -> GridProblem:
