@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from isci.errors import InputError
 from isci.scenario import default_scenario
 from isci.sensing import LocateResult, SensingModel, localization_study
 from isci.sensing.localize import Localizer
@@ -133,7 +134,7 @@ def test_single_measurement_api_and_power_cache():
     assert empty.shape == (model.n_features,) and np.all(empty < 6 * model.null_sigma(p))  # noise only
     with pytest.raises(ValueError):
         loc.locate(np.zeros(model.n_features + 1))
-    with pytest.raises(ValueError):
+    with pytest.raises(InputError):
         Localizer(model, p, refine="cubic")
 
 
@@ -148,5 +149,6 @@ def test_localization_study_section():
     assert localization_study(system, positions=200, seed=4) == out  # reproducible from the seed
     inside = localization_study(system, positions=50, seed=4, only_receiving=True)
     assert inside["positions"] == 50
-    with pytest.raises(ValueError):
-        localization_study(system, positions=0)
+    for bad in (0, -5, 2.5):
+        with pytest.raises(InputError):
+            localization_study(system, positions=bad)

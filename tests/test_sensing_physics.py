@@ -14,7 +14,7 @@ from isci.noise import NoiseParams, shot_variance, thermal_variance
 from isci.scenario import default_scenario
 from isci.sensing import SensingModel
 from isci.sensing.body import BodyPatches, patch_sum_gain, shadow_x_intervals
-from isci.sensing.nlos import FloorGrid, floor_gain, reflection_gain
+from isci.sensing.nlos import floor_gain, reflection_gain
 
 
 def small(leds, pds, **over):

@@ -75,7 +75,9 @@ class Localizer:
 
     def __init__(self, model, powers_w, refine: str = "none"):
         if refine not in ("none", "quadratic", "weighted"):
-            raise ValueError(f"unknown refine {refine!r}")
+            from ..errors import InputError
+
+            raise InputError("sensing.refine", refine, "must be 'none', 'quadratic' or 'weighted'")
         self.model = model
         self.powers_w = np.array(powers_w, float)
         self.refine = refine
@@ -234,10 +236,11 @@ def localization_study(system, positions: int = 1000, seed: int | None = None, o
         ``{"positions", "candidates", "floor_element_m", "error_m": {"mean", "median", "p95",
         "max"}, "detected_pct"}``; errors in m over the detected samples, detected_pct in %.
     """
+    from ..errors import InputError
     from .table import SensingModel
 
-    if int(positions) < 1:
-        raise ValueError("positions must be >= 1")
+    if isinstance(positions, bool) or not isinstance(positions, (int, np.integer)) or positions < 1:
+        raise InputError("positions", positions, "must be an integer >= 1")
     model = model or SensingModel(system)
     rng = np.random.default_rng(seed) if seed is not None else system.scenario.rng("locate")
     p = system.baseline_powers() if powers_w is None else np.asarray(powers_w, float)

@@ -23,9 +23,11 @@ shadowed. ``occlusion = "footprint"`` removes only the elements under the body (
 set K of Eq. 6), with the same coverage rule.
 
 Memory (paper room, 0.05 m elements, K = 10,000, M = N = 8, R = 100 rows of nx = 100):
-D is K M N float64 = 5.1 MB; the prefix sums are three copies of M N R (nx + 1) float64
-= 3 x 5.2 MB; a build block of B positions holds B x P x (M+N) float64 patch factors
-(B = 64, P = 924: 7.6 MB each) and B x M x N x R index arrays (B = 64: 3.3 MB each).
+D is K M N float64 = 5.1 MB; the (prefix sum, weight) pairs are three layouts of
+2 M N R (nx + 1) float64 = 3 x 10.3 MB; the body lattice sums hold 100 x 105 x 34 x 8
+float64 = 23 MB factor arrays; a removal block of 256 positions holds ragged row lists of
+~0.4 M (LED/PD) entries and ~0.3 M entries per LED-PD pair loop (a few MB each). Direct
+(off-grid) body sums allocate B x P x (M + N) float64 (B = 64, P = 924: 7.6 MB).
 """
 
 from __future__ import annotations
@@ -52,7 +54,8 @@ class SensingModel:
     Parameters
     ----------
     system : isci.system.System
-        Provides ``scenario``, ``led_xyz`` (M, 3) and ``pd_xyz`` (N, 3).
+        Only ``scenario``, ``led_xyz`` (M, 3) and ``pd_xyz`` (N, 3) are read (ceiling points
+        facing down, all higher than the body).
     block : int, optional
         Candidate positions per block while building D (memory above).
 
