@@ -221,3 +221,31 @@ def test_false_infeasibility_claim_is_an_error(monkeypatch):
     prob = uniformity_problem(e, e, 20.0, 1e6, 1.0, 80.0)
     with pytest.raises(SolverError):
         solve_problem(prob, "uniformity", "pessimist")
+
+
+@pytest.mark.parametrize("kind", ["lp", "qp"])
+def test_every_backend_solves_the_same_small_dense_problem(kind):
+    """solve_dense: HiGHS, linprog, DAQP, Clarabel (and OSQP for the QP) give one optimum."""
+    rng = np.random.default_rng(11)
+    n, k = 6, 30
+    A = rng.random((k, n))
+    B = rng.random((40, n))
+    P = 2 * variance_matrix(B) + 1e-3 * np.eye(n) if kind == "qp" else None
+    c = np.ones(n) if kind == "lp" else -0.1 * np.ones(n)
+    prob = solvers_mod.DenseProblem(c, A, np.full(k, 1.0), np.full(k, 3.0), np.full(n, 0.1), np.full(n, 0.9), P)
+    names = ["highs", "daqp", "clarabel"] + (["scipy"] if kind == "lp" else ["osqp"])
+    outs = {b: solvers_mod.solve_dense(prob, b) for b in names}
+    ref = outs["highs"]
+    assert ref.status == "optimal"
+    for b, o in outs.items():
+        assert o.status == "optimal", b
+        assert o.objective == pytest.approx(ref.objective, rel=1e-6, abs=1e-9), b
+        assert np.all(A @ o.x >= 1.0 - 1e-6) and np.all(A @ o.x <= 3.0 + 1e-6), b
+
+
+def test_unknown_backend_is_an_input_error():
+    from isci.errors import InputError
+
+    e, h = _one_led()
+    with pytest.raises(InputError):
+        solve_grid(enhanced_problem(e, h, 0.0, 10.0, 1e6, 1.0, 80.0), "nosuchsolver")

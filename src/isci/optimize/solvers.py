@@ -160,6 +160,8 @@ def _new_highs():
 
 
 def _highs_model(prob: DenseProblem):
+    import highspy
+
     h = _new_highs()
     h.setOptionValue("primal_feasibility_tolerance", 1e-9)
     h.setOptionValue("dual_feasibility_tolerance", 1e-9)
@@ -173,7 +175,7 @@ def _highs_model(prob: DenseProblem):
     value = np.ascontiguousarray(prob.A, dtype=float).ravel()
     integ = np.zeros(n, dtype=np.int32)  # all continuous
     if prob.P is None:
-        h.passModel(n, k, k * n, 2, 1, 0.0, prob.c.astype(float), prob.x_lo.astype(float),
+        st = h.passModel(n, k, k * n, 2, 1, 0.0, prob.c.astype(float), prob.x_lo.astype(float),
                     prob.x_hi.astype(float), lo.astype(float), hi.astype(float), start, index, value, integ)
     else:
         # lower triangle, column-wise (q_format 1 = triangular)
@@ -184,10 +186,14 @@ def _highs_model(prob: DenseProblem):
             rows = np.arange(j, n)
             qi.extend(rows.tolist())
             qv.extend(P[j:, j].tolist())
-        h.passModel(n, k, k * n, len(qv), 2, 1, 1, 0.0, prob.c.astype(float), prob.x_lo.astype(float),
+        st = h.passModel(n, k, k * n, len(qv), 2, 1, 1, 0.0, prob.c.astype(float), prob.x_lo.astype(float),
                     prob.x_hi.astype(float), lo.astype(float), hi.astype(float), start, index, value,
                     np.asarray(qs, dtype=np.int32), np.asarray(qi, dtype=np.int32),
                     np.asarray(qv, dtype=float), integ)
+    if st == highspy.HighsStatus.kError:
+        from ..errors import SolverError
+
+        raise SolverError(f"HiGHS rejected the model ({n} variables, {k} rows)")
     return h
 
 
@@ -201,7 +207,8 @@ def _highs_result(h, t0: float, backend: str = "highs") -> SolverOutput:
     if st == highspy.HighsModelStatus.kOptimal:
         x = np.asarray(h.getSolution().col_value, dtype=float)
         return SolverOutput("optimal", x, float(info.objective_function_value), backend, dt, iters)
-    if st in (highspy.HighsModelStatus.kInfeasible,):
+    # every variable is boxed, so "unbounded or infeasible" can only mean infeasible
+    if st in (highspy.HighsModelStatus.kInfeasible, highspy.HighsModelStatus.kUnboundedOrInfeasible):
         return SolverOutput("infeasible", None, None, backend, dt, iters, h.modelStatusToString(st))
     return SolverOutput("error", None, None, backend, dt, iters, h.modelStatusToString(st))
 
@@ -343,7 +350,7 @@ def _solve_osqp(prob: DenseProblem, **_) -> SolverOutput:
     m = osqp.OSQP()
     m.setup(P, np.asarray(prob.c, dtype=float), A, lo, hi, verbose=False, eps_abs=1e-9, eps_rel=1e-9,
             max_iter=200000, polishing=True, polish_refine_iter=10)
-    res = m.solve()
+    res = m.solve(raise_error=False)
     dt = time.perf_counter() - t0
     st = str(res.info.status)
     if st.startswith("solved"):
