@@ -261,3 +261,21 @@ def test_measurement_is_exact_at_continuous_positions_not_snapped():
     # continuity along x: a 1 um step changes D by a tiny fraction
     c = model.change_tensor([[1.230001, 1.01]])
     assert np.abs(a - c).max() < 1e-3 * np.abs(a).max()
+
+
+@settings(max_examples=40, deadline=None)
+@given(w=st.floats(0.1, 1.0), d=st.floats(0.1, 1.0), h=st.floats(0.3, 2.5), s=st.floats(0.03, 0.4))
+def test_body_patches_tile_the_faces_with_outward_normals(w, d, h, s):
+    P = BodyPatches(w, d, h, s)
+    assert P.area.sum() == pytest.approx(w * d + 2 * h * (w + d), rel=1e-12)  # top + 4 sides
+    centre = np.array([0.0, 0.0, h / 2])
+    assert np.all(np.einsum("pk,pk->p", P.offset - centre, P.normal) > 0)  # outward
+    assert np.allclose(np.linalg.norm(P.normal, axis=1), 1.0)
+    # every patch lies on its face and is no larger than s along any side
+    for axis, half in ((0, w / 2), (1, d / 2)):
+        side = np.abs(P.normal[:, axis]) > 0
+        assert np.allclose(np.abs(P.offset[side, axis]), half)
+    assert np.allclose(P.offset[P.normal[:, 2] > 0, 2], h)
+    side_x, side_y, side_z = P.pitch
+    assert max(side_x, side_y, side_z) <= s * (1 + 1e-9)
+    assert np.all((P.offset[:, 2] > 0) & (P.offset[:, 2] <= h + 1e-12))
