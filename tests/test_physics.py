@@ -173,6 +173,7 @@ def test_required_received_power_inverts_snr(lam_db, model, ib, bw):
 
 
 def test_default_threshold_equivalent_to_1500_lx(paper):
+    paper = paper.with_overrides({"leds.eta_lm_per_w": 114.7})  # the parameters.md value
     # kappa = h_L / e = (m+1) A g / (2 pi I0/P) = A n^2 / eta = 1e-4 * 2.25 / 114.7 = 1.961639e-6 W/lx
     # SNR = R kappa E / (2 q B) = 0.53 * 1.961639e-6 * 1500 / 3.204353e-11 = 4.866826e7 -> 76.8724 dB
     assert shot_limited_snr_of_illuminance(paper, 1500.0) == pytest.approx(4.866826e7, rel=1e-6)

@@ -24,8 +24,10 @@ def test_paper_defaults_match_parameters_md(paper):
     assert len(paper.led_xy()) == 8 and len(paper.pd_xy()) == 8
     assert (paper.leds.p_min_w, paper.leds.p_max_w) == (10.0, 80.0)
     assert paper.leds.p_fixed_w * 8 == pytest.approx(361.6)
-    # eta = 114.7 lm/W with m = 1 gives I(0)/P = 2 * 114.7 / (2 pi) = 36.51 cd/W (Komine's 36.5 cd/W)
-    assert paper.leds.intensity_per_watt_cd == pytest.approx(36.5, rel=2e-3)
+    # eta is calibrated (paper.toml, test_fit_layout): I(0)/P = (m + 1) eta / (2 pi) = eta / pi
+    assert paper.leds.intensity_per_watt_cd == pytest.approx(paper.leds.eta_lm_per_w / math.pi)
+    # parameters.md's 114.7 lm/W gives Komine's 36.5 cd/W
+    assert paper.with_overrides({"leds.eta_lm_per_w": 114.7}).leds.intensity_per_watt_cd == pytest.approx(36.5, rel=2e-3)
     assert paper.noise.model == "shot-limited"
     assert (paper.modes.e_min_u, paper.modes.e_max_u, paper.modes.e_min_e, paper.modes.e_max_e) == (300, 1500, 800, 2000)
 

@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 from .errors import InputError
 from .scenario import Scenario, scenario_from_dict
 
-__all__ = ["PAPER_BASELINE", "VAR_WEIGHT", "baseline_stats", "layout_distance", "fit_layout", "FitResult",
-           "leds_toml_lines"]
+__all__ = ["PAPER_BASELINE", "PAPER_ENHANCED_POWER_W", "VAR_WEIGHT", "baseline_stats", "layout_distance",
+           "fit_layout", "FitResult", "leds_toml_lines", "calibrate_efficacy"]
 
 # parameters.md, "What the paper reports" (baseline, paper Sec. IV-A)
 PAPER_BASELINE = {
@@ -44,6 +44,7 @@ PAPER_BASELINE = {
     "mec_var_db2": 1.99,
 }
 VAR_WEIGHT = 100.0  # pp^2 per (dB^2)^2
+PAPER_ENHANCED_POWER_W = 300.06  # paper Sec. IV-B: optimised total power of the enhanced mode
 
 
 def baseline_stats(system) -> dict:
@@ -175,3 +176,71 @@ def leds_toml_lines(res: FitResult) -> list[str]:
         'layout = "explicit"',
         "positions_m = [" + ", ".join(f"[{x:.4f}, {y:.4f}]" for x, y in res.positions_m) + "]",
     ]
+
+
+def _enhanced_total_w(scenario: Scenario, eta: float) -> float | None:
+    """Enhanced-mode total power (W) with luminous efficacy ``eta``; None if infeasible."""
+    from .optimize import solve_modes
+    from .system import System
+
+    r = solve_modes(System(scenario.with_overrides({"leds.eta_lm_per_w": float(eta)})))["enhanced"]
+    return float(r.total_power_w) if r.status == "optimal" else None
+
+
+def calibrate_efficacy(scenario: Scenario, target_power_w: float = PAPER_ENHANCED_POWER_W, *,
+                       lo: float = 20.0, hi: float = 2000.0, tol_w: float = 1e-3) -> dict:
+    """Luminous efficacy at which the enhanced mode needs ``target_power_w`` in total.
+
+    The paper gives neither eta nor its LED layout, but reports one absolute, trajectory-free
+    number that depends on eta: the enhanced-mode optimum of 300.06 W. Illuminance scales with
+    ``eta * p`` and the default SNR threshold is the shot-limited SNR of a fixed illuminance,
+    so the LP's optimum ``p*`` falls monotonically as eta grows (until the power bounds bind).
+    Bisection on eta (lm/W) with the layout held fixed; an infeasible enhanced mode at low eta
+    counts as "too much power".
+
+    Returns
+    -------
+    dict
+        ``eta_lm_per_w``, ``enhanced_total_power_w`` at that eta, ``target_power_w``, ``iterations``.
+    """
+    if scenario.leds.intensity_cd_per_w is not None:
+        raise InputError("leds.intensity_cd_per_w", scenario.leds.intensity_cd_per_w,
+                         "efficacy calibration needs leds.eta_lm_per_w instead")
+    if not target_power_w > 0:
+        raise InputError("--calibrate-eta", target_power_w, "target power must be > 0 W")
+
+    def too_much(eta: float) -> tuple[bool, float | None]:
+        t = _enhanced_total_w(scenario, eta)
+        return (t is None or t > target_power_w), t
+
+    # Bracket by a geometric scan upwards: at very high eta even p_min exceeds e_max_e and the
+    # mode is infeasible again, so the upper end cannot simply be a large number.
+    lo_much, t_lo = too_much(lo)
+    if not lo_much:
+        raise InputError("--calibrate-eta", target_power_w,
+                         f"not reachable: the enhanced mode needs only {t_lo} W already at eta = {lo} lm/W")
+    it, t, bracket = 0, None, None
+    eta = lo
+    while eta < hi:
+        nxt = min(eta * 1.25, hi)
+        much, t_n = too_much(nxt)
+        it += 1
+        if not much:
+            bracket, t = (eta, nxt), t_n
+            break
+        eta = nxt
+    if bracket is None:
+        raise InputError("--calibrate-eta", target_power_w,
+                         f"not reachable for eta in [{lo}, {hi}] lm/W with this layout and these bounds")
+    lo, hi = bracket
+    while it < 200:
+        it += 1
+        mid = 0.5 * (lo + hi)
+        much, t_mid = too_much(mid)
+        if much:
+            lo = mid
+        else:
+            hi, t = mid, t_mid
+        if abs(t - target_power_w) <= tol_w or hi - lo < 1e-9 * hi:
+            break
+    return {"eta_lm_per_w": hi, "enhanced_total_power_w": t, "target_power_w": target_power_w, "iterations": it}

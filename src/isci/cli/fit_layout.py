@@ -14,6 +14,10 @@ def register(sub) -> None:
     p.add_argument("--wall-margin", type=float, default=0.25, help="LED distance from the walls, m (default 0.25)")
     p.add_argument("--screen-spacing", type=float, default=0.1, help="screening grid spacing, m (default 0.1)")
     p.add_argument("--top", type=int, default=10, help="best screened layouts confirmed at full resolution")
+    p.add_argument("--calibrate-eta", nargs="?", type=float, const=300.06, default=None, metavar="WATTS",
+                   help="also find the luminous efficacy at which the enhanced mode totals WATTS "
+                        "(default: the paper's 300.06 W) on the chosen layout; with --count 0, on the "
+                        "scenario's own layout")
     p.add_argument("--json", metavar="FILE", help="write the search result as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=run)
@@ -29,6 +33,15 @@ def run(args) -> int:
     if args.screen_spacing <= 0:
         raise InputError("--screen-spacing", args.screen_spacing, "must be > 0")
     sc = scenario_from_args(args)
+    if args.count == 0 and args.calibrate_eta is not None:
+        from ..fit_layout import calibrate_efficacy
+
+        cal = calibrate_efficacy(sc, args.calibrate_eta)
+        print(f"eta = {cal['eta_lm_per_w']:.2f} lm/W gives an enhanced-mode total of "
+              f"{cal['enhanced_total_power_w']:.3f} W (target {cal['target_power_w']:.2f} W)")
+        if out is not None:
+            write_json(out, {"calibration": cal})
+        return 0
     res = fit_layout(sc, args.count, args.seed_start, n_leds=args.leds, wall_margin_m=args.wall_margin,
                      screen_spacing_m=args.screen_spacing, top=args.top, progress=not args.no_progress)
     rows = [[k, fmt(PAPER_BASELINE[k]), fmt(res.stats[k])] for k in PAPER_BASELINE]
@@ -37,6 +50,15 @@ def run(args) -> int:
     print()
     print("[leds] lines for the scenario file:")
     print("\n".join(leds_toml_lines(res)))
+    result = res.to_dict()
+    if args.calibrate_eta is not None:
+        from ..fit_layout import calibrate_efficacy
+
+        best = sc.with_overrides({"leds.layout": "explicit", "leds.positions_m": res.positions_m, "leds.count": None,
+                                  "leds.seed": 0, "leds.wall_margin_m": 0.0})
+        cal = calibrate_efficacy(best, args.calibrate_eta)
+        result["calibration"] = cal
+        print(f"eta_lm_per_w = {cal['eta_lm_per_w']:.2f}   # enhanced-mode total {cal['enhanced_total_power_w']:.3f} W")
     if out is not None:
-        write_json(out, res.to_dict())
+        write_json(out, result)
     return 0
