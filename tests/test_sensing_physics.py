@@ -279,3 +279,26 @@ def test_body_patches_tile_the_faces_with_outward_normals(w, d, h, s):
     side_x, side_y, side_z = P.pitch
     assert max(side_x, side_y, side_z) <= s * (1 + 1e-9)
     assert np.all((P.offset[:, 2] > 0) & (P.offset[:, 2] <= h + 1e-12))
+
+
+@pytest.mark.parametrize("m", [1.0, 2.0])
+def test_body_gain_equals_general_eq5_summed_over_patches(m):
+    # two derivations of the body term: the vectorised ceiling form (vz . n.(S-q) / d^4) and the
+    # general Eq. 5 of nlos.reflection_gain applied patch by patch
+    sc = small([(0.7, 0.6), (2.2, 1.7), (1.4, 1.2)], [(0.8, 0.6), (2.1, 1.7), (1.5, 1.1)],
+               **{"leds.semi_angle_deg": None, "leds.lambertian_order": m, "user.patch_m": 0.05,
+                  "sensing.floor_element_m": 0.05})
+    model = SensingModel(bare(sc))
+    u, s = sc.user, sc.sensing
+    for xy in ([1.234, 0.987], [0.6, 1.9]):
+        q = model.patches.positions(np.array([xy]))[0]
+        h = np.zeros((model.M, model.N))
+        for p in range(model.patches.n):
+            h += reflection_gain(model.led_xyz, q[p:p + 1], model.patches.normal[p], model.patches.area[p],
+                                 u.reflectivity, model.pd_xyz, m, s.area_m2, model.fov_rad, s.refractive_index,
+                                 s.filter_gain)[:, 0, :]
+        np.testing.assert_allclose(model.body_gain(np.array([xy]))[0], h, rtol=1e-10, atol=1e-25)
+    # and the lattice table at candidates, for this m
+    idx = np.arange(0, model.K, 97)
+    np.testing.assert_allclose(model.D[idx], model.change_tensor(model.candidates_xy[idx]), rtol=1e-9,
+                               atol=1e-12 * np.abs(model.D).max())

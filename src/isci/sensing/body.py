@@ -183,13 +183,16 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
 
     Every patch of every candidate then lies on one of five lattices (one per face), e.g. the
     +x faces of all candidates are the points ``(x_k + w/2, y0 + c_y0 + a p_y, z_b)``. The
-    factors a (LED -> patch) and b (patch -> PD) are computed once per lattice point, the
-    products are summed over the vertical patch columns by batched matrix products, and the
-    horizontal patch rows of each candidate are a window of a prefix sum.
+    factors a (LED -> patch) and b (patch -> PD) are computed once per lattice point (top
+    face: :func:`isci.sensing.nlos.emitter_factor` / ``receiver_factor``; side faces: per
+    vertical column, see ``column_sums``), the products are summed over the vertical patch
+    columns by batched matrix products, and the horizontal patch rows of each candidate are a
+    window of a prefix sum.
 
     Memory at 0.05 m elements (paper room, nx = 100, 105 lattice columns, 34 patch rows):
-    per side face a/b arrays of 100 x 105 x 34 x 8 float64 = 23 MB and (x 3) temporaries
-    in the factor functions; the column sums are 100 x 105 x 8 x 8 float64 = 5.4 MB.
+    column slabs of 4,096 x 34 x 16 float64 = 18 MB temporaries; the column sums per side
+    face are 100 x 105 x 8 x 8 float64 = 5.4 MB; the top-face prefix sums 108 x 105 x 64
+    float64 = 5.8 MB.
     """
     from .nlos import emitter_factor, receiver_factor
 
@@ -213,16 +216,34 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
     def factors(q, normal):
         return emitter_factor(led, q, normal, m), receiver_factor(q, normal, pd, fov_rad, n, filter_gain)
 
-    def column_sums(q, normal):
-        """sum over the last lattice axis (the patch column) of a_i b_j: q (A, C, npz, 3) -> (A, C, M, N),
-        in slabs of ~4,000 lattice columns so the temporaries stay in cache."""
-        A, C = q.shape[:2]
-        out = np.empty((A, C, M, N))
-        step = max(1, 4096 // C)
-        for a0 in range(0, A, step):
-            a, b = factors(q[a0:a0 + step], normal)
-            G = np.matmul(a.reshape(-1, npz, M).transpose(0, 2, 1), b.reshape(-1, npz, N))
-            out[a0:a0 + step] = G.reshape(-1, C, M, N)
+    S = np.vstack([led, pd])
+    cos2 = math.cos(fov_rad) ** 2
+    tg = filter_gain * (n**2 / math.sin(fov_rad) ** 2)  # T_s g (Eq. 2), as concentrator_gain
+
+    def column_sums(cols_xy, normal):
+        """``sum_z a_i(q) b_j(q)`` over the vertical patch column at each (x, y): (C, M, N).
+
+        On a side face the normal is horizontal, so ``n . (S - q)`` and the horizontal distance
+        are the same for every patch of a column; only ``z_S - z`` changes:
+        ``a = (z_S - z)^m n.(S - q) / d^(m+3)``, ``b = (z_S - z) n.(S - q) T_s g / d^4`` inside the FOV.
+        Slabs of 4,096 columns keep the (C, npz, M + N) temporaries in cache.
+        """
+        out = np.empty((len(cols_xy), M, N))
+        vz = S[None, :, 2] - cz[:, None]  # (Z, S)
+        vz2 = vz * vz
+        for c0 in range(0, len(cols_xy), 4096):
+            q = cols_xy[c0:c0 + 4096]
+            rx_ = S[None, :, 0] - q[:, 0:1]  # (C, S)
+            ry_ = S[None, :, 1] - q[:, 1:2]
+            rho2 = rx_ * rx_ + ry_ * ry_
+            dot = np.maximum(normal[0] * rx_ + normal[1] * ry_, 0.0)
+            d2 = rho2[:, None, :] + vz2[None]  # (C, Z, S)
+            f = (dot[:, None, :] * vz[None]) / (d2 * d2)
+            fa = f[..., :M]
+            if m != 1.0:
+                fa = fa * np.power(vz[None, :, :M] / np.sqrt(d2[..., :M]), m - 1.0)
+            fb = np.where(vz2[None, :, M:] >= (cos2 - 1e-12) * d2[..., M:], f[..., M:], 0.0) * tg
+            out[c0:c0 + len(q)] = np.matmul(fa.transpose(0, 2, 1), fb)
         return out
 
     out = np.zeros((ny, nx, M, N))
@@ -239,15 +260,15 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
     out += top * (px * py)
     # +-x faces: x = x_k +- w/2, lattice Yl, column of npz patches; window npy along y
     for sign in (1.0, -1.0):
-        gx, gy, gz = np.meshgrid(grid.xs + sign * w / 2, Yl, cz, indexing="ij")
-        G = column_sums(np.stack([gx, gy, gz], axis=-1), (sign, 0.0, 0.0))  # (nx, nYl, M, N)
+        gx, gy = np.meshgrid(grid.xs + sign * w / 2, Yl, indexing="ij")
+        G = column_sums(np.column_stack([gx.ravel(), gy.ravel()]), (sign, 0.0)).reshape(nx, len(Yl), M, N)
         cs = np.zeros((len(Yl) + 1, nx, M, N))
         np.cumsum(G.transpose(1, 0, 2, 3), axis=0, out=cs[1:])
         out += (cs[y0i + npy] - cs[y0i]) * (py * pz)  # (ny, nx, M, N)
     # +-y faces: y = y_k +- d/2, lattice Xl; window npx along x
     for sign in (1.0, -1.0):
-        gx, gy, gz = np.meshgrid(Xl, grid.ys + sign * d / 2, cz, indexing="ij")
-        G = column_sums(np.stack([gx, gy, gz], axis=-1), (0.0, sign, 0.0))  # (nXl, ny, M, N)
+        gx, gy = np.meshgrid(Xl, grid.ys + sign * d / 2, indexing="ij")
+        G = column_sums(np.column_stack([gx.ravel(), gy.ravel()]), (0.0, sign)).reshape(len(Xl), ny, M, N)
         cs = np.zeros((len(Xl) + 1, ny, M, N))
         np.cumsum(G, axis=0, out=cs[1:])
         win = cs[x0i + npx] - cs[x0i]  # (nx, ny, M, N)
