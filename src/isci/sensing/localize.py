@@ -176,7 +176,7 @@ class Localizer:
         dist, idx = self.tree.query(m * (1.0 / self.unit), k=1, workers=1 if len(m) < 64 else -1)
         loss = (dist * self.unit) ** 2
         if self.refine == "none":
-            xy = self.candidates_xy[idx]
+            xy = np.take(self.candidates_xy, idx, axis=0)
         else:
             xy = self._refine_quadratic(m, idx) if self.refine == "quadratic" else self._refine_weighted(m)
             xy = np.clip(xy, 0.0, self.room)

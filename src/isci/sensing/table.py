@@ -139,7 +139,7 @@ class SensingModel:
         """Interpolated prefix sum at fractional column u (>= 0) of the rows ``base``."""
         i = u.astype(np.intp)
         f = u - i
-        X = W[base + i]
+        X = np.take(W, base + i, axis=0)  # np.take: several times faster than W[idx] here
         if X.ndim == u.ndim + 1:  # pair layout: (..., 2)
             return X[..., 0] + f * X[..., 1]
         return X[..., 0, :] + f[..., None] * X[..., 1, :]
@@ -192,12 +192,13 @@ class SensingModel:
         start = np.cumsum(nf) - nf
         E = int(nf.sum())
         seg = np.repeat(np.arange(nf.size), nf)
-        row = r0.T.ravel()[seg] + (np.arange(E) - start[seg])
+        take = np.take
+        row = take(r0.T.ravel(), seg) + (np.arange(E) - take(start, seg))
         ss, bb = np.divmod(seg, B)
-        tau = u.height_m / src[ss, 2]
-        xl, xr = shadow_x_core(xy[bb, 0] - u.width_m / 2, xy[bb, 0] + u.width_m / 2,
-                               xy[bb, 1] - u.depth_m / 2, xy[bb, 1] + u.depth_m / 2,
-                               src[ss, 0], src[ss, 1], tau, g.ys[row])
+        bx, by = take(xy[:, 0], bb), take(xy[:, 1], bb)
+        hw, hd = u.width_m / 2, u.depth_m / 2
+        xl, xr = shadow_x_core(bx - hw, bx + hw, by - hd, by + hd, take(src[:, 0], ss), take(src[:, 1], ss),
+                               take(u.height_m / src[:, 2], ss), take(g.ys, row))
         ul, ur = self._ucols(xl, xr)
         return r0, n, start.reshape(S, B).T, row, ul, ur, ss
 
@@ -245,20 +246,22 @@ class SensingModel:
         offL, offP = sL - r0L, sP - r0P  # entry index = off + row
         bidx = np.arange(B)
         stride = ny * (nx + 1)
+        take = np.take
         for i in range(M):
+            oL, eLi, rLi = offL[:, i], endL[:, i], r0L[:, i]
             for j in range(N):
-                a0 = np.maximum(r0L[:, i], r0P[:, j])
-                n3 = np.maximum(np.minimum(endL[:, i], endP[:, j]) - a0, 0)
+                a0 = np.maximum(rLi, r0P[:, j])
+                n3 = np.maximum(np.minimum(eLi, endP[:, j]) - a0, 0)
                 E3 = int(n3.sum())
                 if not E3:
                     continue
                 st3 = np.cumsum(n3) - n3
                 seg = np.repeat(bidx, n3)
-                row = a0[seg] + (np.arange(E3) - st3[seg])
-                eL = offL[seg, i] + row
-                eP = offP[seg, j] + row
-                ul3 = np.maximum(ulL[eL], ulP[eP])
-                ur3 = np.maximum(np.minimum(urL[eL], urP[eP]), ul3)
+                row = take(a0, seg) + (np.arange(E3) - take(st3, seg))
+                eL = take(oL, seg) + row
+                eP = take(offP[:, j], seg) + row
+                ul3 = np.maximum(take(ulL, eL), take(ulP, eP))
+                ur3 = np.maximum(np.minimum(take(urL, eL), take(urP, eP)), ul3)
                 base = (i * N + j) * stride + row * (nx + 1)
                 vals = F(Wp, base, ur3) - F(Wp, base, ul3)
                 nz = n3 > 0
