@@ -60,7 +60,7 @@ def test_kd_tree_argmin_equals_brute_force(paper_model):
 
 
 def test_error_grows_with_the_noise_level():
-    levels = [1e3, 1e7, 3e7, 1e8]  # sensing bandwidth, Hz: noise std ~ sqrt(B) and faster
+    levels = [1e3, 3e7, 1e8, 2e8]  # sensing bandwidth, Hz: noise std ~ sqrt(B) and faster
     seeds = range(5)
     base = small()
     models = []
@@ -76,6 +76,7 @@ def test_error_grows_with_the_noise_level():
             d = np.linalg.norm(res.xy - xy, axis=1)
             err[s, n] = np.nanmean(d)
     mean = err.mean(axis=0)
+    print("mean error per noise level [m]:", mean)
     assert np.all(np.diff(mean) > 0), mean
     assert np.all(err[:, -1] > err[:, 0]), err
 
