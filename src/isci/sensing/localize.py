@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.stats import chi2
+from scipy.special import chdtri  # chi-square inverse survival function; avoids importing scipy.stats (~0.4 s)
 
 __all__ = ["LocateResult", "Localizer", "localization_study", "N_BEST_WEIGHTED"]
 
@@ -87,7 +87,7 @@ class Localizer:
         self.inv_sigma0 = 1.0 / self.sigma0
         self.n_features = self.table.shape[1]
         self.false_alarm_rate = model.scenario.sensing.false_alarm_rate
-        self.threshold = float(chi2.isf(self.false_alarm_rate, self.n_features))
+        self.threshold = float(chdtri(self.n_features, self.false_alarm_rate))
         # the tree works in units of the median noise std (a uniform scale: same argmin)
         self.unit = float(np.median(self.sigma0))
         self.tree = cKDTree(self.table / self.unit)
