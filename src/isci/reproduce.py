@@ -85,7 +85,7 @@ def reproduce(scenario: Scenario | str | Path | None = None, out_dir: str | Path
     t3 = time.perf_counter()
     report["timing_s"] = {"system": t1 - t0, "modes_sensing_simulation": t2 - t1, "figures": t3 - t2}
     if out_dir is not None:
-        from .cli._common import write_json
+        from .io import write_json
 
         write_json(Path(out_dir) / "report.json", report)
     return report
