@@ -9,7 +9,30 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["PAPER", "paper_table", "render_table", "markdown_table"]
+__all__ = ["PAPER", "evaluate_report", "paper_table", "render_table", "markdown_table"]
+
+
+def evaluate_report(system, modes: dict | None = None) -> tuple[dict, dict]:
+    """The ``isci evaluate`` report of a system: scenario, geometry, baseline and modes.
+
+    Parameters
+    ----------
+    system : isci.system.System
+    modes : dict, optional
+        Results of :func:`isci.optimize.solve_modes` when already solved.
+
+    Returns
+    -------
+    (report, modes) : (dict, dict)
+        The JSON-ready report (sections documented in docs/json.md and docs/optimisation.md)
+        and the mode results used.
+    """
+    from .optimize import modes_section, solve_modes
+
+    modes = solve_modes(system) if modes is None else modes
+    report = system.evaluate_dict()
+    report.update(modes_section(system, modes))
+    return report, modes
 
 # (key, quantity, unit, paper value, path into report.json) -- parameters.md, Sec. IV of the paper
 PAPER: list[tuple[str, str, str, float, tuple]] = [

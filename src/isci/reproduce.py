@@ -18,7 +18,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .report import paper_table
+from .report import evaluate_report, paper_table
 from .scenario import Scenario, load_scenario
 from .simulate import simulate, timeline_json
 from .system import System
@@ -34,12 +34,9 @@ def run_pipeline(system: System, *, sensing=None, modes=None, trajectory=None, r
     (report, modes, sim) : (dict, dict, SimulationResult)
         ``report`` holds the evaluate sections, ``trajectory`` and ``timeline``.
     """
-    from .optimize import modes_section, solve_modes
     from .sensing import SensingModel
 
-    modes = solve_modes(system) if modes is None else modes
-    report = system.evaluate_dict()
-    report.update(modes_section(system, modes))
+    report, modes = evaluate_report(system, modes)
     sensing = SensingModel(system) if sensing is None else sensing
     sim = simulate(system, trajectory, rng=rng, sensing=sensing, modes=modes)
     report["trajectory"] = sim.summary

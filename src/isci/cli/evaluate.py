@@ -19,16 +19,11 @@ def register(sub) -> None:
 
 def evaluate(system: System) -> tuple[dict, list[str]]:
     """The ``isci evaluate`` report of a system and the one-line messages of infeasible modes."""
-    report = system.evaluate_dict()
-    problems: list[str] = []
-    try:
-        from ..optimize import infeasibility_line, modes_section, solve_modes
-    except ImportError:  # optimisation layer not installed in this build
-        return report, problems
-    results = solve_modes(system)
-    report.update(modes_section(system, results))
-    problems = [infeasibility_line(r) for r in results.values() if r.status != "optimal"]
-    return report, problems
+    from ..optimize import infeasibility_line
+    from ..report import evaluate_report
+
+    report, results = evaluate_report(system)
+    return report, [infeasibility_line(r) for r in results.values() if r.status != "optimal"]
 
 
 def region_table(regions: dict) -> str:
