@@ -11,6 +11,10 @@ The stage breakdown (``stage_median_s``) is the median over all timed runs of th
 ``time_tables_s`` (System + SensingModel + baseline metrics), ``time_modes_s``
 (solve_modes + modes_section), ``time_trajectory_s`` (simulate) and ``time_total_s``.
 
+``machinery_runs_per_s_2_workers`` is the throughput of the sweep machinery alone
+(:func:`isci.sweep.run_sweep` with Parquet chunks, 2 workers, the synthetic ``stand-in``
+pipeline of ~1 ms per run): the ceiling the engine and storage put on any pipeline.
+
 A faster, explicitly named preset (``preset_coarse_sensing``: ``sensing.floor_element_m =
 0.2`` instead of 0.1 m, 625 instead of 2,500 candidate positions) is measured with 2 workers
 as well; it is *not* the paper scenario.
@@ -27,11 +31,15 @@ import time
 from isci.sweep import LocalProcessEngine, SweepSpec
 from isci.sweep.pipeline import execute_run
 
-RUNS = 8
+RUNS = 12
 REPEATS = 2
 TARGET_RUNS_PER_S_2W = 2.0
 TARGET_EFFICIENCY = 0.8
-PRESET = ["sensing.floor_element_m=0.2"]
+#: as in the 1,000-layout study: random LEDs 0.25 m from the walls (so their PDs, 0.1 m
+#: away, stay inside the room; the embedded scenario's explicit layout has no margin)
+PAPER = ["leds.wall_margin_m=0.25"]
+PRESET = PAPER + ["sensing.floor_element_m=0.2"]
+MACHINERY_RUNS = 400
 
 
 def _measure(params: list[str], workers: int, runs: int, repeats: int) -> tuple[float, list[dict]]:
@@ -51,6 +59,20 @@ def _measure(params: list[str], workers: int, runs: int, repeats: int) -> tuple[
     return statistics.median(rates), rows
 
 
+def _machinery(runs: int) -> float:
+    import tempfile
+
+    from isci.sweep import run_sweep
+
+    spec = SweepSpec.build(None, runs, seed=0, params=PAPER, pipeline="stand-in")
+    with tempfile.TemporaryDirectory() as d, LocalProcessEngine(workers=2) as eng:
+        list(eng.imap_unordered(abs, [0, 0], window=2))  # start both workers
+        t0 = time.perf_counter()
+        summary = run_sweep(spec, d, eng, progress=False)
+        wall = time.perf_counter() - t0
+    return summary.runs_new / wall
+
+
 def _stages(rows: list[dict]) -> dict:
     out = {}
     for col in ("time_tables_s", "time_modes_s", "time_trajectory_s", "time_total_s"):
@@ -61,15 +83,17 @@ def _stages(rows: list[dict]) -> dict:
 
 def run(runs: int = RUNS, repeats: int = REPEATS) -> dict:
     load_before = os.getloadavg()[0]
-    r1, rows1 = _measure([], 1, runs, repeats)
-    r2, rows2 = _measure([], 2, runs, repeats)
+    r1, rows1 = _measure(PAPER, 1, runs, repeats)
+    r2, rows2 = _measure(PAPER, 2, runs, repeats)
     rp, rowsp = _measure(PRESET, 2, runs, repeats)
+    machinery = _machinery(MACHINERY_RUNS)
     eff = r2 / (2.0 * r1)
     statuses = {}
     for r in rows1 + rows2:
         statuses[r["status"]] = statuses.get(r["status"], 0) + 1
     return {
-        "scenario": "paper (embedded), random layouts, sweep seed 0",
+        "scenario": "paper (embedded), random layouts 0.25 m from the walls, sweep seed 0",
+        "params": PAPER,
         "runs_timed": runs,
         "repeats": repeats,
         "cpus": os.cpu_count(),
@@ -83,6 +107,7 @@ def run(runs: int = RUNS, repeats: int = REPEATS) -> dict:
         "meets_efficiency_target": eff >= TARGET_EFFICIENCY,
         "stage_median_s": _stages(rows1 + rows2),
         "status_counts": statuses,
+        "machinery_runs_per_s_2_workers": machinery,
         "preset_coarse_sensing": {
             "params": PRESET,
             "runs_per_s_2_workers": rp,

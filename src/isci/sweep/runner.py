@@ -98,12 +98,10 @@ def _all_status(directory: Path) -> tuple[dict[str, int], dict[str, float]]:
         return {}, {}
     counts = Counter(table.column("status").to_pylist())
     feas: dict[str, float] = {}
-    for c in table.column_names:
+    for c in table.column_names:  # share of all runs, failed runs counting as infeasible (as the report)
         if c.endswith("_feasible"):
-            col = table.column(c)
-            n = len(col) - col.null_count
-            if n:
-                feas[c[: -len("_feasible")]] = 100.0 * float(pc.sum(pc.cast(col, "int64")).as_py() or 0) / n
+            col = pc.fill_null(table.column(c), False)
+            feas[c[: -len("_feasible")]] = 100.0 * float(pc.sum(pc.cast(col, "int64")).as_py() or 0) / table.num_rows
     return dict(counts), feas
 
 
