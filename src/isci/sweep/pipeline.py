@@ -9,7 +9,8 @@ problem of the run itself: a failing run is a row with ``status = "error"`` and 
 
 Pipelines (:data:`PIPELINES`):
 
-``"paper"`` (default) -- the paper's per-layout evaluation, three timed stages:
+``"paper"`` (default) -- the paper's per-layout evaluation, three timed stages (a failure in
+the trajectory stage gives ``status = "error"`` but keeps the columns of the first two):
 
 1. *tables*: ``System(scenario)`` (LOS gains and illuminance per watt on the receiving
    grid, regions) and ``SensingModel(system)`` (NLOS fingerprint tables, Eq. 4-8), plus the
@@ -121,7 +122,6 @@ def paper_pipeline(sc: Scenario) -> dict[str, Any]:
     t1 = time.perf_counter()
     results = solve_modes(system)
     section = modes_section(system, results)
-    t2 = time.perf_counter()
     problems = []
     for mode in MODE_NAMES:
         r = results.get(mode)
@@ -144,16 +144,21 @@ def paper_pipeline(sc: Scenario) -> dict[str, Any]:
             problems.append(f"{mode} {r.status}{_diagnosis_text(diag)}")
     # headline figures of modes_section (its per-mode "modes" part is covered above)
     row.update(flatten({k: v for k, v in section.items() if k != "modes"}))
-    sim = simulate(system, sensing=sensing, modes=results)
-    t3 = time.perf_counter()
+    t2 = time.perf_counter()
+    row["time_tables_s"] = t1 - t0
+    row["time_modes_s"] = t2 - t1
+    row["status"] = "infeasible" if problems else "ok"
+    row["reason"] = "; ".join(problems)
+    try:
+        sim = simulate(system, sensing=sensing, modes=results)
+    except Exception as err:  # keep the baseline and mode columns of this layout
+        row["status"] = "error"
+        row["reason"] = "; ".join([f"trajectory: {_one_line(err)}", *problems])
+        return row
+    row["time_trajectory_s"] = time.perf_counter() - t2
     summary = dict(sim.summary)
     summary.pop("confusion", None)
     row.update(flatten(summary))
-    row["time_tables_s"] = t1 - t0
-    row["time_modes_s"] = t2 - t1
-    row["time_trajectory_s"] = t3 - t2
-    row["status"] = "infeasible" if problems else "ok"
-    row["reason"] = "; ".join(problems)
     return row
 
 
