@@ -101,20 +101,28 @@ class Engine(ABC):
         """Yield ``fn(item)`` for every item, in completion order.
 
         At most ``window`` calls (default ``4 * capacity()``) are in flight, so a sweep of a
-        million runs does not create a million futures. When the consumer stops early
-        (exception, interrupt), the calls not yet started are cancelled.
+        million runs does not create a million futures. When a call fails (e.g. its worker
+        died), no further item is submitted, every call already finished is still yielded, and
+        the first failure is raised at the end. When the consumer stops early (exception,
+        interrupt), the calls not yet started are cancelled.
         """
         it = iter(items)
         window = window or 4 * max(1, self.capacity())
         pending: set = set()
+        failed: BaseException | None = None
 
         def fill() -> None:
-            while len(pending) < window:
+            nonlocal failed
+            while failed is None and len(pending) < window:
                 try:
                     item = next(it)
                 except StopIteration:
                     return
-                pending.add(self.submit(fn, item))
+                try:
+                    pending.add(self.submit(fn, item))
+                except Exception as err:  # e.g. a broken pool: stop submitting, drain the rest
+                    failed = err
+                    return
 
         try:
             fill()
@@ -122,17 +130,16 @@ class Engine(ABC):
                 done, rest = self.wait_first(pending)
                 pending.clear()
                 pending.update(rest)
-                failed = None
                 for fut in done:  # deliver every finished result before reporting a failure
                     try:
                         res = fut.result()
-                    except BaseException as err:  # noqa: BLE001 - re-raised below
+                    except Exception as err:
                         failed = failed or err
                         continue
                     yield res
-                if failed is not None:
-                    raise failed
                 fill()
+            if failed is not None:
+                raise failed
         finally:
             for fut in pending:
                 fut.cancel()
