@@ -187,7 +187,12 @@ class SweepSpec:
             raise InputError("--pipeline", self.pipeline, f"must be one of {sorted(PIPELINES)}")
         base = self.base_scenario()
         for combo in range(self.n_combos):
-            base.with_overrides(self.combo_params(combo))
+            params = self.combo_params(combo)
+            try:
+                base.with_overrides(params)
+            except InputError as err:
+                given = ", ".join(f"{k}={json.dumps(v)}" for k, v in params.items())
+                raise InputError("--param", given, f"gives an invalid scenario ({err})") from None
 
     # ------------------------------------------------------------------ grid
     @property
