@@ -9,7 +9,10 @@ timed), then the same ``RUNS`` run ids are timed with 1 and with 2 workers; the 
 
 The stage breakdown (``stage_median_s``) is the median over all timed runs of the columns
 ``time_tables_s`` (System + SensingModel + baseline metrics), ``time_modes_s``
-(solve_modes + modes_section), ``time_trajectory_s`` (simulate) and ``time_total_s``.
+(solve_modes + modes_section + mode metrics), ``time_trajectory_s`` (simulate),
+``time_total_s`` and ``time_cpu_s`` (the worker's CPU time). ``cpu_per_wall_<n>`` is the
+median ratio CPU / wall time per run: close to 1 on an idle machine, lower when other
+processes took the cores -- then the efficiency measures the machine's load, not the sweep.
 
 ``machinery_runs_per_s_2_workers`` is the throughput of the sweep machinery alone
 (:func:`isci.sweep.run_sweep` with Parquet chunks, 2 workers, the synthetic ``stand-in``
@@ -75,7 +78,7 @@ def _machinery(runs: int) -> float:
 
 def _stages(rows: list[dict]) -> dict:
     out = {}
-    for col in ("time_tables_s", "time_modes_s", "time_trajectory_s", "time_total_s"):
+    for col in ("time_tables_s", "time_modes_s", "time_trajectory_s", "time_total_s", "time_cpu_s"):
         vals = [r[col] for r in rows if r.get(col) is not None]
         out[col.replace("time_", "")] = statistics.median(vals) if vals else None
     return out
@@ -88,6 +91,10 @@ def run(runs: int = RUNS, repeats: int = REPEATS) -> dict:
     rp, rowsp = _measure(PRESET, 2, runs, repeats)
     machinery = _machinery(MACHINERY_RUNS)
     eff = r2 / (2.0 * r1)
+
+    def cpu_share(rows: list[dict]) -> float:  # CPU / wall per run: < 1 when other processes took the core
+        return statistics.median(r["time_cpu_s"] / r["time_total_s"] for r in rows if r.get("time_total_s"))
+
     statuses = {}
     for r in rows1 + rows2:
         statuses[r["status"]] = statuses.get(r["status"], 0) + 1
@@ -106,6 +113,8 @@ def run(runs: int = RUNS, repeats: int = REPEATS) -> dict:
         "meets_runs_per_s_target": r2 >= TARGET_RUNS_PER_S_2W,
         "meets_efficiency_target": eff >= TARGET_EFFICIENCY,
         "stage_median_s": _stages(rows1 + rows2),
+        "cpu_per_wall_1_worker": cpu_share(rows1),
+        "cpu_per_wall_2_workers": cpu_share(rows2),
         "status_counts": statuses,
         "machinery_runs_per_s_2_workers": machinery,
         "preset_coarse_sensing": {

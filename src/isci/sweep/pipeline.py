@@ -312,7 +312,7 @@ def run_one(spec: SweepSpec, run_id: int, pipeline: Callable[[Scenario], dict] |
     """
     ident = run_ident(spec, run_id)  # validates run_id before anything else
     fn = pipeline or PIPELINES[spec.pipeline]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         sc, _ = run_scenario(spec, run_id)
         metrics = fn(sc)
@@ -326,6 +326,7 @@ def run_one(spec: SweepSpec, run_id: int, pipeline: Callable[[Scenario], dict] |
             v = None  # non-finite values are stored as null
         row[k] = v
     row["time_total_s"] = time.perf_counter() - t0
+    row["time_cpu_s"] = time.process_time() - c0  # CPU time of the worker process (< wall when it waited)
     return row
 
 
