@@ -202,3 +202,19 @@ def test_describe_by_hand():
 def test_parse_param_round_trips_floats(values):
     name, parsed = parse_param("sensing.floor_element_m=" + ",".join(repr(v) for v in values))
     assert name == "sensing.floor_element_m" and parsed == [float(v) for v in values]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=1, max_size=50),
+       st.sampled_from([0.0, 1e-13, 1e-3]))
+def test_bin_edges_cover_the_data_and_are_increasing(values, jitter):
+    """Edges are finite, strictly increasing and contain every value -- also for a metric
+    pinned at a bound up to round-off (the case that broke numpy's automatic bins)."""
+    from isci.sweep.report import bin_edges
+
+    x = np.array(values + [values[0] * (1 + jitter)])
+    e = bin_edges(x)
+    assert np.all(np.isfinite(e)) and np.all(np.diff(e) > 0)
+    assert e[0] <= x.min() and e[-1] >= x.max()
+    counts, _ = np.histogram(x, bins=e)
+    assert counts.sum() == x.size

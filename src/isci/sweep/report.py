@@ -37,7 +37,7 @@ from .pipeline import UNIT_SUFFIXES
 from .spec import SweepSpec
 from .storage import ID_COLUMNS, TIMING_PREFIX, read_rows, write_json_atomic
 
-__all__ = ["sweep_report", "PAPER_HEADLINES", "percentile_of", "describe", "column_unit"]
+__all__ = ["sweep_report", "PAPER_HEADLINES", "percentile_of", "describe", "column_unit", "bin_edges"]
 
 #: (key, column, paper value, description) -- parameters.md "What the paper reports".
 PAPER_HEADLINES: list[tuple[str, str, float, str]] = [
@@ -245,6 +245,24 @@ def _markdown(rep: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def bin_edges(x: np.ndarray, max_bins: int = 40) -> np.ndarray:
+    """Histogram edges shared by all combinations: ~sqrt(n) bins (5..max_bins) over the data.
+
+    A (nearly) constant metric -- e.g. an illuminance pinned at its bound, equal up to
+    round-off -- gets one bin of width ``max(1e-6 |x|, 1e-9)`` around its value.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return np.array([0.0, 1.0])
+    lo, hi = float(x.min()), float(x.max())
+    n = min(max_bins, max(5, int(np.sqrt(x.size))))
+    scale = max(abs(lo), abs(hi))
+    if hi - lo <= 1e-9 * max(scale, 1.0):
+        half = max(1e-6 * scale, 1e-9)
+        return np.array([lo - half, hi + half])
+    return np.linspace(lo, hi, n + 1)
+
+
 def _plots(fig_dir: Path, combo: np.ndarray, num: dict, cmask: dict, cond: dict, combos: list[dict]) -> list[str]:
     import matplotlib
 
@@ -253,24 +271,28 @@ def _plots(fig_dir: Path, combo: np.ndarray, num: dict, cmask: dict, cond: dict,
 
     fig_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    labels = {c["combo_index"]: (", ".join(f"{k}={v}" for k, v in c["params"].items()) or "all layouts") for c in combos}
+    varying = [k for k in (combos[0]["params"] if combos else {}) if len({json.dumps(c["params"][k]) for c in combos}) > 1]
+    labels = {c["combo_index"]: (", ".join(f"{k}={c['params'][k]}" for k in varying) or "all layouts") for c in combos}
     for key, col, value, desc in PAPER_HEADLINES:
         if col not in num or not np.isfinite(num[col]).any():
             continue
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(8.0, 3.0), dpi=80)
+        pooled = num[col][cmask[col]]
+        edges = bin_edges(pooled[np.isfinite(pooled)])
         for ci, lab in labels.items():
             x = num[col][(combo == ci) & cmask[col]]
             x = np.sort(x[np.isfinite(x)])
             if x.size == 0:
                 continue
-            ax1.hist(x, bins=min(40, max(5, int(np.sqrt(x.size)))), histtype="step", label=lab)
+            ax1.hist(x, bins=edges, histtype="step", label=lab)
             ax2.step(x, np.arange(1, x.size + 1) / x.size, where="post", label=lab)
         for ax in (ax1, ax2):
             ax.axvline(value, color="k", ls="--", lw=1, label=f"paper {value:g}")
+            ax.ticklabel_format(axis="x", useOffset=False)
             ax.set_xlabel(f"{col} [{column_unit(col)}]", fontsize=8)
         ax1.set_ylabel("layouts")
         ax2.set_ylabel("empirical CDF")
-        ax2.legend(fontsize=6, loc="lower right")
+        ax2.legend(fontsize=6, loc="best")
         fig.suptitle(desc + (f" (layouts with {cond[col]})" if cond.get(col) else ""), fontsize=9)
         fig.tight_layout()
         name = f"{key}.png"
