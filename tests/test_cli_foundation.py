@@ -100,3 +100,18 @@ def test_scenario_show_and_validate(tmp_path):
     f.write_text(r.stdout)
     v = isci("scenario", "validate", f)
     assert v.returncode == 0 and "ok" in v.stdout
+
+
+def test_closed_stdout_pipe_exits_quietly():
+    # the reader of the pipe is gone before isci writes: no traceback, SIGPIPE-like status
+    import os
+
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        p = subprocess.run([sys.executable, "-m", "isci", "scenario", "show"], stdout=w, stderr=subprocess.PIPE,
+                           text=True)
+    finally:
+        os.close(w)
+    assert p.returncode == 141
+    assert "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr

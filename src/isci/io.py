@@ -2,7 +2,8 @@
 
 Non-finite floats are written as ``null`` (JSON has no NaN); NumPy scalars and arrays are
 converted. Files are written to a temporary name in the target folder, flushed, fsync-ed and
-renamed, so a reader (or a killed process) never sees a half-written file.
+renamed, and the folder is fsync-ed too, so a reader (or a process killed at any moment, as
+a resumable sweep may be) never sees a half-written file and a completed write survives.
 """
 
 from __future__ import annotations
@@ -57,4 +58,18 @@ def write_json(path: str | os.PathLike, data: Any) -> Path:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    _fsync_dir(p.parent)
     return p
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory descriptors
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover
+        pass
+    finally:
+        os.close(fd)

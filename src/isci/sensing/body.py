@@ -204,7 +204,7 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
     led = np.asarray(led_xyz, float).reshape(-1, 3)
     pd = np.asarray(pd_xyz, float).reshape(-1, 3)
     M, N = len(led), len(pd)
-    (npx, npy, npz), (px, py, pz), (cx, cy, cz) = patches.counts, patches.pitch, patches.centres
+    (npx, npy, _), (px, py, pz), (cx, cy, cz) = patches.counts, patches.pitch, patches.centres
     w, d, h = patches.width_m, patches.depth_m, patches.height_m
     nx, ny = grid.nx, grid.ny
     Xl = grid.x0 + cx[0] + px * np.arange((nx - 1) * rx + npx)  # x lattice of top / +-y faces

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import json
 import os
 import time
 import uuid
@@ -31,6 +30,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import InputError
+from ..io import write_json
 from .spec import SPEC_FILE, SweepSpec
 
 __all__ = [
@@ -67,15 +67,9 @@ def _fsync_dir(path: Path) -> None:
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to ``path`` via a temporary file, fsync and rename."""
-    tmp = path.with_name(f".tmp-{uuid.uuid4().hex}-{path.name}")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2, sort_keys=False)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
+    """Write JSON to ``path`` atomically (:func:`isci.io.write_json`: temp file, fsync, rename,
+    folder fsync; non-finite numbers as null)."""
+    write_json(path, data)
 
 
 def rows_to_table(rows: list[dict]) -> pa.Table:
