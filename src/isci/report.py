@@ -102,7 +102,7 @@ def _fmt(v: float | None, unit: str) -> str:
     if v is None:
         return "-"
     nd = 3 if unit == "m" else 2
-    return f"{v:.{nd}f}"
+    return f"{round(v, nd) + 0.0:.{nd}f}"  # + 0.0: no "-0.00" for a difference that rounds to zero
 
 
 def render_table(rows: list[dict]) -> str:
