@@ -16,6 +16,22 @@ def add_scenario_argument(parser) -> None:
                         help="scenario TOML file (default: the embedded paper scenario)")
 
 
+def int_arg(name: str, minimum: int):
+    """argparse ``type=`` for an integer option ``name`` that must be >= ``minimum``;
+    bad values raise a one-line :class:`InputError` (exit status 2)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise InputError(name, text, "must be an integer") from None
+        if v < minimum:
+            raise InputError(name, v, f"must be >= {minimum}")
+        return v
+
+    return parse
+
+
 def scenario_from_args(args) -> Scenario:
     return load_scenario(getattr(args, "scenario", None))
 

@@ -7,30 +7,16 @@ Eq. 8 with receiver noise), locates them (Eqs. 9-10) and prints the error statis
 
 from __future__ import annotations
 
-from ..errors import InputError
 from ..system import System
-from ._common import add_scenario_argument, check_output_path, fmt, scenario_from_args, table, write_json
-
-
-def _int_arg(name: str, lo: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise InputError(name, text, "must be an integer") from None
-        if v < lo:
-            raise InputError(name, v, f"must be >= {lo}")
-        return v
-
-    return parse
+from ._common import add_scenario_argument, check_output_path, fmt, int_arg, scenario_from_args, table, write_json
 
 
 def register(sub) -> None:
     p = sub.add_parser("locate", help="device-free localisation error at random positions")
     add_scenario_argument(p)
-    p.add_argument("--positions", type=_int_arg("--positions", 1), default=1000, metavar="N",
+    p.add_argument("--positions", type=int_arg("--positions", 1), default=1000, metavar="N",
                    help="number of random true positions (default 1000)")
-    p.add_argument("--seed", type=_int_arg("--seed", 0), default=None, metavar="S",
+    p.add_argument("--seed", type=int_arg("--seed", 0), default=None, metavar="S",
                    help="seed of positions and noise (default: the scenario's 'locate' stream)")
     p.add_argument("--only-receiving", action="store_true",
                    help="draw positions only inside the receiving plane I (MEC n room)")

@@ -15,19 +15,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
-
-
-def _int(name: str, minimum: int):
-    def conv(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise InputError(name, text, "must be an integer") from None
-        if v < minimum:
-            raise InputError(name, v, f"must be >= {minimum}")
-        return v
-
-    return conv
+from ._common import int_arg
 
 
 def _positive_float(name: str):
@@ -52,19 +40,19 @@ def register(subparsers) -> None:
         "command to continue a killed sweep.",
     )
     p.add_argument("scenario", nargs="?", default=None, help="scenario TOML (default: the embedded paper scenario)")
-    p.add_argument("--layouts", type=_int("--layouts", 1), help="random LED layouts per parameter combination (>= 1)")
-    p.add_argument("--seed", type=_int("--seed", 0), default=0, help="sweep seed, root of all per-run seeds (default 0)")
+    p.add_argument("--layouts", type=int_arg("--layouts", 1), help="random LED layouts per parameter combination (>= 1)")
+    p.add_argument("--seed", type=int_arg("--seed", 0), default=0, help="sweep seed, root of all per-run seeds (default 0)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="scenario field (dotted name) and its values; repeat for a grid")
     p.add_argument("--engine", choices=["process", "dask"], default=None,
                    help="process pool (default) or Dask distributed")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=_int("--workers", 1), default=None,
+    g.add_argument("--workers", type=int_arg("--workers", 1), default=None,
                    help="local worker processes (default: CPU count); with --engine dask: LocalCluster size")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask scheduler address, e.g. tcp://host:8786 (implies --engine dask)")
     p.add_argument("--out", default=None, metavar="DIR", help="sweep directory (created or resumed)")
-    p.add_argument("--chunk-rows", type=_int("--chunk-rows", 1), default=50,
+    p.add_argument("--chunk-rows", type=int_arg("--chunk-rows", 1), default=50,
                    help="rows per Parquet chunk (default 50)")
     p.add_argument("--flush-s", type=_positive_float("--flush-s"), default=10.0,
                    help="also write a chunk when buffered rows are this old, s (default 10)")
@@ -96,7 +84,7 @@ def _sweep(args: argparse.Namespace) -> int:
         if others or args.param or args.scenario:
             raise InputError("--rerun", " ".join(args.rerun), "takes only DIR RUN_ID (the sweep's spec is read from DIR)")
         directory, rid = args.rerun
-        run_id = _int("RUN_ID", 0)(rid)
+        run_id = int_arg("RUN_ID", 0)(rid)
         return _rerun(directory, run_id, rerun, args)
     if args.layouts is None:
         raise InputError("--layouts", None, "is required (number of random layouts, >= 1)")
