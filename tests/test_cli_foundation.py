@@ -115,3 +115,12 @@ def test_closed_stdout_pipe_exits_quietly():
         os.close(w)
     assert p.returncode == 141
     assert "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr
+
+
+def test_reproduce_prints_region_and_paper_tables(tmp_path):
+    # make run's command: the region table of issue 2 and the paper comparison of issue 5
+    r = isci("reproduce", "--no-figures", "--out", tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    assert "SNR > Lambda_avg [%]" in r.stdout and "receiving (I)" in r.stdout
+    assert "paper vs isci" in r.stdout and "energy saving over the trajectory" in r.stdout
+    assert (tmp_path / "out" / "report.json").is_file()

@@ -18,12 +18,14 @@ def register(sub) -> None:
 
 def render(report: dict) -> str:
     from ..report import render_table
+    from .evaluate import render as render_evaluate
 
     t = report["trajectory"]
     e = t["error_m"]
     lines = [
-        f"scenario: {report['scenario']['name']}  ({len(report['scenario']['leds']['positions_m'])} LEDs)",
+        render_evaluate(report),  # regions of the baseline and the three modes
         "",
+        "paper vs isci",
         render_table(report["paper_comparison"]),
         "",
         f"trajectory ({t['kind']}): {t['steps']} steps, {fmt(t['duration_s'], 1)} s; energy {fmt(t['energy_j'], 1)} J "
