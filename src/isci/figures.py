@@ -33,6 +33,15 @@ def _plt():
     return plt
 
 
+def _save(fig, path) -> Path:
+    """Lay out, write the PNG and free the figure."""
+    fig.tight_layout()
+    p = Path(path)
+    fig.savefig(p, dpi=_DPI)
+    _plt().close(fig)
+    return p
+
+
 def _draw_regions(ax, system, leds: bool = True) -> None:
     """Room outline, hull C (grey), MEC = I boundary (black dashed), MIC = W (white solid)."""
     from matplotlib.patches import Circle, Polygon, Rectangle
@@ -144,11 +153,7 @@ def trajectory_figure(system, timeline: dict, path) -> Path:
         ax.plot(*xy[occ[0]], "o", color="tab:blue", ms=6, label="enter / exit")
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, framealpha=0.85)
     ax.set_title("Actual and estimated user trajectory", fontsize=10)
-    fig.tight_layout()
-    p = Path(path)
-    fig.savefig(p, dpi=_DPI)
-    plt.close(fig)
-    return p
+    return _save(fig, path)
 
 
 def error_figure(timeline: dict, path) -> Path:
@@ -168,11 +173,7 @@ def error_figure(timeline: dict, path) -> Path:
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=7, loc="upper right")
     ax.set_title("Localisation error over time", fontsize=10)
-    fig.tight_layout()
-    p = Path(path)
-    fig.savefig(p, dpi=_DPI)
-    plt.close(fig)
-    return p
+    return _save(fig, path)
 
 
 def timeline_figure(timeline: dict, path, p_fixed_total_w: float | None = None) -> Path:
@@ -199,11 +200,7 @@ def timeline_figure(timeline: dict, path, p_fixed_total_w: float | None = None) 
     a2.set_ylim(bottom=0)
     a2.legend(fontsize=7, loc="upper right")
     a1.set_title("Mode and total power over the trajectory", fontsize=10)
-    fig.tight_layout()
-    p = Path(path)
-    fig.savefig(p, dpi=_DPI)
-    plt.close(fig)
-    return p
+    return _save(fig, path)
 
 
 def all_figures(system, mode_powers: dict, timeline: dict, out_dir) -> list[Path]:
