@@ -7,17 +7,9 @@ Target (issue 2): 0.01 m (250,000 points) under 1 s on the 2-core machine.
 
 from __future__ import annotations
 
+from _timing import timings
+
 import statistics
-import time
-
-
-def _time(fn, repeats: int) -> list[float]:
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return out
 
 
 def run() -> dict:
@@ -35,7 +27,7 @@ def run() -> dict:
             return sy
 
         sy = job()  # warm-up (imports, caches)
-        t = _time(job, reps)
+        t = timings(job, reps)
         key = f"{spacing:.2f}m".replace(".", "p")
         res[f"baseline_eval_{key}_median_s"] = statistics.median(t)
         res[f"baseline_eval_{key}_min_s"] = min(t)

@@ -16,19 +16,12 @@ Medians over repeats, wall-clock (``time.perf_counter``).
 
 from __future__ import annotations
 
+from _timing import timings
+
 import statistics
 import time
 
 import numpy as np
-
-
-def _time(fn, repeats: int) -> list[float]:
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return out
 
 
 def run() -> dict:
@@ -44,7 +37,7 @@ def run() -> dict:
         s = sc.with_overrides({"sensing.floor_element_m": e, "sensing.occlusion": "shadow"})
         system = System(s)
         c0 = time.process_time()
-        t = _time(lambda: SensingModel(system), reps)
+        t = timings(lambda: SensingModel(system), reps)
         key = f"{e:.2f}m".replace(".", "p")
         res[f"build_{key}_median_s"] = statistics.median(t)
         res[f"build_{key}_cpu_mean_s"] = (time.process_time() - c0) / reps
@@ -62,10 +55,10 @@ def run() -> dict:
     meas = noisy_change(model, signed_change(model, D[idx], p), p, rng)  # (100000, 8)
     loc = model.localizer(p)
     loc.locate(meas[:1000])  # warm-up
-    t_tree = statistics.median(_time(lambda: loc.locate(meas), 5))
-    t_nn = statistics.median(_time(lambda: loc.nearest(meas), 5))
+    t_tree = statistics.median(timings(lambda: loc.locate(meas), 5))
+    t_nn = statistics.median(timings(lambda: loc.nearest(meas), 5))
     sub = meas[:20_000]  # the brute force is slow: timed on 20,000 of the measurements
-    t_bf = statistics.median(_time(lambda: loc.brute_force(sub), 3)) * len(meas) / len(sub)
+    t_bf = statistics.median(timings(lambda: loc.brute_force(sub), 3)) * len(meas) / len(sub)
     _, i_t = loc.nearest(sub)
     _, i_b = loc.brute_force(sub)
     res.update({

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))  # shared helpers (_timing) for the bench files
 
 
 def machine() -> dict:
