@@ -32,7 +32,7 @@ def _step_latency() -> dict:
     from isci.optimize import solve_modes
     from isci.scenario import default_scenario
     from isci.sensing import SensingModel
-    from isci.simulate import simulate
+    from isci.control.simulation import simulate
     from isci.system import System
     from isci.control import MODES, Controller
 

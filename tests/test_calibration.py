@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from isci.errors import InputError
-from isci.fit_layout import PAPER_ENHANCED_POWER_W, calibrate_efficacy
+from isci.reporting.fit_layout import PAPER_ENHANCED_POWER_W, calibrate_efficacy
 from isci.optimize import solve_modes
 from isci.system import System
 

@@ -1,4 +1,4 @@
-"""Layout recovery (isci.fit_layout): the distance, the search and its TOML output."""
+"""Layout recovery (isci.reporting.fit_layout): the distance, the search and its TOML output."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from isci.errors import InputError
-from isci.fit_layout import PAPER_BASELINE, VAR_WEIGHT, fit_layout, layout_distance, leds_toml_lines
+from isci.reporting.fit_layout import PAPER_BASELINE, VAR_WEIGHT, fit_layout, layout_distance, leds_toml_lines
 from isci.scenario import default_scenario, scenario_from_dict
 
 

@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from isci.noise import snr_db
+from isci.physics.noise import snr_db
 from isci.optimize import (
     infeasibility_line,
     modes_section,
@@ -121,7 +121,7 @@ def test_full_noise_model_binding_points_have_snr_at_threshold():
     r = solve_modes(s)["enhanced"]
     assert r.status == "optimal"
     W = s.masks["activity"]
-    snr_w = s.snr(r.powers_w)[W]  # full model through isci.noise.snr
+    snr_w = s.snr(r.powers_w)[W]  # full model through isci.physics.noise.snr
     assert snr_w.min() == pytest.approx(s.snr_threshold_lin, rel=1e-6)
     assert float(snr_db(snr_w.min())) == pytest.approx(70.0, abs=1e-5)
     # the illuminance floor is slack here, so the SNR row is what binds

@@ -14,10 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from isci.channel import los_gain
-from isci.lambertian import concentrator_gain, lambertian_order, semi_angle
-from isci.noise import NoiseParams, constant_variance, required_received_power, snr, snr_db, thermal_variance
-from isci.photometry import illuminance_per_watt
+from isci.physics.channel import los_gain
+from isci.physics.lambertian import concentrator_gain, lambertian_order, semi_angle
+from isci.physics.noise import NoiseParams, constant_variance, required_received_power, snr, snr_db, thermal_variance
+from isci.physics.photometry import illuminance_per_watt
 from isci.scenario import load_scenario
 from isci.system import System, shot_limited_snr_of_illuminance
 

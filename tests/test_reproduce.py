@@ -1,4 +1,4 @@
-"""End to end with the real sensing and optimisation layers (isci.reproduce, CLI, controller)."""
+"""End to end with the real sensing and optimisation layers (isci.reporting.reproduce, CLI, controller)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import pytest
 
 from isci.cli import main
 from isci.control import Controller, classify_regions, mode_of_region
-from isci.report import PAPER, paper_table, render_table
-from isci.reproduce import reproduce, run_pipeline
+from isci.reporting.report import PAPER, paper_table, render_table
+from isci.reporting.reproduce import reproduce, run_pipeline
 from isci.scenario import default_scenario
 from isci.system import System
-from isci.trajectory import TrajectoryData
+from isci.control.trajectory import TrajectoryData
 
 FAST = {"receiver.grid_spacing_m": 0.1, "sensing.floor_element_m": 0.2, "trajectory.wander_s": 8.0,
         "trajectory.dwell_s": 6.0, "trajectory.wander_back_s": 6.0, "trajectory.empty_before_s": 1.0,
@@ -186,14 +186,14 @@ def test_cli_reproduce_json_and_bad_out(fast_scenario, tmp_path, capsys):
 
 
 def test_csv_trajectory_through_simulate(stack, tmp_path):
-    from isci.simulate import simulate
+    from isci.control.simulation import simulate
 
     system, sensing, modes = stack
     f = tmp_path / "t.csv"
     c = system.regions.mic.center
     f.write_text(f"t,x,y\n0,,\n0.1,{c[0]},{c[1]}\n0.2,{c[0]},{c[1]}\n0.3,,\n")
     sc = system.scenario.with_overrides({"trajectory.kind": "csv", "trajectory.csv_path": str(f)})
-    from isci.trajectory import generate_trajectory
+    from isci.control.trajectory import generate_trajectory
 
     tr = generate_trajectory(System(sc))
     assert isinstance(tr, TrajectoryData) and tr.occupied.tolist() == [False, True, True, False]
@@ -206,7 +206,7 @@ def test_infeasible_enhanced_uses_fallback_and_says_so(fast_scenario):
     mode is infeasible, the controller applies its fallback powers and flags every such step."""
     from isci.optimize import solve_modes
     from isci.sensing import SensingModel
-    from isci.simulate import simulate
+    from isci.control.simulation import simulate
 
     sc = fast_scenario.with_overrides({"modes.snr_threshold_equiv_lx": 5000.0})
     system = System(sc)

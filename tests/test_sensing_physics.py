@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from isci.noise import NoiseParams, shot_variance, thermal_variance
+from isci.physics.noise import NoiseParams, shot_variance, thermal_variance
 from isci.scenario import default_scenario
 from isci.sensing import SensingModel
 from isci.sensing.body import BodyPatches, patch_sum_gain, shadow_x_intervals

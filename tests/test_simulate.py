@@ -1,4 +1,4 @@
-"""Closed-loop accounting (isci.simulate) with an injected oracle sensing model."""
+"""Closed-loop accounting (isci.control.simulation) with an injected oracle sensing model."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from hypothesis import given, settings, strategies as st
 
 from isci.control import mode_of_region
 from isci.scenario import default_scenario
-from isci.simulate import energy_summary, simulate, timeline_json
+from isci.control.simulation import energy_summary, simulate, timeline_json
 from isci.system import System
-from isci.trajectory import TrajectoryData, generate_trajectory
+from isci.control.trajectory import TrajectoryData, generate_trajectory
 
 from test_control import OracleSensing, fake_modes
 

@@ -1,4 +1,4 @@
-"""Trajectories: the representative story, random waypoint and CSV replay (isci.trajectory)."""
+"""Trajectories: the representative story, random waypoint and CSV replay (isci.control.trajectory)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from isci.control import classify_regions
 from isci.errors import InputError
 from isci.scenario import default_scenario
 from isci.system import System
-from isci.trajectory import TrajectoryData, door_point, generate_trajectory, load_csv_trajectory
+from isci.control.trajectory import TrajectoryData, door_point, generate_trajectory, load_csv_trajectory
 
 
 @pytest.fixture(scope="module")

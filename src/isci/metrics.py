@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .noise import snr_db
+from .physics.noise import snr_db
 
 __all__ = ["thresholds", "region_stats", "region_metrics"]
 

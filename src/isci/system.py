@@ -1,7 +1,7 @@
 """A scenario bound to its physics: grid, LOS matrices, regions and noise.
 
 :class:`System` is the orchestrating layer between a validated :class:`~isci.scenario.Scenario`
-and the pure functions of :mod:`isci.channel`, :mod:`isci.photometry`, :mod:`isci.noise`,
+and the pure functions of :mod:`isci.physics.channel`, :mod:`isci.physics.photometry`, :mod:`isci.physics.noise`,
 :mod:`isci.geometry` and :mod:`isci.metrics`. It holds the (L, M) matrices once, so that any
 power vector gives a received-power, illuminance or SNR map by one matrix product.
 
@@ -16,10 +16,10 @@ from functools import cached_property
 import numpy as np
 
 from . import geometry
-from .channel import los_gain
+from .physics.channel import los_gain
 from .metrics import region_metrics
-from .noise import NoiseParams, db_to_linear, required_received_power, snr, snr_db
-from .photometry import illuminance_per_watt
+from .physics.noise import NoiseParams, db_to_linear, required_received_power, snr, snr_db
+from .physics.photometry import illuminance_per_watt
 from .scenario import Scenario
 
 __all__ = ["System", "shot_limited_snr_of_illuminance"]

@@ -20,7 +20,7 @@ def register(sub) -> None:
 def evaluate(system: System) -> tuple[dict, list[str]]:
     """The ``isci evaluate`` report of a system and the one-line messages of infeasible modes."""
     from ..optimize import infeasibility_line
-    from ..report import evaluate_report
+    from ..reporting.report import evaluate_report
 
     report, results = evaluate_report(system)
     return report, [infeasibility_line(r) for r in results.values() if r.status != "optimal"]

@@ -25,7 +25,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..errors import InputError
-    from ..fit_layout import PAPER_BASELINE, fit_layout, leds_toml_lines
+    from ..reporting.fit_layout import PAPER_BASELINE, fit_layout, leds_toml_lines
 
     out = check_output_path(args.json) if args.json else None
     if args.wall_margin < 0:
@@ -34,7 +34,7 @@ def run(args) -> int:
         raise InputError("--screen-spacing", args.screen_spacing, "must be > 0")
     sc = scenario_from_args(args)
     if args.count == 0 and args.calibrate_eta is not None:
-        from ..fit_layout import calibrate_efficacy
+        from ..reporting.fit_layout import calibrate_efficacy
 
         cal = calibrate_efficacy(sc, args.calibrate_eta)
         print(f"eta = {cal['eta_lm_per_w']:.2f} lm/W gives an enhanced-mode total of "
@@ -52,7 +52,7 @@ def run(args) -> int:
     print("\n".join(leds_toml_lines(res)))
     result = res.to_dict()
     if args.calibrate_eta is not None:
-        from ..fit_layout import calibrate_efficacy
+        from ..reporting.fit_layout import calibrate_efficacy
 
         best = sc.with_overrides({"leds.layout": "explicit", "leds.positions_m": res.positions_m, "leds.count": None,
                                   "leds.seed": 0, "leds.wall_margin_m": 0.0})

@@ -17,7 +17,7 @@ def register(sub) -> None:
 
 
 def render(report: dict) -> str:
-    from ..report import render_table
+    from ..reporting.report import render_table
     from .evaluate import render as render_evaluate
 
     t = report["trajectory"]
@@ -44,7 +44,7 @@ def render(report: dict) -> str:
 def run(args) -> int:
     from pathlib import Path
 
-    from ..reproduce import reproduce
+    from ..reporting.reproduce import reproduce
 
     js = check_output_path(args.json) if args.json else None
     out = Path(args.out)

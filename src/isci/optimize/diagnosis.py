@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..noise import NoiseParams, snr, snr_db
+from ..physics.noise import NoiseParams, snr, snr_db
 from .constraint_generation import solve_grid, violations
 from .problems import FAMILY_SNR, GridProblem
 from .solvers import DIAGNOSIS_LP_BACKEND

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..noise import Q_E, NoiseParams
+from ..physics.noise import Q_E, NoiseParams
 
 __all__ = [
     "RowBlock",
@@ -200,7 +200,7 @@ def enhanced_problem(E, H, pr_min, e_min, e_max, p_min, p_max, xy=None) -> GridP
         LOS gain at the same points (W received per W emitted).
     pr_min : float
         Received power equivalent to the SNR threshold, W:
-        ``isci.noise.required_received_power(Lambda_th, noise)`` (Eq. 22c as ``H p >= pr_min``).
+        ``isci.physics.noise.required_received_power(Lambda_th, noise)`` (Eq. 22c as ``H p >= pr_min``).
     e_min, e_max : float
         E_min_e, E_max_e, lx (Eq. 22b).
     p_min, p_max : float

@@ -6,7 +6,7 @@ candidate) under LED powers p, sample n of PD j reads
     P_j[n] = P_r_j^(t0) + sum_i p_i D[x, i, j] + e_j[n],   e ~ N(0, sigma_j^2),
     sigma_j = sqrt(sigma_shot^2(P_j) + sigma_thermal^2) / R                  [W]
 
-with the shot and thermal variances of :mod:`isci.noise` (Komine & Nakagawa 2004) for the
+with the shot and thermal variances of :mod:`isci.physics.noise` (Komine & Nakagawa 2004) for the
 sensing PD at ``sensing.sensing_bandwidth_hz`` (background current included); the shot
 term uses the power actually received (empty room plus change).
 
@@ -51,7 +51,7 @@ def _noise_coefficients(model, powers_w):
     key = np.asarray(powers_w, float).tobytes()
     hit = model._noise_cache.get(key)
     if hit is None:
-        from ..noise import Q_E, thermal_variance
+        from ..physics.noise import Q_E, thermal_variance
 
         npar = model.feature_noise_params()
         R, B = npar.responsivity_a_per_w, npar.bandwidth_hz
@@ -70,7 +70,7 @@ def _noisy(model, c, powers_w, rng):
     """Add receiver, reference and relative noise to signed changes c (B, F); return |.|.
 
     The per-sample std is ``sqrt(c0 + c1 P_j) / R`` (the same shot + thermal variance as
-    :func:`isci.noise.shot_variance` + :func:`isci.noise.thermal_variance`, a test checks it)
+    :func:`isci.physics.noise.shot_variance` + :func:`isci.physics.noise.thermal_variance`, a test checks it)
     with P_j the power received with the person present.
     """
     p0, sig_ref, c0, c1, R = _noise_coefficients(model, powers_w)

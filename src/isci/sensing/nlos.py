@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from ..lambertian import concentrator_gain
+from ..physics.lambertian import concentrator_gain
 
 __all__ = [
     "FloorGrid",
@@ -135,7 +135,7 @@ def emitter_factor(src_xyz, patch_xyz, patch_normal, m, src_normal=_DOWN):
 def receiver_factor(patch_xyz, patch_normal, rx_xyz, fov_rad, n, filter_gain=1.0, rx_normal=_DOWN):
     """Surface -> receiver factor ``b = cos(beta) cos(psi) T_s g(psi) / d^2`` of Eq. 4, 1/m^2.
 
-    ``g = n^2 / sin^2(Psi_s)`` inside the FOV (Eq. 2, :func:`isci.lambertian.concentrator_gain`),
+    ``g = n^2 / sin^2(Psi_s)`` inside the FOV (Eq. 2, :func:`isci.physics.lambertian.concentrator_gain`),
     zero for ``psi > Psi_s`` or when either cosine is <= 0.
 
     Returns

@@ -37,8 +37,8 @@ from collections import OrderedDict
 
 import numpy as np
 
-from ..lambertian import concentrator_gain
-from ..noise import NoiseParams, shot_variance, thermal_variance
+from ..physics.lambertian import concentrator_gain
+from ..physics.noise import NoiseParams, shot_variance, thermal_variance
 from .body import (BodyPatches, footprint_x_intervals, lattice_body_gain, patch_sum_gain,
                    shadow_x_core, shadow_x_intervals, shadow_y_extent)
 from .nlos import FloorGrid, floor_factors

@@ -109,7 +109,7 @@ def paper_pipeline(sc: Scenario) -> dict[str, Any]:
     """
     from ..optimize import modes_section, solve_modes
     from ..sensing import SensingModel
-    from ..simulate import simulate
+    from ..control.simulation import simulate
     from ..system import System
 
     row: dict[str, Any] = {}

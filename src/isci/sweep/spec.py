@@ -23,7 +23,12 @@ from typing import Any
 from ..errors import InputError
 from ..scenario import Scenario, default_scenario, load_scenario, scenario_from_dict
 
+#: Names of the run functions of :data:`isci.sweep.pipeline.PIPELINES`. The spec only needs
+#: the names (to validate ``--pipeline``), so it does not import the pipelines, which import it.
+PIPELINE_NAMES = ("paper", "stand-in")
+
 __all__ = [
+    "PIPELINE_NAMES",
     "SweepSpec",
     "RunTask",
     "parse_param",
@@ -181,10 +186,8 @@ class SweepSpec:
             raise InputError("--layouts", self.layouts, "must be an integer >= 1")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise InputError("--seed", self.seed, "must be an integer >= 0")
-        from .pipeline import PIPELINES
-
-        if self.pipeline not in PIPELINES:
-            raise InputError("--pipeline", self.pipeline, f"must be one of {sorted(PIPELINES)}")
+        if self.pipeline not in PIPELINE_NAMES:
+            raise InputError("--pipeline", self.pipeline, f"must be one of {sorted(PIPELINE_NAMES)}")
         base = self.base_scenario()
         for combo in range(self.n_combos):
             params = self.combo_params(combo)

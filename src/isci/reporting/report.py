@@ -27,7 +27,7 @@ def evaluate_report(system, modes: dict | None = None) -> tuple[dict, dict]:
         The JSON-ready report (sections documented in docs/json.md and docs/optimisation.md)
         and the mode results used.
     """
-    from .optimize import modes_section, solve_modes
+    from ..optimize import modes_section, solve_modes
 
     modes = solve_modes(system) if modes is None else modes
     report = system.evaluate_dict()

@@ -30,8 +30,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .errors import InputError
-from .scenario import Scenario, scenario_from_dict
+from ..errors import InputError
+from ..scenario import Scenario, scenario_from_dict
 
 __all__ = ["PAPER_BASELINE", "PAPER_ENHANCED_POWER_W", "VAR_WEIGHT", "baseline_stats", "layout_distance",
            "fit_layout", "FitResult", "leds_toml_lines", "calibrate_efficacy"]
@@ -117,7 +117,7 @@ def fit_layout(scenario: Scenario, count: int = 500, seed_start: int = 0, *, n_l
     top : int
         Best screened seeds confirmed at the scenario's grid spacing and checked for feasibility.
     """
-    from .system import System
+    from ..system import System
 
     if count < 1:
         raise InputError("--count", count, "must be >= 1")
@@ -140,7 +140,7 @@ def fit_layout(scenario: Scenario, count: int = 500, seed_start: int = 0, *, n_l
             continue
         screen.append((layout_distance(baseline_stats(sys_c)), s))
     screen.sort()
-    from .optimize import solve_modes
+    from ..optimize import solve_modes
 
     confirmed, best = [], None
     for dist_c, s in screen[:top]:
@@ -180,8 +180,8 @@ def leds_toml_lines(res: FitResult) -> list[str]:
 
 def _enhanced_total_w(scenario: Scenario, eta: float) -> float | None:
     """Enhanced-mode total power (W) with luminous efficacy ``eta``; None if infeasible."""
-    from .optimize import solve_modes
-    from .system import System
+    from ..optimize import solve_modes
+    from ..system import System
 
     r = solve_modes(System(scenario.with_overrides({"leds.eta_lm_per_w": float(eta)})))["enhanced"]
     return float(r.total_power_w) if r.status == "optimal" else None

@@ -19,7 +19,7 @@ points exactly on a circle count as inside). The power vector of each mode is so
 per scenario (:func:`isci.optimize.solve_modes`) and reused; an infeasible mode applies the
 fallback of the lighting-modes layer and the decision says so (``fallback=True``).
 
-The controller is usable from a simulation (:func:`isci.simulate.simulate`) and from a live
+The controller is usable from a simulation (:func:`isci.control.simulation.simulate`) and from a live
 sensor stream: it holds no trajectory, only the powers in force.
 """
 
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["Controller", "Decision", "classify_regions", "mode_of_region",
            "REGIONS", "MODES", "MODE_OF_REGION"]

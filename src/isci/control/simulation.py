@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .control import MODES, Controller, classify_regions, mode_of_region
-from .errors import InputError
-from .photometry import illuminance_per_watt
+from .controller import MODES, Controller, classify_regions, mode_of_region
+from ..errors import InputError
+from ..physics.photometry import illuminance_per_watt
 from .trajectory import TrajectoryData, generate_trajectory
 
 __all__ = ["simulate", "SimulationResult", "energy_summary", "timeline_json"]
@@ -111,7 +111,7 @@ def _premeasure(sensing, xy, occ, mode_powers: dict, rng) -> dict | None:
     drawn independently per mode and step.
     """
     try:
-        from .sensing import measure as _meas
+        from ..sensing import measure as _meas
     except ImportError:  # pragma: no cover - sensing layer absent (fakes in tests)
         _meas = None
     noisy = getattr(_meas, "noisy_change", None) or getattr(_meas, "_noisy", None)
@@ -138,7 +138,7 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
     ----------
     system : isci.system.System
     trajectory : TrajectoryData, optional
-        Default: :func:`isci.trajectory.generate_trajectory` from ``scenario.rng("trajectory")``.
+        Default: :func:`isci.control.trajectory.generate_trajectory` from ``scenario.rng("trajectory")``.
     rng : numpy.random.Generator, optional
         Measurement noise; default ``scenario.rng("noise")``.
     sensing : isci.sensing.SensingModel, optional
@@ -165,11 +165,11 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
     traj = generate_trajectory(system) if trajectory is None else trajectory
     rng = sc.rng("noise") if rng is None else rng
     if sensing is None:
-        from .sensing import SensingModel
+        from ..sensing import SensingModel
 
         sensing = SensingModel(system)
     if modes is None:
-        from .optimize import solve_modes
+        from ..optimize import solve_modes
 
         modes = solve_modes(system)
     ctl = Controller(system, sensing, modes)

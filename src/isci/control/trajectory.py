@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["TrajectoryData", "generate_trajectory", "load_csv_trajectory", "door_point"]
 

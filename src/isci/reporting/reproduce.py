@@ -5,11 +5,11 @@ scenario) and returns the ``report.json`` dict:
 
 - ``scenario``, ``geometry``, ``baseline`` -- :meth:`isci.system.System.evaluate_dict`;
 - ``modes`` (and the optimisation layer's summary keys) -- :func:`isci.optimize.modes_section`;
-- ``trajectory`` -- :func:`isci.simulate.simulate` summary (steps, duration_s, energy_j,
+- ``trajectory`` -- :func:`isci.control.simulation.simulate` summary (steps, duration_s, energy_j,
   fixed_energy_j, energy_saving_pct, error_m {mean, median, p95, max}, mode_accuracy_pct,
   compliance_pct, ...);
-- ``timeline`` -- per-step columns (:func:`isci.simulate.timeline_json`);
-- ``paper_comparison`` -- rows of :func:`isci.report.paper_table`;
+- ``timeline`` -- per-step columns (:func:`isci.control.simulation.timeline_json`);
+- ``paper_comparison`` -- rows of :func:`isci.reporting.report.paper_table`;
 - ``figures`` -- the PNG file names written (empty with ``figures=False``).
 """
 
@@ -19,9 +19,9 @@ import time
 from pathlib import Path
 
 from .report import evaluate_report, paper_table
-from .scenario import Scenario, load_scenario
-from .simulate import simulate, timeline_json
-from .system import System
+from ..scenario import Scenario, load_scenario
+from ..control.simulation import simulate, timeline_json
+from ..system import System
 
 __all__ = ["reproduce", "run_pipeline"]
 
@@ -34,7 +34,7 @@ def run_pipeline(system: System, *, sensing=None, modes=None, trajectory=None, r
     (report, modes, sim) : (dict, dict, SimulationResult)
         ``report`` holds the evaluate sections, ``trajectory`` and ``timeline``.
     """
-    from .sensing import SensingModel
+    from ..sensing import SensingModel
 
     report, modes = evaluate_report(system, modes)
     sensing = SensingModel(system) if sensing is None else sensing
@@ -82,7 +82,7 @@ def reproduce(scenario: Scenario | str | Path | None = None, out_dir: str | Path
     t3 = time.perf_counter()
     report["timing_s"] = {"system": t1 - t0, "modes_sensing_simulation": t2 - t1, "figures": t3 - t2}
     if out_dir is not None:
-        from .io import write_json
+        from ..io import write_json
 
         write_json(Path(out_dir) / "report.json", report)
     return report

@@ -107,8 +107,8 @@ def fig2_maps(system, mode_powers: dict, out_dir) -> list[Path]:
     mode_powers : dict
         ``{"baseline": (M,), "uniformity": (M,), "enhanced": (M,)}`` optical powers, W.
     """
-    from .metrics import thresholds
-    from .noise import snr_db
+    from ..metrics import thresholds
+    from ..physics.noise import snr_db
 
     out = Path(out_dir)
     ref = system.masks["reference"]
@@ -178,7 +178,7 @@ def error_figure(timeline: dict, path) -> Path:
 
 def timeline_figure(timeline: dict, path, p_fixed_total_w: float | None = None) -> Path:
     """Mode (chosen and true) and total optical power over time."""
-    from .control import MODES
+    from ..control.controller import MODES
 
     plt = _plt()
     t = timeline["t_s"]
