@@ -83,8 +83,10 @@ def test_default_scenario_both_modes_optimal_and_constraints_hold(paper):
 
 
 def test_uniformity_minimum_sits_at_the_lower_bound(paper):
-    """Variance scales with p^2, so the QP lowers the powers until E_min_u binds (paper: 300.00 lx)."""
-    s, res = paper
+    """Variance scales with p^2, so the QP lowers the powers until E_min_u binds (paper: 300.00 lx).
+    (A property of the paper's QP objective, ``modes.uniformity_objective = "linear_snr_variance"``.)"""
+    s, _ = paper
+    res = solve_modes(s, uniformity_objective="linear_snr_variance")
     e_u = s.illuminance(res["uniformity"].powers_w)[s.masks["receiving"]]
     assert e_u.min() == pytest.approx(s.scenario.modes.e_min_u, rel=REL)
 

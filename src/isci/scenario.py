@@ -211,6 +211,11 @@ class Modes(_Strict):
     snr_threshold_equiv_lx: float = _f(
         1500.0, "lx", "illuminance whose shot-limited SNR is the default threshold (choice)", gt=0
     )
+    uniformity_objective: Literal["snr_db_variance", "linear_snr_variance"] = _f(
+        "snr_db_variance", "-",
+        "uniformity-mode objective: variance of the SNR in dB over I (the reported metric; SCP from the "
+        "QP, never worse) or the paper's QP on the linear SNR (issue 9, docs/optimisation.md)",
+    )
 
 
 class Trajectory(_Strict):

@@ -36,6 +36,7 @@ from .constraint_generation import max_violation, solve_grid
 from .diagnosis import diagnose, violation_report
 from .problems import GridProblem, enhanced_problem, snr_per_watt, uniformity_problem, variance_matrix
 from .solvers import AUTO_CHAIN, DEFAULT_LP_BACKEND, DEFAULT_QP_BACKEND, DIAGNOSIS_LP_BACKEND
+from .uniformity_db import UNIFORMITY_OBJECTIVES, minimise_snr_db_variance
 
 __all__ = [
     "MODES",
@@ -49,6 +50,7 @@ __all__ = [
     "uniformity_from_system",
     "enhanced_from_system",
     "solve_modes",
+    "uniformity_snr_db",
     "infeasibility_line",
 ]
 
@@ -81,8 +83,12 @@ class ModeResult:
     fallback : bool
         True when ``powers_w`` are the fallback of an infeasible mode.
     objective : float
-        The mode's objective at ``powers_w`` (total power W, or variance of the shot-limited
-        linear SNR over I).
+        The mode's objective at ``powers_w`` (total power W; variance of the shot-limited
+        linear SNR over I for the QP; variance of the SNR in dB over I, dB^2, for the
+        ``snr_db_variance`` uniformity objective).
+    extra : dict
+        Further JSON fields of the mode (the ``snr_db_variance`` objective: ``objective_unit``,
+        ``uniformity_objective``, ``refinement``); empty for the paper's QP.
     """
 
     mode: str
@@ -114,10 +120,11 @@ class ModeResult:
             "diagnosis": self.diagnosis,
             "fallback": bool(self.fallback),
             "objective": None if self.objective is None else float(self.objective),
-            "objective_unit": _OBJ_UNIT.get(self.mode, ""),
+            "objective_unit": self.extra.get("objective_unit", _OBJ_UNIT.get(self.mode, "")),
             "backend": self.backend,
             "iterations": int(self.iterations),
             "rows": int(self.rows),
+            **{k: v for k, v in self.extra.items() if k != "objective_unit"},
         }
 
 
@@ -281,9 +288,123 @@ def system_problems(system, cache: bool = True) -> dict[str, GridProblem]:
     return probs
 
 
+def _var_db_on_I(system, p: np.ndarray) -> float:
+    """The reported metric: population variance of the SNR in dB over I at ``p`` (dB^2), as
+    :func:`isci.metrics.region_stats` computes it from ``System.snr``."""
+    s = system.snr(p)[system.masks["receiving"]]
+    if not np.all(s > 0):
+        return float("inf")
+    return float(np.var(10.0 * np.log10(s)))
+
+
+_TIE_RTOL = 1e-12  #: SNR-dB variances within this relative difference are ties (then: least power)
+
+
+def _least_power_on_ray(system, problem: GridProblem, p: np.ndarray, f: float) -> np.ndarray | None:
+    """``t p`` with the least ``t`` in (0, 1) meeting every row and power bound, if its SNR-dB
+    variance is not above ``f (1 + _TIE_RTOL)`` (tie-break: the least power along the scale ray).
+
+    Under the shot-limited model the SNR in dB is ``const + 10 log10(h_l^T p)``, so its variance
+    is the same for every ``t p`` (up to ~1e-15 relative round-off of ``np.var``, hence the
+    tolerance); the full model's decreases with ``t`` and the comparison rejects the scaling.
+    The smallest admissible ``t`` is ``t_min = max(max_i p_min / p_i, max_rows lo / (A p)_l)``
+    (every row is non-decreasing in ``t``; upper rows only loosen); ``t_min (1 + 1e-9 k)``,
+    k = 0..7, are tried so that round-off at the bound cannot reject it. ``None`` when no
+    such ``t < 1`` exists.
+    """
+    if not np.all(p > 0):
+        return None
+    t = float(np.max(problem.p_lo / p))
+    for b in problem.blocks:
+        if b.lo is not None and b.A.shape[0]:
+            v = b.A @ p
+            if np.all(v > 0):
+                t = max(t, float(b.lo / v.min()))
+    for k in range(8):
+        tk = t * (1.0 + 1e-9 * k)
+        if not tk < 1.0 - 1e-9:
+            return None
+        q = np.clip(p * tk, problem.p_lo, problem.p_hi)
+        if max_violation(problem, q) <= 1e-12:
+            return q if _var_db_on_I(system, q) <= f * (1.0 + _TIE_RTOL) else None
+    return None
+
+
+def uniformity_snr_db(system, qp: ModeResult, problem: GridProblem | None = None, backend: str = DEFAULT_QP_BACKEND,
+                      tol: float = DEFAULT_TOL) -> ModeResult:
+    """Uniformity mode minimising the variance of the SNR in dB over I (dB^2), from the QP.
+
+    ``modes.uniformity_objective = "snr_db_variance"``: sequential convex programming
+    (:func:`isci.optimize.uniformity_db.minimise_snr_db_variance`; Gauss-Newton QP steps in a
+    trust region, Boyd EE364b; Nocedal & Wright 2006, Secs. 4.1, 10.3) on the QP's constraints
+    (``E_min_u <= E p <= E_max_u`` over I, power bounds), started from the QP optimum ``qp`` and
+    from the baseline (every LED at ``p_fixed_w``) when the baseline meets those bounds. Only
+    improving steps are accepted, and the end point is compared with the starts on the reported
+    metric (``System.snr`` over I in dB), so the result is never worse than the QP nor than a
+    feasible baseline (up to a relative 1e-12 tie: among values that close, and along the ray
+    ``t p`` on which the shot-limited dB variance is constant, the least total power is kept).
+    The powers are re-checked on every row of the full grid.
+
+    An infeasible QP (``qp.status != "optimal"``) is returned unchanged (its fallback).
+
+    Returns
+    -------
+    ModeResult
+        ``objective`` in dB^2; ``extra`` = ``{"objective_unit": "dB^2", "uniformity_objective":
+        "snr_db_variance", "refinement": {...}}`` with the QP's powers and both metrics.
+    """
+    if qp.status != "optimal":
+        return qp
+    t0 = time.perf_counter()
+    problem = system_problems(system)["uniformity"] if problem is None else problem
+    I = system.masks["receiving"]
+    base = system.baseline_powers()
+    ref = minimise_snr_db_variance(problem, system.gain[I], system.noise, {"qp": qp.powers_w, "baseline": base},
+                                   backend)
+    # final choice on the reported metric itself (guards against round-off in the comparison)
+    cands = {"qp": qp.powers_w, "scp": ref.p}
+    if ref.starts.get("baseline", {}).get("feasible"):
+        cands["baseline"] = base
+    vals = {k: _var_db_on_I(system, p) for k, p in cands.items()}
+    fmin = min(vals.values())
+    ties = [k for k in cands if vals[k] <= fmin * (1.0 + _TIE_RTOL)]  # round-off ties: least power, QP first
+    pick = min(ties, key=lambda k: (float(np.sum(cands[k])), k != "qp"))
+    p = np.asarray(cands[pick], dtype=float)
+    scaled = _least_power_on_ray(system, problem, p, vals[pick])
+    if scaled is not None:
+        p, pick = scaled, pick + " scaled down"
+        vals[pick] = _var_db_on_I(system, p)
+    v = _check(problem, p, 0.0, tol, "uniformity (SNR-dB variance) solution", ref.backend or qp.backend)
+    refinement = {
+        "method": "sequential convex programming: Gauss-Newton QP steps on the SNR in dB, trust region, "
+                  "improving steps only (Boyd EE364b; Nocedal & Wright 2006, Secs. 4.1, 10.3)",
+        "chosen": pick.replace("scp", f"scp from {ref.start}"),
+        "qp_powers_w": [float(x) for x in qp.powers_w],
+        "qp_total_power_w": float(qp.total_power_w),
+        "qp_objective_linear_snr2": None if qp.objective is None else float(qp.objective),
+        "qp_snr_db_var_db2": vals["qp"],
+        "snr_db_var_db2": vals[pick],
+        "scp_iterations": int(ref.iterations),
+        "scp_accepted_steps": int(ref.accepted),
+        "converged": bool(ref.converged),
+        "starts": ref.starts,
+    }
+    return ModeResult("uniformity", "optimal", p, float(p.sum()), v, qp.solve_s + time.perf_counter() - t0, None,
+                      False, vals[pick], qp.backend, qp.iterations, max(qp.rows, ref.rows),
+                      {"objective_unit": "dB^2", "uniformity_objective": "snr_db_variance",
+                       "refinement": refinement})
+
+
 def solve_modes(system, qp_backend: str = DEFAULT_QP_BACKEND, lp_backend: str = DEFAULT_LP_BACKEND,
-                tol: float = DEFAULT_TOL) -> dict[str, ModeResult]:
+                tol: float = DEFAULT_TOL, uniformity_objective: str | None = None) -> dict[str, ModeResult]:
     """Solve the three modes of a :class:`isci.system.System`.
+
+    Parameters
+    ----------
+    uniformity_objective : str, optional
+        ``"snr_db_variance"`` (:func:`uniformity_snr_db`, the default of the scenario field
+        ``modes.uniformity_objective``) or ``"linear_snr_variance"`` (the paper's QP alone);
+        default: the scenario's field.
 
     Returns
     -------
@@ -292,11 +413,16 @@ def solve_modes(system, qp_backend: str = DEFAULT_QP_BACKEND, lp_backend: str = 
         Never raises for an infeasible mode (see ``status``/``diagnosis``); raises
         :class:`isci.errors.SolverError` if a solver result fails verification.
     """
+    obj = system.scenario.modes.uniformity_objective if uniformity_objective is None else uniformity_objective
+    if obj not in UNIFORMITY_OBJECTIVES:
+        raise ValueError(f"uniformity_objective must be one of {UNIFORMITY_OBJECTIVES}, got {obj!r}")
     probs = system_problems(system)
+    uni = solve_problem(probs["uniformity"], "uniformity", qp_backend, tol, system.noise, "the receiving plane")
+    if obj == "snr_db_variance":
+        uni = uniformity_snr_db(system, uni, probs["uniformity"], qp_backend, tol)
     return {
         "no_user": solve_no_user(system.n_leds, system.scenario.leds.p_min_w),
-        "uniformity": solve_problem(probs["uniformity"], "uniformity", qp_backend, tol, system.noise,
-                                    "the receiving plane"),
+        "uniformity": uni,
         "enhanced": solve_problem(probs["enhanced"], "enhanced", lp_backend, tol, system.noise,
                                   "the activity area"),
     }

@@ -9,6 +9,8 @@ Fields (units in the names or below):
                                 linear SNR (scenario noise model), uniformity-mode powers vs every LED at p_fixed_w.
 ``enhanced_power_saving_pct``   ``100 (1 - sum p_enhanced / (M p_fixed_w))`` (paper: 300.06 W vs 361.60 W,
                                 17.02 %); negative when the enhanced mode needs more than the baseline.
+``uniformity_objective``        ``"snr_db_variance"`` (variance of the SNR in dB over I, SCP from the QP; the
+                                default) or ``"linear_snr_variance"`` (the paper's QP), see docs/optimisation.md.
 ``baseline_total_power_w``      ``M p_fixed_w``, W.
 ``power_saving_basis``          ``"optimal"`` or ``"fallback"`` (powers the saving was computed from).
 """
@@ -57,6 +59,7 @@ def modes_section(system, results: dict[str, ModeResult]) -> dict:
     base_total = float(np.sum(system.baseline_powers()))
     out = {"modes": modes}
     if "uniformity" in results:
+        out["uniformity_objective"] = results["uniformity"].extra.get("uniformity_objective", "linear_snr_variance")
         out["uniformity_improvement_pct"] = uniformity_improvement(system, results["uniformity"].powers_w)
     if "enhanced" in results:
         out["enhanced_power_saving_pct"] = power_saving_pct(results["enhanced"].powers_w, base_total)
