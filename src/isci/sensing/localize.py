@@ -30,7 +30,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.special import chdtri  # chi-square inverse survival function; avoids importing scipy.stats (~0.4 s)
 
-__all__ = ["LocateResult", "Localizer", "localization_study", "N_BEST_WEIGHTED"]
+__all__ = ["LocateResult", "Localizer", "localization_study", "N_BEST_WEIGHTED", "MIN_DETECTABLE_FRACTION",
+           "presence_detectability", "require_no_user_detectable"]
 
 N_BEST_WEIGHTED = 4
 _QUAD_CLIP = 0.5
@@ -185,3 +186,110 @@ class Localizer:
             idx = np.where(detected, idx, -1)
             loss = np.where(detected, loss, np.nan)
         return LocateResult(detected=detected, xy=xy, index=idx, loss=loss)
+
+
+# ---------------------------------------------------------------------------- no-user sensing check (issue 9)
+#: A scenario is refused when, with every LED at ``leds.p_min_w`` (the no-user mode), a person is
+#: detectable at fewer than this fraction of the floor positions inside the receiving plane I (choice).
+MIN_DETECTABLE_FRACTION = 0.5
+
+
+def _noncentrality(model, level_w: float) -> tuple[np.ndarray, float]:
+    """Noise-free detection statistic of a person at every candidate with every LED at ``level_w``.
+
+    ``lambda_k = sum_j (DeltaP_pred_kj / sigma0_j)^2`` (the non-centrality of the chi-square
+    statistic of :meth:`Localizer.statistic`), shape (K,), and the threshold ``chi2.isf(alpha, F)``.
+    """
+    p = np.full(model.M, float(level_w))
+    z = model.predicted(p) / model.null_sigma(p)
+    F = z.shape[1]
+    return np.einsum("kf,kf->k", z, z), float(chdtri(F, model.scenario.sensing.false_alarm_rate))
+
+
+def presence_detectability(model, level_w: float | None = None) -> dict:
+    """How well presence is detectable with every LED at one level (default ``leds.p_min_w``).
+
+    A person standing at candidate k is *detectable* when the noise-free detection statistic
+    ``lambda_k = sum_j (DeltaP_pred_kj / sigma0_j)^2`` exceeds the detection threshold
+    ``chi2.isf(alpha, F)`` (then the detection probability exceeds about 1/2; Eqs. 8-10 with the
+    noise floor ``sigma0`` of :meth:`SensingModel.null_sigma`: shot noise of the empty-room power
+    plus thermal noise). With the LEDs off only thermal noise is left and ``lambda_k = 0``: the
+    sensing PDs are dark and nobody is ever detected.
+
+    Returns
+    -------
+    dict
+        ``level_w`` (W), ``threshold`` (-), ``detectable_fraction_receiving`` and
+        ``detectable_fraction_room`` (fractions of the candidate floor positions inside I /
+        in the room), ``median_statistic_receiving`` (-), ``level_needed_w`` (smallest level at
+        which the fraction in I reaches :data:`MIN_DETECTABLE_FRACTION`, by bisection, None if
+        ``p_max_w`` does not reach it) and ``level_all_w`` (every position of I detectable).
+    """
+    led = model.scenario.leds
+    level = float(led.p_min_w if level_w is None else level_w)
+    reg = model.system.regions
+    c = model.candidates_xy
+    inI = np.hypot(c[:, 0] - reg.mec.center[0], c[:, 1] - reg.mec.center[1]) <= reg.mec.radius
+    if not inI.any():
+        inI = np.ones(len(c), bool)
+    lam, thr = _noncentrality(model, level)
+
+    def frac(t):
+        lt, _ = _noncentrality(model, t)
+        return float(np.mean(lt[inI] > thr)), float(np.min(lt[inI]))
+
+    def smallest(ok):  # lambda_k(t) = t^2 S / (a t + b) is increasing in t: bisect on log t
+        hi = float(led.p_max_w)
+        if hi <= 0 or not ok(hi):
+            return None
+        lo = hi * 1e-9
+        for _ in range(60):
+            mid = np.sqrt(lo * hi)
+            lo, hi = (lo, mid) if ok(mid) else (mid, hi)
+        return hi
+
+    f_I = float(np.mean(lam[inI] > thr))
+    need = all_ = None
+    if f_I < MIN_DETECTABLE_FRACTION or float(np.min(lam[inI])) <= thr:
+        need = smallest(lambda t: frac(t)[0] >= MIN_DETECTABLE_FRACTION)
+        all_ = smallest(lambda t: frac(t)[1] > thr)
+    return {"level_w": level, "threshold": thr, "detectable_fraction_receiving": f_I,
+            "detectable_fraction_room": float(np.mean(lam > thr)),
+            "median_statistic_receiving": float(np.median(lam[inI])),
+            "level_needed_w": level if need is None and f_I >= MIN_DETECTABLE_FRACTION else need,
+            "level_all_w": level if all_ is None and float(np.min(lam[inI])) > thr else all_}
+
+
+def require_no_user_detectable(model) -> dict:
+    """Refuse a scenario whose no-user mode (every LED at ``leds.p_min_w``) leaves the sensors dark.
+
+    The adaptive system leaves the no-user mode only when it detects a person, and it measures
+    under the no-user powers while the room is empty; if presence is detectable at fewer than
+    :data:`MIN_DETECTABLE_FRACTION` of the floor positions of I there
+    (:func:`presence_detectability`), nobody is ever detected and every "saving" is the saving
+    of keeping the lights at ``p_min``. That is a property of the scenario file, so it is an
+    :class:`isci.errors.InputError` on ``leds.p_min_w`` (CLI exit 2) naming the level that works.
+
+    Returns
+    -------
+    dict
+        :func:`presence_detectability` at ``p_min_w`` when the check passes.
+    """
+    d = presence_detectability(model)
+    if d["detectable_fraction_receiving"] >= MIN_DETECTABLE_FRACTION:
+        return d
+    from ..errors import InputError
+
+    pct = 100 * d["detectable_fraction_receiving"]
+    if d["level_needed_w"] is None:
+        fix = (f"even every LED at p_max_w = {model.scenario.leds.p_max_w:g} W does not make a person detectable "
+               "there (check sensing.area_m2, sensing.fov_deg, sensing.floor_reflectivity, user.*)")
+    else:
+        fix = f"raise it to at least {d['level_needed_w']:.3g} W"
+        if d["level_all_w"] is not None:
+            fix += f" ({d['level_all_w']:.3g} W makes presence detectable everywhere in I)"
+    raise InputError("leds.p_min_w", model.scenario.leds.p_min_w,
+                     f"the no-user mode (every LED at p_min_w) leaves the sensing PDs dark: a person is detectable at "
+                     f"{pct:.0f} % of the floor positions in the receiving plane I (at least "
+                     f"{100 * MIN_DETECTABLE_FRACTION:.0f} % needed, noise-free statistic above the "
+                     f"false-alarm threshold); {fix}")

@@ -41,6 +41,7 @@ from ..physics.lambertian import concentrator_gain
 from ..physics.noise import NoiseParams, shot_variance, thermal_variance
 from .body import (BodyPatches, footprint_x_intervals, lattice_body_gain, patch_sum_gain,
                    shadow_x_core, shadow_x_intervals, shadow_y_extent)
+from .localize import require_no_user_detectable
 from .nlos import FloorGrid, floor_factors
 
 __all__ = ["SensingModel"]
@@ -103,6 +104,8 @@ class SensingModel:
         self._loc_cache: OrderedDict = OrderedDict()
         self._noise_cache: dict = {}
         self._d_cache: OrderedDict = OrderedDict()
+        # refuse a scenario whose no-user mode leaves the sensing PDs dark (issue 9; InputError, exit 2)
+        self.no_user_detectability = require_no_user_detectable(self)
 
     # ------------------------------------------------------------------ sizes
     @property
