@@ -128,9 +128,17 @@ def test_single_measurement_api_and_power_cache():
     loc = model.localizer(p)
     assert model.localizer(p.copy()) is loc  # cached per power vector
     assert model.localizer(p * 0.5) is not loc
-    r = loc.locate(m)
-    assert isinstance(r, LocateResult) and r.xy.shape == (1, 2) and r.detected.shape == (1,)
-    assert np.linalg.norm(r.xy[0] - [1.2, 0.9]) < 0.5
+    r = loc.locate(m)  # one measurement: scalars, xy of shape (2,)
+    assert isinstance(r, LocateResult) and r.xy.shape == (2,)
+    assert type(r.detected) is bool and type(r.index) is int and type(r.loss) is float and r.detected
+    assert np.linalg.norm(r.xy - [1.2, 0.9]) < 0.5
+    rb = loc.locate(m[None, :])  # a batch of one stays a batch, with the same answer
+    assert rb.xy.shape == (1, 2) and rb.detected.shape == (1,) and rb.index.shape == (1,) and rb.loss.shape == (1,)
+    np.testing.assert_array_equal(rb.xy[0], r.xy)
+    assert rb.index[0] == r.index and rb.loss[0] == r.loss and bool(rb.detected[0]) is r.detected
+    r0 = loc.locate(np.zeros(model.n_features))  # nothing measured: not detected, NaN position, index -1
+    assert r0.detected is False and r0.index == -1 and np.isnan(r0.loss) and r0.xy.shape == (2,)
+    assert np.isnan(r0.xy).all()
     empty = model.measure(None, p, rng)
     assert empty.shape == (model.n_features,) and np.all(empty < 6 * model.null_sigma(p))  # noise only
     with pytest.raises(ValueError):

@@ -47,16 +47,22 @@ def region_stats(snr_lin, illum_lx, snr_thr: tuple[float, float], illum_thr: tup
         ``points``; ``snr_db`` {min, mean, max, var_db2} (mean and population variance of the
         SNR in dB); ``snr_above_avg_pct``, ``snr_below_dev_pct`` (% of points);
         ``illuminance_lx`` {min, mean, max}; ``illum_above_avg_pct``, ``illum_below_dev_pct``;
-        ``u0 = E_min / E_mean``. Statistics of an empty region are ``None``.
+        ``u0 = E_min / E_mean``; the thresholds used, ``snr_avg_threshold_db``,
+        ``snr_dev_threshold_db`` (10 log10 of Lambda_avg, Lambda_dev, dB) and
+        ``illum_avg_threshold_lx``, ``illum_dev_threshold_lx`` (E_avg, E_dev, lx), the same in
+        every region (taken over the reference plane). Statistics of an empty region are ``None``.
     """
     s = np.asarray(snr_lin, dtype=float)
     e = np.asarray(illum_lx, dtype=float)
     n = int(s.size)
+    with np.errstate(divide="ignore"):
+        thr = {"snr_avg_threshold_db": float(snr_db(snr_thr[0])), "snr_dev_threshold_db": float(snr_db(snr_thr[1])),
+               "illum_avg_threshold_lx": float(illum_thr[0]), "illum_dev_threshold_lx": float(illum_thr[1])}
     if n == 0:
         none3 = {"min": None, "mean": None, "max": None}
         return {"points": 0, "snr_db": {**none3, "var_db2": None}, "snr_above_avg_pct": None,
                 "snr_below_dev_pct": None, "illuminance_lx": none3, "illum_above_avg_pct": None,
-                "illum_below_dev_pct": None, "u0": None}
+                "illum_below_dev_pct": None, "u0": None, **thr}
     sdb = snr_db(s)
     emean = float(e.mean())
     return {
@@ -69,6 +75,7 @@ def region_stats(snr_lin, illum_lx, snr_thr: tuple[float, float], illum_thr: tup
         "illum_above_avg_pct": _pct(e > illum_thr[0]),
         "illum_below_dev_pct": _pct(e < illum_thr[1]),
         "u0": float(e.min() / emean) if emean > 0 else None,
+        **thr,
     }
 
 

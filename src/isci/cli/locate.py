@@ -1,8 +1,9 @@
 """``isci locate [SCENARIO] [--positions N] [--seed S] [--only-receiving] [--json FILE]``.
 
 Draws N random true positions (in the room, or only in the receiving plane I), simulates
-the sensing measurement of a person standing at each under the baseline powers (paper
-Eq. 8 with receiver noise), locates them (Eqs. 9-10) and prints the error statistics.
+the sensing measurement of a person standing at each under the baseline powers (every LED at
+``leds.p_fixed_w``; paper Eq. 8 with receiver noise), locates them (Eqs. 9-10) and prints the
+error statistics and the powers measured under (JSON: ``localization.measured_under``).
 """
 
 from __future__ import annotations
@@ -41,8 +42,14 @@ def run(args) -> int:
     out = check_output_path(args.json) if args.json else None
     sc = scenario_from_args(args)
     system = System(sc)
-    loc = localization_study(system, positions=args.positions, seed=args.seed, only_receiving=args.only_receiving)
+    p = system.baseline_powers()
+    loc = localization_study(system, positions=args.positions, seed=args.seed, only_receiving=args.only_receiving,
+                             powers_w=p)
+    loc["measured_under"] = {"powers": "baseline", "rule": "every LED at leds.p_fixed_w",
+                             "powers_w": [float(x) for x in p], "total_power_w": float(p.sum())}
     print(render(loc, sc))
+    print(f"measured under the baseline powers: every LED at leds.p_fixed_w = {sc.leds.p_fixed_w:g} W "
+          f"(total {float(p.sum()):.2f} W)")
     if out is not None:
         write_json(out, {"scenario": system.resolved_scenario(), "localization": loc})
     return 0

@@ -44,24 +44,27 @@ _QUAD_PINV = np.linalg.pinv(np.column_stack([np.ones(9), _U, _V, _U**2, _U * _V,
 
 @dataclass
 class LocateResult:
-    """Result of :meth:`Localizer.locate` for B measurements.
+    """Result of :meth:`Localizer.locate` for B measurements (batch) or one measurement.
+
+    For a batch (measurements of shape (B, F)) every field has a leading batch axis; for one
+    measurement (shape (F,)) the fields are scalars and ``xy`` has shape (2,).
 
     Attributes
     ----------
-    detected : (B,) bool
+    detected : (B,) bool, or bool
         Presence decision.
-    xy : (B, 2) float
+    xy : (B, 2) float, or (2,) float
         Estimated position, m; NaN where not detected.
-    index : (B,) int
+    index : (B,) int, or int
         Best candidate k*, -1 where not detected.
-    loss : (B,) float
+    loss : (B,) float, or float
         Loss L_{k*} of Eq. 9, W^2; NaN where not detected.
     """
 
-    detected: np.ndarray
+    detected: np.ndarray | bool
     xy: np.ndarray
-    index: np.ndarray
-    loss: np.ndarray
+    index: np.ndarray | int
+    loss: np.ndarray | float
 
 
 class Localizer:
@@ -165,10 +168,13 @@ class Localizer:
     def locate(self, meas) -> LocateResult:
         """Presence decision and position estimate for measurements (F,) or (B, F), W.
 
-        Always returns arrays with a leading batch axis (B = 1 for one measurement).
+        A batch (B, F) gives arrays with a leading batch axis (also for B = 1); one
+        measurement (F,) gives scalars (``detected`` bool, ``index`` int, ``loss`` float) and
+        ``xy`` of shape (2,).
         """
         m = np.asarray(meas, dtype=float)
-        if m.ndim == 1:
+        single = m.ndim == 1
+        if single:
             m = m[None, :]
         if m.ndim != 2 or m.shape[1] != self.n_features:
             raise ValueError(f"measurement must have {self.n_features} features, got shape {np.shape(meas)}")
@@ -185,6 +191,9 @@ class Localizer:
             xy = np.where(detected[:, None], xy, np.nan)
             idx = np.where(detected, idx, -1)
             loss = np.where(detected, loss, np.nan)
+        if single:
+            return LocateResult(detected=bool(detected[0]), xy=np.asarray(xy[0], dtype=float), index=int(idx[0]),
+                                loss=float(loss[0]))
         return LocateResult(detected=detected, xy=xy, index=idx, loss=loss)
 
 
