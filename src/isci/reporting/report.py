@@ -1,6 +1,6 @@
 """The paper-vs-isci table: every number of the paper's Sec. IV beside the project's own.
 
-The paper's values are those listed in ``shared/reference/parameters.md`` ("What the paper
+The paper's values are those listed in ``docs/parameters.md`` ("What the paper
 reports"). The project's values are read from a ``report.json`` dict (the sections of
 ``isci evaluate`` plus ``"trajectory"``), so the table can be rebuilt from a saved report.
 """
@@ -34,7 +34,7 @@ def evaluate_report(system, modes: dict | None = None) -> tuple[dict, dict]:
     report.update(modes_section(system, modes))
     return report, modes
 
-# (key, quantity, unit, paper value, path into report.json) -- parameters.md, Sec. IV of the paper
+# (key, quantity, unit, paper value, path into report.json) -- docs/parameters.md, Sec. IV of the paper
 PAPER: list[tuple[str, str, str, float, tuple]] = [
     ("ref_above_avg", "reference plane: SNR > Lambda_avg", "%", 57.85,
      ("baseline", "regions", "reference", "snr_above_avg_pct")),
@@ -82,7 +82,7 @@ def paper_table(report: dict) -> list[dict]:
     """Rows ``{key, quantity, unit, paper, isci, diff}`` (``diff = isci - paper``; None if missing).
 
     The uniformity improvement is ``100 (1 - var_uniformity / var_baseline)`` on the SNR in dB
-    (the paper's 1.99 -> 0.84 dB^2; see parameters.md).
+    (the paper's 1.99 -> 0.84 dB^2; see docs/parameters.md).
     """
     rows = []
     vals: dict[str, float | None] = {}

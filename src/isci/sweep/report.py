@@ -12,7 +12,7 @@ For every parameter combination (``combo_index``):
 - **feasible_pct** -- share of the combination's layouts (runs) where each mode's
   ``<mode>_feasible`` is true; runs that failed (``status = "error"``) count as not
   feasible. ``status_counts`` gives ok / infeasible / error.
-- **paper** -- for each headline number of the paper (``parameters.md``, "What the paper
+- **paper** -- for each headline number of the paper (``docs/parameters.md``, "What the paper
   reports"), the column it corresponds to, the paper's value and its percentile among our
   layouts: ``100 (#{x < v} + #{x = v} / 2) / n`` (mid-rank, so a value equal to every
   layout is at 50 %, and values outside the range are at 0 % or 100 %).
