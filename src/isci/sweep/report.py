@@ -263,53 +263,96 @@ def bin_edges(x: np.ndarray, max_bins: int = 40) -> np.ndarray:
     return np.linspace(lo, hi, n + 1)
 
 
+def _axis_label(desc: str, col: str) -> str:
+    """Axis label in words with the unit: the headline's description without its trailing unit."""
+    words = desc.rsplit(", ", 1)[0] if ", " in desc else desc
+    return f"{words} [{column_unit(col)}]"
+
+
+_MODE_WORDS = {"no_user": "no-user", "uniformity": "uniformity", "enhanced": "enhanced"}
+
+
+def _cond_words(c: str) -> str:
+    """``"uniformity_feasible"`` -> ``"layouts where the uniformity mode is feasible"``."""
+    if c.endswith("_feasible"):
+        m = c[: -len("_feasible")]
+        return f"layouts where the {_MODE_WORDS.get(m, m)} mode is feasible"
+    return f"layouts with {c}"
+
+
 def _plots(fig_dir: Path, combo: np.ndarray, num: dict, cmask: dict, cond: dict, combos: list[dict]) -> list[str]:
+    """Histogram + empirical CDF of every headline metric, and the feasibility bar chart.
+
+    Both panels of a metric share the x range (the data and the paper's value, padded 3 %); the
+    ECDF starts at 0 at the left edge and reaches 1 at the right; labels are words with units;
+    one legend per figure, below the panels (outside the data)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     fig_dir.mkdir(parents=True, exist_ok=True)
     written = []
     varying = [k for k in (combos[0]["params"] if combos else {}) if len({json.dumps(c["params"][k]) for c in combos}) > 1]
-    labels = {c["combo_index"]: (", ".join(f"{k}={c['params'][k]}" for k in varying) or "all layouts") for c in combos}
+    labels = {c["combo_index"]: (", ".join(f"{k} = {c['params'][k]}" for k in varying) or "all layouts") for c in combos}
     for key, col, value, desc in PAPER_HEADLINES:
         if col not in num or not np.isfinite(num[col]).any():
             continue
-        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(8.0, 3.0), dpi=80)
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9.0, 3.8), dpi=110)
         pooled = num[col][cmask[col]]
-        edges = bin_edges(pooled[np.isfinite(pooled)])
+        pooled = pooled[np.isfinite(pooled)]
+        edges = bin_edges(pooled)
+        lo, hi = min(float(edges[0]), value), max(float(edges[-1]), value)
+        pad = 0.03 * (hi - lo) if hi > lo else max(1e-6 * abs(hi), 1e-9)
+        lo, hi = lo - pad, hi + pad
         for ci, lab in labels.items():
             x = num[col][(combo == ci) & cmask[col]]
             x = np.sort(x[np.isfinite(x)])
             if x.size == 0:
                 continue
-            ax1.hist(x, bins=edges, histtype="step", label=lab)
-            ax2.step(x, np.arange(1, x.size + 1) / x.size, where="post", label=lab)
+            ax1.hist(x, bins=edges, histtype="step", lw=1.4, label=f"{lab} (n = {x.size})")
+            ecdf_y = np.arange(1, x.size + 1) / x.size
+            ax2.step(np.r_[lo, x, hi], np.r_[0.0, ecdf_y, 1.0], where="post", lw=1.4)
         for ax in (ax1, ax2):
-            ax.axvline(value, color="k", ls="--", lw=1, label=f"paper {value:g}")
+            ax.axvline(value, color="k", ls="--", lw=1.2)
+            ax.set_xlim(lo, hi)
             ax.ticklabel_format(axis="x", useOffset=False)
-            ax.set_xlabel(f"{col} [{column_unit(col)}]", fontsize=8)
-        ax1.set_ylabel("layouts")
-        ax2.set_ylabel("empirical CDF")
-        ax2.legend(fontsize=6, loc="best")
-        fig.suptitle(desc + (f" (layouts with {cond[col]})" if cond.get(col) else ""), fontsize=9)
-        fig.tight_layout()
+            ax.set_xlabel(_axis_label(desc, col), fontsize=8.5)
+            ax.tick_params(labelsize=8)
+            ax.grid(alpha=0.3)
+        ax1.set_ylim(bottom=0)
+        ax1.yaxis.set_major_locator(MaxNLocator(integer=True))
+        ax1.set_ylabel("layouts (count per bin)", fontsize=8.5)
+        ax2.set_ylim(0, 1.02)
+        ax2.set_ylabel("share of layouts <= x (empirical CDF)", fontsize=8.5)
+        from matplotlib.lines import Line2D
+
+        h, lab_ = ax1.get_legend_handles_labels()
+        h.append(Line2D([], [], color="k", ls="--", lw=1.2))
+        lab_.append(f"paper: {value:g} {column_unit(col)}")
+        fig.legend(h, lab_, loc="lower center", ncol=min(4, len(h)), fontsize=8, frameon=False)
+        fig.suptitle(desc + (f" ({_cond_words(cond[col])})" if cond.get(col) else ""), fontsize=9.5)
+        fig.tight_layout(rect=(0, 0.1, 1, 1))
         name = f"{key}.png"
         fig.savefig(fig_dir / name)
         plt.close(fig)
         written.append(f"figures/{name}")
     feas = [(c["combo_index"], c["feasible_pct"]) for c in combos if c["feasible_pct"]]
     if feas:
-        modes = sorted({m for _, f in feas for m in f})
-        fig, ax = plt.subplots(figsize=(6.0, 3.0), dpi=80)
+        modes = sorted({m for _, f in feas for m in f}, key=lambda m: list(_MODE_WORDS).index(m) if m in _MODE_WORDS else 9)
+        fig, ax = plt.subplots(figsize=(7.0, 3.8), dpi=110)
         w = 0.8 / max(1, len(feas))
         for j, (ci, f) in enumerate(feas):
-            ax.bar(np.arange(len(modes)) + j * w, [f.get(m, 0.0) for m in modes], width=w, label=labels[ci])
-        ax.set_xticks(np.arange(len(modes)) + 0.4 - w / 2, modes)
-        ax.set_ylabel("feasible layouts [%]")
-        ax.set_ylim(0, 105)
-        ax.legend(fontsize=6)
+            vals = [f.get(m, 0.0) for m in modes]
+            bars = ax.bar(np.arange(len(modes)) + j * w, vals, width=w, label=labels[ci])
+            ax.bar_label(bars, fmt="%.1f", fontsize=7, padding=1)
+        ax.set_xticks(np.arange(len(modes)) + 0.4 - w / 2, [f"{_MODE_WORDS.get(m, m)} mode" for m in modes])
+        ax.set_ylabel("layouts where the mode is feasible [%]", fontsize=8.5)
+        ax.set_ylim(0, 110)
+        ax.grid(axis="y", alpha=0.3)
+        ax.set_title("Feasibility of each lighting mode over the layouts", fontsize=9.5)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
         fig.tight_layout()
         fig.savefig(fig_dir / "feasibility.png")
         plt.close(fig)
