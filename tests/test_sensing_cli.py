@@ -21,7 +21,8 @@ def test_locate_default_scenario_prints_statistics_and_writes_json(tmp_path):
         assert word in r.stdout
     d = json.loads(out.read_text())
     loc = d["localization"]
-    assert set(loc) == {"positions", "candidates", "floor_element_m", "error_m", "detected_pct"}
+    assert set(loc) == {"positions", "candidates", "floor_element_m", "error_m", "detected_pct", "measured_under"}
+    assert loc["measured_under"]["powers_w"] == [45.2] * 8  # the baseline: every LED at p_fixed_w
     assert loc["positions"] == 300 and loc["candidates"] == 2500 and loc["floor_element_m"] == 0.1
     assert set(loc["error_m"]) == {"mean", "median", "p95", "max"}
     assert 0 < loc["error_m"]["mean"] < 0.5 and loc["detected_pct"] == 100.0

@@ -230,15 +230,18 @@ def presence_detectability(model, level_w: float | None = None) -> dict:
     dict
         ``level_w`` (W), ``threshold`` (-), ``detectable_fraction_receiving`` and
         ``detectable_fraction_room`` (fractions of the candidate floor positions inside I /
-        in the room), ``median_statistic_receiving`` (-), ``level_needed_w`` (smallest level at
+        in the room; a system without ``regions`` counts the whole room as I), ``median_statistic_receiving`` (-), ``level_needed_w`` (smallest level at
         which the fraction in I reaches :data:`MIN_DETECTABLE_FRACTION`, by bisection, None if
         ``p_max_w`` does not reach it) and ``level_all_w`` (every position of I detectable).
     """
     led = model.scenario.leds
     level = float(led.p_min_w if level_w is None else level_w)
-    reg = model.system.regions
+    reg = getattr(model.system, "regions", None)  # a bare system (scenario + positions only): the whole room
     c = model.candidates_xy
-    inI = np.hypot(c[:, 0] - reg.mec.center[0], c[:, 1] - reg.mec.center[1]) <= reg.mec.radius
+    if reg is not None:
+        inI = np.hypot(c[:, 0] - reg.mec.center[0], c[:, 1] - reg.mec.center[1]) <= reg.mec.radius
+    else:
+        inI = np.ones(len(c), bool)
     if not inI.any():
         inI = np.ones(len(c), bool)
     lam, thr = _noncentrality(model, level)
