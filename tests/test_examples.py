@@ -92,3 +92,22 @@ def test_fit_layout(example, capsys):
     js = d / "fit.json"
     _ok(["fit-layout", coarse, "--count", 2, "--top", 1, "--no-progress", "--json", js], capsys)
     assert js.exists()
+
+
+def test_dark_no_user_mode_is_refused_with_exit_2(tmp_path, capsys):
+    """The bug the issue reports: p_min_w = 0 leaves the sensing PDs dark (nobody detected,
+    "100 % saving" with exit 0). Now locate and reproduce refuse it: exit 2, one line naming
+    leds.p_min_w and the level that works, nothing written."""
+    src = [p for p in EXAMPLES if p.name == "komine2004.toml"]
+    if not src:
+        pytest.skip("examples/komine2004.toml absent")
+    sc = load_scenario(src[0]).with_overrides({**COARSE, "leds.p_min_w": 0.0})
+    f = tmp_path / "dark.toml"
+    sc.to_toml(f)
+    for argv in (["reproduce", f, "--out", tmp_path / "o", "--no-figures"],
+                 ["locate", f, "--positions", 5, "--json", tmp_path / "l.json"]):
+        code = main([str(a) for a in argv])
+        err = capsys.readouterr().err.strip()
+        assert code == 2, err
+        assert len(err.splitlines()) == 1 and "leds.p_min_w" in err and "dark" in err and "W" in err
+    assert not (tmp_path / "o" / "report.json").exists() and not (tmp_path / "l.json").exists()

@@ -161,3 +161,32 @@ def test_localization_study_section():
     for bad in (0, -5, 2.5):
         with pytest.raises(InputError):
             localization_study(system, positions=bad)
+
+
+def test_no_user_detectability_scales_and_bisects():
+    """lambda_k(P) = P^2 S_k / (a P + b): 0 with the LEDs off, x4 per doubling where thermal
+    noise dominates (tiny P); the level the check proposes meets the 50 % rule and 0.9 of it
+    does not."""
+    from isci.sensing.localize import MIN_DETECTABLE_FRACTION, _noncentrality, presence_detectability
+
+    system = System(small())
+    model = SensingModel(system)
+    lam0, thr = _noncentrality(model, 0.0)
+    assert np.all(lam0 == 0) and thr > 0
+    l1, _ = _noncentrality(model, 1e-6)
+    l2, _ = _noncentrality(model, 2e-6)
+    np.testing.assert_allclose(l2, 4 * l1, rtol=1e-3)
+    d0 = presence_detectability(model, 0.0)
+    assert d0["detectable_fraction_receiving"] == 0.0
+    need = d0["level_needed_w"]
+    assert need is not None and 0 < need <= system.scenario.leds.p_max_w
+    assert presence_detectability(model, need)["detectable_fraction_receiving"] >= MIN_DETECTABLE_FRACTION
+    assert presence_detectability(model, 0.9 * need)["detectable_fraction_receiving"] < MIN_DETECTABLE_FRACTION
+    assert d0["level_all_w"] >= need
+
+
+def test_sensing_model_refuses_dark_no_user_mode():
+    sc = small(**{"leds.p_min_w": 0.0})
+    with pytest.raises(InputError) as e:
+        SensingModel(System(sc))
+    assert e.value.field == "leds.p_min_w" and "dark" in e.value.rule

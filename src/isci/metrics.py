@@ -65,10 +65,12 @@ def region_stats(snr_lin, illum_lx, snr_thr: tuple[float, float], illum_thr: tup
                 "illum_below_dev_pct": None, "u0": None, **thr}
     sdb = snr_db(s)
     emean = float(e.mean())
+    with np.errstate(invalid="ignore"):  # a dark point (SNR 0, -inf dB) gives a NaN variance, no warning
+        var_db2 = float(sdb.var())
     return {
         "points": n,
         "snr_db": {"min": float(sdb.min()), "mean": float(sdb.mean()), "max": float(sdb.max()),
-                   "var_db2": float(sdb.var())},
+                   "var_db2": var_db2},
         "snr_above_avg_pct": _pct(s > snr_thr[0]),
         "snr_below_dev_pct": _pct(s < snr_thr[1]),
         "illuminance_lx": {"min": float(e.min()), "mean": emean, "max": float(e.max())},
