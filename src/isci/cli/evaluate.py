@@ -81,7 +81,8 @@ def render(report: dict) -> str:
         if ui:
             out.append(f"uniformity improvement: {fmt(ui.get('snr_db_var'))} % (SNR in dB), "
                        f"{fmt(ui.get('snr_linear_var'))} % (linear SNR); enhanced power saving: "
-                       f"{fmt(report.get('enhanced_power_saving_pct'))} %")
+                       f"{fmt(report.get('enhanced_power_saving_pct'))} %; uniformity objective: "
+                       f"{report.get('uniformity_objective', 'linear_snr_variance')}")
     return "\n".join(out)
 
 

@@ -53,6 +53,9 @@ PAPER: list[tuple[str, str, str, float, tuple]] = [
     ("var_uniformity", "SNR variance on I, uniformity mode", "dB^2", 0.84,
      ("modes", "uniformity", "regions", "receiving", "snr_db", "var_db2")),
     ("uniformity_gain", "SNR uniformity improvement", "%", 57.79, None),
+    ("var_uniformity_qp", "SNR variance on I, uniformity mode, paper's QP objective", "dB^2", 0.84,
+     ("modes", "uniformity", "refinement", "qp_snr_db_var_db2")),
+    ("uniformity_gain_qp", "SNR uniformity improvement, paper's QP objective", "%", 57.79, None),
     ("e_min_u", "illuminance min on I, uniformity mode", "lx", 300.00,
      ("modes", "uniformity", "regions", "receiving", "illuminance_lx", "min")),
     ("e_max_u", "illuminance max on I, uniformity mode", "lx", 776.15,
@@ -82,16 +85,22 @@ def paper_table(report: dict) -> list[dict]:
     """Rows ``{key, quantity, unit, paper, isci, diff}`` (``diff = isci - paper``; None if missing).
 
     The uniformity improvement is ``100 (1 - var_uniformity / var_baseline)`` on the SNR in dB
-    (the paper's 1.99 -> 0.84 dB^2; see docs/parameters.md).
+    (the paper's 1.99 -> 0.84 dB^2; see docs/parameters.md). The uniformity rows are those of the
+    objective in force (``modes.uniformity_objective``); the two "paper's QP objective" rows give
+    the QP's own SNR-dB variance and improvement (``modes.uniformity.refinement``; equal to the
+    main rows under ``linear_snr_variance``), both beside the paper's 0.84 dB^2 / 57.79 %.
     """
     rows = []
     vals: dict[str, float | None] = {}
     for key, q, unit, paper, path in PAPER:
         if path is None:
-            vb, vu = vals.get("var_baseline"), vals.get("var_uniformity")
+            vb = vals.get("var_baseline")
+            vu = vals.get("var_uniformity_qp" if key == "uniformity_gain_qp" else "var_uniformity")
             ours = 100.0 * (1.0 - vu / vb) if vb and vu is not None else None
         else:
             ours = _get(report, path)
+            if ours is None and key == "var_uniformity_qp":  # linear_snr_variance: the mode is the QP
+                ours = vals.get("var_uniformity")
         vals[key] = ours
         rows.append({"key": key, "quantity": q, "unit": unit, "paper": paper, "isci": ours,
                      "diff": None if ours is None else ours - paper})
