@@ -155,15 +155,19 @@ def test_paper_table_rows(pipeline):
     b = report["baseline"]["regions"]["receiving"]["snr_db"]["var_db2"]
     u = report["modes"]["uniformity"]["regions"]["receiving"]["snr_db"]["var_db2"]
     assert byk["uniformity_gain"]["isci"] == pytest.approx(100 * (1 - u / b))
-    # the paper's QP objective beside it: recomputed from the QP's powers through the System
+    # the paper scenario runs the paper's QP; the SNR-dB objective beside it, recomputed
+    # independently of the report from the solve through the System
     from isci.optimize import solve_modes
 
     system = System(default_scenario().with_overrides(FAST))
-    qp = solve_modes(system, uniformity_objective="linear_snr_variance")["uniformity"]
-    u_qp = system.region_metrics(qp.powers_w)["receiving"]["snr_db"]["var_db2"]
-    assert byk["var_uniformity_qp"]["isci"] == pytest.approx(u_qp, rel=1e-9)
-    assert byk["uniformity_gain_qp"]["isci"] == pytest.approx(100 * (1 - u_qp / b))
-    assert u <= u_qp  # issue 9, What must hold 5: the default objective is not worse on the reported metric
+    assert report["uniformity_objective"] == "linear_snr_variance"
+    db = solve_modes(system, uniformity_objective="snr_db_variance")["uniformity"]
+    u_db = system.region_metrics(db.powers_w)["receiving"]["snr_db"]["var_db2"]
+    assert byk["var_uniformity_other"]["isci"] == pytest.approx(u_db, rel=1e-9)
+    assert byk["uniformity_gain_other"]["isci"] == pytest.approx(100 * (1 - u_db / b))
+    assert "SNR-dB objective" in byk["var_uniformity_other"]["quantity"]
+    assert "paper's QP objective" in byk["var_uniformity"]["quantity"]
+    assert u_db <= u  # issue 9, What must hold 5: the SNR-dB objective is not worse on the reported metric
     assert byk["p_fixed"]["isci"] == pytest.approx(361.6)
     text = render_table(rows)
     assert "53.59" in text and "0.071" in text and "lx" in text

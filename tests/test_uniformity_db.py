@@ -73,7 +73,8 @@ SCENARIOS = _scenarios()
 @pytest.fixture(scope="module")
 def paper():
     s = System(default_scenario())
-    return s, solve_modes(s, uniformity_objective="linear_snr_variance"), solve_modes(s)
+    return (s, solve_modes(s, uniformity_objective="linear_snr_variance"),
+            solve_modes(s, uniformity_objective="snr_db_variance"))
 
 
 @pytest.mark.parametrize("model", ["shot-limited", "full"])
@@ -120,7 +121,8 @@ def test_paper_db_objective_not_worse_than_qp_and_feasible(paper):
     s, qp, res = paper
     sc = s.scenario
     u, q = res["uniformity"], qp["uniformity"]
-    assert sc.modes.uniformity_objective == "snr_db_variance"  # the default
+    assert type(sc.modes).model_fields["uniformity_objective"].default == "snr_db_variance"  # the default
+    assert sc.modes.uniformity_objective == "linear_snr_variance"  # the paper scenario: the paper's QP
     assert u.status == "optimal"
     v_new, v_qp = _var_db_I(s, u.powers_w), _var_db_I(s, q.powers_w)
     assert v_new < v_qp  # strictly better on the paper scenario (0.733 vs 0.795 dB^2 when written)
@@ -144,7 +146,7 @@ def test_scp_matches_an_independent_nlp_solver():
     sc = s.scenario
     I = s.masks["receiving"]
     H, E = s.gain[I], s.illum_per_w[I]
-    ours = _var_db_I(s, solve_modes(s)["uniformity"].powers_w)
+    ours = _var_db_I(s, solve_modes(s, uniformity_objective="snr_db_variance")["uniformity"].powers_w)
     qp = solve_modes(s, uniformity_objective="linear_snr_variance")["uniformity"].powers_w
 
     def fun(p):

@@ -32,7 +32,32 @@ def evaluate_report(system, modes: dict | None = None) -> tuple[dict, dict]:
     modes = solve_modes(system) if modes is None else modes
     report = system.evaluate_dict()
     report.update(modes_section(system, modes))
+    alt = _other_uniformity_objective(system, modes)
+    if alt is not None:
+        report["modes"]["uniformity"]["other_objective"] = alt
     return report, modes
+
+
+def _other_uniformity_objective(system, modes: dict) -> dict | None:
+    """The uniformity mode under the objective *not* in force, for comparison (README "Two
+    uniformity objectives"): ``{"uniformity_objective", "snr_db_var_db2" [dB^2],
+    "total_power_w" [W], "powers_w" [W]}``, or None when the mode is not optimal.
+
+    Under ``snr_db_variance`` the QP's optimum is already in ``refinement``; under the paper's
+    ``linear_snr_variance`` the SNR-dB refinement is solved from the QP optimum (15 ms on the
+    paper room)."""
+    from ..optimize.modes import uniformity_snr_db
+
+    uni = modes.get("uniformity")
+    if uni is None or uni.status != "optimal":
+        return None
+    if uni.extra.get("uniformity_objective") == "snr_db_variance":
+        ref = uni.extra["refinement"]
+        return {"uniformity_objective": "linear_snr_variance", "snr_db_var_db2": ref["qp_snr_db_var_db2"],
+                "total_power_w": ref["qp_total_power_w"], "powers_w": ref["qp_powers_w"]}
+    db = uniformity_snr_db(system, uni)
+    return {"uniformity_objective": "snr_db_variance", "snr_db_var_db2": float(db.objective),
+            "total_power_w": float(db.total_power_w), "powers_w": [float(x) for x in db.powers_w]}
 
 # (key, quantity, unit, paper value, path into report.json) -- docs/parameters.md, Sec. IV of the paper
 PAPER: list[tuple[str, str, str, float, tuple]] = [
@@ -53,9 +78,9 @@ PAPER: list[tuple[str, str, str, float, tuple]] = [
     ("var_uniformity", "SNR variance on I, uniformity mode", "dB^2", 0.84,
      ("modes", "uniformity", "regions", "receiving", "snr_db", "var_db2")),
     ("uniformity_gain", "SNR uniformity improvement", "%", 57.79, None),
-    ("var_uniformity_qp", "SNR variance on I, uniformity mode, paper's QP objective", "dB^2", 0.84,
-     ("modes", "uniformity", "refinement", "qp_snr_db_var_db2")),
-    ("uniformity_gain_qp", "SNR uniformity improvement, paper's QP objective", "%", 57.79, None),
+    ("var_uniformity_other", "SNR variance on I, uniformity mode, other objective", "dB^2", 0.84,
+     ("modes", "uniformity", "other_objective", "snr_db_var_db2")),
+    ("uniformity_gain_other", "SNR uniformity improvement, other objective", "%", 57.79, None),
     ("e_min_u", "illuminance min on I, uniformity mode", "lx", 300.00,
      ("modes", "uniformity", "regions", "receiving", "illuminance_lx", "min")),
     ("e_max_u", "illuminance max on I, uniformity mode", "lx", 776.15,
@@ -81,27 +106,40 @@ def _get(d: Any, path: tuple) -> float | None:
     return float(d) if isinstance(d, (int, float)) else None
 
 
+_OBJECTIVE_LABEL = {"linear_snr_variance": "paper's QP objective", "snr_db_variance": "SNR-dB objective"}
+
+
+def _in_force(report: dict) -> str:
+    return report.get("uniformity_objective", "linear_snr_variance")
+
+
+def _other(report: dict) -> str:
+    return "snr_db_variance" if _in_force(report) == "linear_snr_variance" else "linear_snr_variance"
+
+
 def paper_table(report: dict) -> list[dict]:
     """Rows ``{key, quantity, unit, paper, isci, diff}`` (``diff = isci - paper``; None if missing).
 
     The uniformity improvement is ``100 (1 - var_uniformity / var_baseline)`` on the SNR in dB
     (the paper's 1.99 -> 0.84 dB^2; see docs/parameters.md). The uniformity rows are those of the
-    objective in force (``modes.uniformity_objective``); the two "paper's QP objective" rows give
-    the QP's own SNR-dB variance and improvement (``modes.uniformity.refinement``; equal to the
-    main rows under ``linear_snr_variance``), both beside the paper's 0.84 dB^2 / 57.79 %.
+    objective in force (``modes.uniformity_objective``, named in the row); the two "other
+    objective" rows give the SNR-dB variance and improvement of the objective not in force
+    (``modes.uniformity.other_objective``), both beside the paper's 0.84 dB^2 / 57.79 %.
     """
     rows = []
     vals: dict[str, float | None] = {}
     for key, q, unit, paper, path in PAPER:
         if path is None:
             vb = vals.get("var_baseline")
-            vu = vals.get("var_uniformity_qp" if key == "uniformity_gain_qp" else "var_uniformity")
+            vu = vals.get("var_uniformity_other" if key == "uniformity_gain_other" else "var_uniformity")
             ours = 100.0 * (1.0 - vu / vb) if vb and vu is not None else None
         else:
             ours = _get(report, path)
-            if ours is None and key == "var_uniformity_qp":  # linear_snr_variance: the mode is the QP
-                ours = vals.get("var_uniformity")
         vals[key] = ours
+        if key in ("var_uniformity", "uniformity_gain", "var_uniformity_other", "uniformity_gain_other"):
+            q = q.replace("other objective", _OBJECTIVE_LABEL[_other(report)])
+            if key in ("var_uniformity", "uniformity_gain"):
+                q = f"{q}, {_OBJECTIVE_LABEL[_in_force(report)]}"
         rows.append({"key": key, "quantity": q, "unit": unit, "paper": paper, "isci": ours,
                      "diff": None if ours is None else ours - paper})
     return rows
