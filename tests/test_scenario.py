@@ -72,7 +72,7 @@ def _with(section, key, value, base=None):
         ("leds", "p_min_w", -1.0, "leds.p_min_w", "greater than or equal to 0"),
         ("leds", "p_min_w", 90.0, "leds.p_min_w", "<= leds.p_max_w"),
         ("leds", "p_fixed_w", 5.0, "leds.p_fixed_w", "must lie in [p_min_w, p_max_w]"),
-        ("receiver", "fov_deg", 0.0, "receiver.fov_deg", "greater than 0"),
+        ("receiver", "fov_deg", 0.0, "receiver.fov_deg", "greater than or equal to 1"),
         ("receiver", "fov_deg", 91.0, "receiver.fov_deg", "less than or equal to 90"),
         ("sensing", "fov_deg", 120.0, "sensing.fov_deg", "less than or equal to 90"),
         ("leds", "semi_angle_deg", 90.0, "leds.semi_angle_deg", "less than 90"),

@@ -16,8 +16,12 @@ Randomness: the LED layout is drawn from ``leds.seed``; every other random choic
 from __future__ import annotations
 
 import copy
+import json
 import math
+import os
+import stat
 import tomllib
+import warnings
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -33,9 +37,32 @@ __all__ = [
     "default_scenario",
     "scenario_from_dict",
     "DEFAULT_SCENARIO_NAME",
+    "apply_overrides",
+    "parse_assignment",
+    "resolve_base",
+    "check_input_file",
+    "PartialScenarioWarning",
 ]
 
 DEFAULT_SCENARIO_NAME = "paper.toml"
+
+
+# ---- physical ranges shared by several fields (issue 9; docs/scenario.md states each rule)
+MAX_ROOM_M = 1000.0            # an indoor space: at most 1 km per side (the memory guard bounds the grid)
+MAX_LEDS = 1000                # luminaires (and sensing PDs) per scenario
+MAX_SEED = 2**64 - 1           # seeds are unsigned 64-bit integers
+MAX_LAMBERTIAN_ORDER = 5000.0  # m of a semi-angle of about 1 deg (semi_angle_deg >= 1)
+MAX_LED_POWER_W = 1e4          # optical power of one luminaire, W
+MAX_EFFICACY_LM_PER_W = 683.0  # luminous efficacy of radiation cannot exceed 683 lm/W (555 nm)
+MAX_RESPONSIVITY = 10.0        # A/W; a PIN diode stays below ~1 A/W, an APD's gain included
+MAX_LUX = 1e6                  # illuminance bounds, lx (direct sunlight is ~1e5 lx)
+MIN_SNR_DB, MAX_SNR_DB = -100.0, 200.0  # SNR threshold range, dB
+MIN_DT_S = 1e-3                # simulation time step, s
+MAX_DURATION_S = 1e6           # any duration of the trajectory (11.6 days), s
+MIN_SPEED_M_S, MAX_SPEED_M_S = 0.01, 10.0  # walking speeds, m/s
+
+#: top-level ``base`` values: start from the embedded paper scenario, or from the built-in defaults
+BASES = ("paper", "none")
 
 
 def _f(default: Any, unit: str, doc: str, **constraints: Any) -> Any:
@@ -44,7 +71,13 @@ def _f(default: Any, unit: str, doc: str, **constraints: Any) -> Any:
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+    # Validation rules that apply to every section, present and future (issue 9):
+    # strict types (no bool or string where a number is meant, no float where an int is meant;
+    # an int literal is accepted for a float field) and finite numbers only. Scenario dicts are
+    # validated as the JSON document they serialise to (scenario_from_dict), so a TOML array is
+    # accepted for a tuple field.
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False, strict=True,
+                              allow_inf_nan=False)
 
 
 class Room(_Strict):
@@ -54,9 +87,9 @@ class Room(_Strict):
     distance ``h`` below the ceiling (paper Sec. IV: h = 2.15 m, i.e. desk at 0.85 m).
     """
 
-    length_m: float = _f(5.0, "m", "room extent along x (paper Sec. IV)", gt=0)
-    width_m: float = _f(5.0, "m", "room extent along y (paper Sec. IV)", gt=0)
-    height_m: float = _f(3.0, "m", "floor-to-ceiling height (paper Sec. IV)", gt=0)
+    length_m: float = _f(5.0, "m", "room extent along x (paper Sec. IV)", gt=0, le=MAX_ROOM_M)
+    width_m: float = _f(5.0, "m", "room extent along y (paper Sec. IV)", gt=0, le=MAX_ROOM_M)
+    height_m: float = _f(3.0, "m", "floor-to-ceiling height (paper Sec. IV)", gt=0, le=100)
     receiver_height_m: float | None = _f(
         None, "m", "receiving-plane height above the floor; default 0.85 m (paper/Komine 2004)", ge=0
     )
@@ -83,27 +116,32 @@ class LEDs(_Strict):
     """Ceiling LEDs (luminaires), all facing straight down with identical optics."""
 
     layout: Literal["explicit", "random"] = _f("random", "-", "'explicit' positions or seeded 'random'")
-    positions_m: list[tuple[float, float]] | None = _f(None, "m", "explicit ceiling (x, y) positions")
-    count: int | None = _f(8, "-", "number of LEDs for layout='random' (paper: M = 8)", ge=1)
-    seed: int = _f(0, "-", "seed of the random layout", ge=0)
+    positions_m: list[tuple[float, float]] | None = _f(None, "m", "explicit ceiling (x, y) positions",
+                                                       max_length=MAX_LEDS)
+    count: int | None = _f(8, "-", "number of LEDs for layout='random' (paper: M = 8)", ge=1,
+                            le=MAX_LEDS)
+    seed: int = _f(0, "-", "seed of the random layout", ge=0, le=MAX_SEED)
     wall_margin_m: float = _f(0.0, "m", "random layout keeps LEDs this far from every wall", ge=0)
     semi_angle_deg: float | None = _f(
-        None, "deg", "semi-angle at half power Phi_1/2 (paper: 60 deg -> m = 1)", gt=0, lt=90
+        None, "deg", "semi-angle at half power Phi_1/2 (paper: 60 deg -> m = 1)", ge=1, lt=90
     )
-    lambertian_order: float | None = _f(None, "-", "Lambertian order m; alternative to semi_angle_deg", gt=0)
-    p_min_w: float = _f(10.0, "W", "minimum optical power per LED (paper Sec. IV-B)", ge=0)
-    p_max_w: float = _f(80.0, "W", "maximum optical power per LED (paper Sec. IV-B)", gt=0)
+    lambertian_order: float | None = _f(None, "-", "Lambertian order m; alternative to semi_angle_deg", gt=0,
+                                            le=MAX_LAMBERTIAN_ORDER)
+    p_min_w: float = _f(10.0, "W", "minimum optical power per LED (paper Sec. IV-B)", ge=0, le=MAX_LED_POWER_W)
+    p_max_w: float = _f(80.0, "W", "maximum optical power per LED (paper Sec. IV-B)", gt=0, le=MAX_LED_POWER_W)
     p_fixed_w: float = _f(
-        45.2, "W", "'normal' power of the non-adaptive baseline (paper: 361.60 W / 8)", ge=0
+        45.2, "W", "'normal' power of the non-adaptive baseline (paper: 361.60 W / 8)", ge=0, le=MAX_LED_POWER_W
     )
     eta_lm_per_w: float | None = _f(
         None,
         "lm/W",
         "luminous efficacy: flux per optical watt (choice: 114.7 lm/W from Komine 2004's 36.5 cd/W, m = 1)",
         gt=0,
+        le=MAX_EFFICACY_LM_PER_W,
     )
     intensity_cd_per_w: float | None = _f(
-        None, "cd/W", "centre luminous intensity per optical watt; alternative to eta_lm_per_w", gt=0
+        None, "cd/W", "centre luminous intensity per optical watt; alternative to eta_lm_per_w", gt=0,
+        le=MAX_EFFICACY_LM_PER_W * (MAX_LAMBERTIAN_ORDER + 1) / (2 * math.pi)
     )
 
     @property
@@ -126,11 +164,11 @@ class LEDs(_Strict):
 class Receiver(_Strict):
     """Communication photodiodes on the receiving plane, facing up (paper Eq. 1-2)."""
 
-    area_m2: float = _f(1e-4, "m^2", "detector area A_c (Komine 2004: 1 cm^2)", gt=0)
-    fov_deg: float = _f(90.0, "deg", "field of view Psi_c (paper simplification: 90 deg)", gt=0, le=90)
-    refractive_index: float = _f(1.5, "-", "concentrator refractive index n (Komine 2004)", ge=1)
-    filter_gain: float = _f(1.0, "-", "optical filter gain T_s (paper: 1)", gt=0)
-    responsivity_a_per_w: float = _f(0.53, "A/W", "PD responsivity R (Komine 2004)", gt=0)
+    area_m2: float = _f(1e-4, "m^2", "detector area A_c (Komine 2004: 1 cm^2)", gt=0, le=1)
+    fov_deg: float = _f(90.0, "deg", "field of view Psi_c (paper simplification: 90 deg)", ge=1, le=90)
+    refractive_index: float = _f(1.5, "-", "concentrator refractive index n (Komine 2004)", ge=1, le=5)
+    filter_gain: float = _f(1.0, "-", "optical filter gain T_s (paper: 1)", gt=0, le=1)
+    responsivity_a_per_w: float = _f(0.53, "A/W", "PD responsivity R (Komine 2004)", gt=0, le=MAX_RESPONSIVITY)
     grid_spacing_m: float = _f(0.05, "m", "spacing of the receiving-plane points (cell centres)", gt=0)
 
 
@@ -140,17 +178,17 @@ class Noise(_Strict):
     model: Literal["full", "shot-limited"] = _f(
         "shot-limited", "-", "'full' shot+thermal or the paper's 'shot-limited' simplification"
     )
-    bandwidth_hz: float = _f(100e6, "Hz", "noise bandwidth B (Komine 2004: 100 Mb/s)", gt=0)
-    background_current_a: float = _f(5100e-6, "A", "background current I_B (Komine 2004)", ge=0)
-    i2: float = _f(0.562, "-", "noise bandwidth factor I_2 (Komine 2004)", gt=0)
-    i3: float = _f(0.0868, "-", "noise bandwidth factor I_3 (Komine 2004)", gt=0)
-    temperature_k: float = _f(295.0, "K", "absolute temperature T_k (Komine 2004)", gt=0)
-    open_loop_gain: float = _f(10.0, "-", "open-loop voltage gain G_ol (Komine 2004)", gt=0)
+    bandwidth_hz: float = _f(100e6, "Hz", "noise bandwidth B (Komine 2004: 100 Mb/s)", gt=0, le=1e12)
+    background_current_a: float = _f(5100e-6, "A", "background current I_B (Komine 2004)", ge=0, le=1)
+    i2: float = _f(0.562, "-", "noise bandwidth factor I_2 (Komine 2004)", gt=0, le=10)
+    i3: float = _f(0.0868, "-", "noise bandwidth factor I_3 (Komine 2004)", gt=0, le=10)
+    temperature_k: float = _f(295.0, "K", "absolute temperature T_k (Komine 2004)", gt=0, le=1000)
+    open_loop_gain: float = _f(10.0, "-", "open-loop voltage gain G_ol (Komine 2004)", gt=0, le=1e9)
     pd_capacitance_pf_per_cm2: float = _f(
-        112.0, "pF/cm^2", "fixed PD capacitance per unit area C_pd (Komine 2004)", ge=0
+        112.0, "pF/cm^2", "fixed PD capacitance per unit area C_pd (Komine 2004)", ge=0, le=1e9
     )
-    fet_noise_factor: float = _f(1.5, "-", "FET channel noise factor Gamma (Komine 2004)", gt=0)
-    fet_transconductance_s: float = _f(0.030, "S", "FET transconductance g_m (Komine 2004: 30 mS)", gt=0)
+    fet_noise_factor: float = _f(1.5, "-", "FET channel noise factor Gamma (Komine 2004)", gt=0, le=100)
+    fet_transconductance_s: float = _f(0.030, "S", "FET transconductance g_m (Komine 2004: 30 mS)", gt=0, le=1e3)
 
 
 class Sensing(_Strict):
@@ -160,19 +198,20 @@ class Sensing(_Strict):
     pd_offset_m: tuple[float, float] = _f(
         (0.1, 0.0), "m", "offset of each PD from its LED for pd_layout='per-led' (choice: 0.1 m)"
     )
-    pd_positions_m: list[tuple[float, float]] | None = _f(None, "m", "explicit ceiling (x, y) PD positions")
-    area_m2: float = _f(1e-4, "m^2", "sensing PD area A_s (choice: 1 cm^2)", gt=0)
-    fov_deg: float = _f(60.0, "deg", "sensing PD field of view Psi_s (choice: 60 deg)", gt=0, le=90)
-    refractive_index: float = _f(1.5, "-", "sensing concentrator refractive index", ge=1)
-    filter_gain: float = _f(1.0, "-", "sensing optical filter gain", gt=0)
-    responsivity_a_per_w: float = _f(0.53, "A/W", "sensing PD responsivity", gt=0)
+    pd_positions_m: list[tuple[float, float]] | None = _f(None, "m", "explicit ceiling (x, y) PD positions",
+                                                          max_length=MAX_LEDS)
+    area_m2: float = _f(1e-4, "m^2", "sensing PD area A_s (choice: 1 cm^2)", gt=0, le=1)
+    fov_deg: float = _f(60.0, "deg", "sensing PD field of view Psi_s (choice: 60 deg)", ge=1, le=90)
+    refractive_index: float = _f(1.5, "-", "sensing concentrator refractive index", ge=1, le=5)
+    filter_gain: float = _f(1.0, "-", "sensing optical filter gain", gt=0, le=1)
+    responsivity_a_per_w: float = _f(0.53, "A/W", "sensing PD responsivity", gt=0, le=MAX_RESPONSIVITY)
     floor_element_m: float = _f(0.10, "m", "side of the square floor elements (= candidate grid)", gt=0)
     floor_reflectivity: float = _f(0.54, "-", "floor reflectivity rho_k (choice: pinewood, owcsimpy)", ge=0, le=1)
     occlusion: Literal["shadow", "footprint"] = _f(
         "shadow", "-", "floor paths removed by the body: its 'footprint' only, or also its 'shadow'"
     )
-    sensing_bandwidth_hz: float = _f(1e3, "Hz", "bandwidth of the sensing measurement", gt=0)
-    relative_noise: float = _f(0.0, "-", "extra relative noise (std / signal) for model-mismatch studies", ge=0)
+    sensing_bandwidth_hz: float = _f(1e3, "Hz", "bandwidth of the sensing measurement", gt=0, le=1e12)
+    relative_noise: float = _f(0.0, "-", "extra relative noise (std / signal) for model-mismatch studies", ge=0, le=100)
     features: Literal["aggregate", "per-led"] = _f(
         "aggregate", "-", "'aggregate': N features (paper); 'per-led': M x N with per-LED pilots"
     )
@@ -181,35 +220,37 @@ class Sensing(_Strict):
     )
     false_alarm_rate: float = _f(1e-3, "-", "presence detector false-alarm probability per sample", gt=0, lt=1)
     reference_samples: int = _f(
-        1000, "-", "samples averaged for the empty-room reference P(t0)", ge=1
+        1000, "-", "samples averaged for the empty-room reference P(t0)", ge=1, le=10**12
     )
 
 
 class User(_Strict):
     """The person: a standing cuboid of reflecting patches (paper Eqs. 5-7; owcsimpy sizes)."""
 
-    width_m: float = _f(0.40, "m", "body extent along x", gt=0)
-    depth_m: float = _f(0.25, "m", "body extent along y", gt=0)
-    height_m: float = _f(1.70, "m", "body height", gt=0)
+    width_m: float = _f(0.40, "m", "body extent along x", gt=0, le=MAX_ROOM_M)
+    depth_m: float = _f(0.25, "m", "body extent along y", gt=0, le=MAX_ROOM_M)
+    height_m: float = _f(1.70, "m", "body height", gt=0, le=100)
     reflectivity: float = _f(0.61, "-", "clothing reflectivity rho_u (owcsimpy shirt)", ge=0, le=1)
-    patch_m: float = _f(0.05, "m", "largest side of a body patch", gt=0)
+    patch_m: float = _f(0.05, "m", "largest side of a body patch", gt=0, le=100)
 
 
 class Modes(_Strict):
     """Bounds of the lighting modes (paper Sec. III and IV-B)."""
 
-    e_min_u: float = _f(300.0, "lx", "uniformity-mode minimum illuminance (ISO office range)", ge=0)
-    e_max_u: float = _f(1500.0, "lx", "uniformity-mode maximum illuminance", gt=0)
-    e_min_e: float = _f(800.0, "lx", "enhanced-mode minimum illuminance (500 lx above)", ge=0)
-    e_max_e: float = _f(2000.0, "lx", "enhanced-mode maximum illuminance", gt=0)
+    e_min_u: float = _f(300.0, "lx", "uniformity-mode minimum illuminance (ISO office range)", ge=0, le=MAX_LUX)
+    e_max_u: float = _f(1500.0, "lx", "uniformity-mode maximum illuminance", gt=0, le=MAX_LUX)
+    e_min_e: float = _f(800.0, "lx", "enhanced-mode minimum illuminance (500 lx above)", ge=0, le=MAX_LUX)
+    e_max_e: float = _f(2000.0, "lx", "enhanced-mode maximum illuminance", gt=0, le=MAX_LUX)
     snr_threshold_db: float | None = _f(
         None,
         "dB",
         "enhanced-mode SNR threshold Lambda_th; default: the SNR equivalent to snr_threshold_equiv_lx "
         "in the shot-limited model",
+        ge=MIN_SNR_DB,
+        le=MAX_SNR_DB,
     )
     snr_threshold_equiv_lx: float = _f(
-        1500.0, "lx", "illuminance whose shot-limited SNR is the default threshold (choice)", gt=0
+        1500.0, "lx", "illuminance whose shot-limited SNR is the default threshold (choice)", gt=0, le=MAX_LUX
     )
 
 
@@ -217,25 +258,30 @@ class Trajectory(_Strict):
     """User trajectory of the closed-loop simulation (paper Sec. IV-C)."""
 
     kind: Literal["representative", "rwp", "csv"] = _f("representative", "-", "trajectory generator")
-    dt_s: float = _f(0.1, "s", "time step", gt=0)
-    walk_speed_m_s: float = _f(0.5, "m/s", "walking speed of the representative trajectory", gt=0)
+    dt_s: float = _f(0.1, "s", "time step", ge=MIN_DT_S, le=MAX_DURATION_S)
+    walk_speed_m_s: float = _f(0.5, "m/s", "walking speed of the representative trajectory", ge=MIN_SPEED_M_S,
+                              le=MAX_SPEED_M_S)
     door_wall: Literal["x0", "x1", "y0", "y1"] = _f("y0", "-", "wall with the door (x0 is x = 0, ...)")
-    door_offset_m: float = _f(2.5, "m", "door position along its wall", ge=0)
-    empty_before_s: float = _f(2.0, "s", "empty room before the person enters", ge=0)
-    wander_s: float = _f(20.0, "s", "random walk in the non-activity area of I before the dwell", ge=0)
-    dwell_s: float = _f(30.0, "s", "stationary focused work inside W", ge=0)
-    wander_back_s: float = _f(15.0, "s", "random walk in the non-activity area after the dwell", ge=0)
-    empty_after_s: float = _f(2.0, "s", "empty room after the person leaves", ge=0)
+    door_offset_m: float = _f(2.5, "m", "door position along its wall", ge=0, le=MAX_ROOM_M)
+    empty_before_s: float = _f(2.0, "s", "empty room before the person enters", ge=0, le=MAX_DURATION_S)
+    wander_s: float = _f(20.0, "s", "random walk in the non-activity area of I before the dwell", ge=0,
+                        le=MAX_DURATION_S)
+    dwell_s: float = _f(30.0, "s", "stationary focused work inside W", ge=0, le=MAX_DURATION_S)
+    wander_back_s: float = _f(15.0, "s", "random walk in the non-activity area after the dwell", ge=0,
+                             le=MAX_DURATION_S)
+    empty_after_s: float = _f(2.0, "s", "empty room after the person leaves", ge=0, le=MAX_DURATION_S)
     region_clearance_m: float = _f(
-        0.2, "m", "representative walk: least distance of the wander from the MIC and the MEC edge (choice)", ge=0
+        0.2, "m", "representative walk: least distance of the wander from the MIC and the MEC edge (choice)", ge=0,
+        le=MAX_ROOM_M
     )
-    speed_min_m_s: float = _f(0.3, "m/s", "random waypoint minimum speed (EURASIP JWCN 2018)", gt=0)
-    speed_max_m_s: float = _f(0.7, "m/s", "random waypoint maximum speed", gt=0)
-    pause_min_s: float = _f(2.0, "s", "random waypoint minimum pause", ge=0)
-    pause_max_s: float = _f(10.0, "s", "random waypoint maximum pause", ge=0)
-    duration_s: float = _f(300.0, "s", "random waypoint total duration", gt=0)
-    visits: int = _f(2, "-", "random waypoint: entries through the door", ge=1)
-    absence_s: float = _f(10.0, "s", "random waypoint: time outside between visits", ge=0)
+    speed_min_m_s: float = _f(0.3, "m/s", "random waypoint minimum speed (EURASIP JWCN 2018)", ge=MIN_SPEED_M_S,
+                               le=MAX_SPEED_M_S)
+    speed_max_m_s: float = _f(0.7, "m/s", "random waypoint maximum speed", ge=MIN_SPEED_M_S, le=MAX_SPEED_M_S)
+    pause_min_s: float = _f(2.0, "s", "random waypoint minimum pause", ge=0, le=MAX_DURATION_S)
+    pause_max_s: float = _f(10.0, "s", "random waypoint maximum pause", ge=0, le=MAX_DURATION_S)
+    duration_s: float = _f(300.0, "s", "random waypoint total duration", gt=0, le=MAX_DURATION_S)
+    visits: int = _f(2, "-", "random waypoint: entries through the door", ge=1, le=10_000)
+    absence_s: float = _f(10.0, "s", "random waypoint: time outside between visits", ge=0, le=MAX_DURATION_S)
     csv_path: str | None = _f(None, "-", "t,x,y file for kind='csv' (empty x,y: nobody in the room)")
 
 
@@ -244,7 +290,7 @@ class Scenario(_Strict):
 
     name: str = _f("scenario", "-", "short name")
     description: str = _f("", "-", "free text")
-    seed: int = _f(0, "-", "root seed of noise and trajectories (see Scenario.rng)", ge=0)
+    seed: int = _f(0, "-", "root seed of noise and trajectories (see Scenario.rng)", ge=0, le=MAX_SEED)
     room: Room = Field(default_factory=Room)
     leds: LEDs = Field(default_factory=LEDs)
     receiver: Receiver = Field(default_factory=Receiver)
@@ -321,6 +367,20 @@ class Scenario(_Strict):
             raise InputError("trajectory.door_offset_m", t.door_offset_m, f"must lie on its wall, in [0, {side}] m")
         if t.kind == "csv" and not t.csv_path:
             raise InputError("trajectory.csv_path", t.csv_path, "kind='csv' needs a csv_path")
+        # ---- issue 9: the body fits in the room, the intensity is physical, the track file exists
+        u, short = self.user, min(r.length_m, r.width_m)
+        if max(u.width_m, u.depth_m) >= short:
+            big = "user.width_m" if u.width_m >= u.depth_m else "user.depth_m"
+            raise InputError(big, max(u.width_m, u.depth_m),
+                             f"the body must fit in the room: width and depth below the shorter room side ({short} m)")
+        if led.intensity_cd_per_w is not None:
+            top = (led.m + 1.0) / (2.0 * math.pi) * MAX_EFFICACY_LM_PER_W
+            if led.intensity_cd_per_w > top:
+                raise InputError("leds.intensity_cd_per_w", led.intensity_cd_per_w,
+                                 f"must be <= (m+1)/(2 pi) x 683 lm/W = {top:.6g} cd/W "
+                                 "(no light source exceeds 683 lm per optical watt)")
+        if t.kind == "csv":
+            check_input_file("trajectory.csv_path", t.csv_path)
         return self
 
     def _check_inside(self, field: str, pts: list[tuple[float, float]], what: str = "position") -> None:
@@ -374,20 +434,14 @@ class Scenario(_Strict):
         return text
 
     def with_overrides(self, overrides: dict[str, Any]) -> "Scenario":
-        """A new validated scenario with dotted-name overrides (``{"sensing.floor_element_m": 0.2}``)."""
-        data = self.to_dict()
-        for dotted, value in overrides.items():
-            node = data
-            parts = dotted.split(".")
-            for p in parts[:-1]:
-                if p not in node or not isinstance(node[p], dict):
-                    if p not in type(self).model_fields and node is data:
-                        raise InputError(dotted, value, "unknown scenario field")
-                    node = node.setdefault(p, {})
-                else:
-                    node = node[p]
-            node[parts[-1]] = value
-        return scenario_from_dict(data)
+        """A new validated scenario with dotted-name overrides (``{"sensing.floor_element_m": 0.2}``).
+
+        Rules as for :func:`load_scenario`'s ``overrides``: every name must be a field of the
+        schema, ``None`` removes a field (back to its default), and setting one of two
+        alternative fields (``leds.semi_angle_deg`` / ``leds.lambertian_order``, ...) drops the
+        other unless it is set too.
+        """
+        return scenario_from_dict(apply_overrides(self.to_dict(), overrides))
 
     def units(self) -> dict[str, str]:
         """Map of every dotted field name to its unit."""
@@ -415,41 +469,296 @@ def _drop_none(d: Any) -> Any:
 _PYDANTIC_RULES = {
     "extra_forbidden": "unknown key",
     "missing": "is required",
+    "float_type": "must be a number (not a string, a boolean or an array)",
+    "int_type": "must be an integer (not a float, a string or a boolean)",
+    "finite_number": "must be a finite number",
+    "string_type": "must be a string",
+    "list_type": "must be an array",
+    "tuple_type": "must be an array",
+    "model_type": "must be a table (a [section])",
+    "model_attributes_type": "must be a table (a [section])",
 }
 
 
 def _translate(err: ValidationError) -> InputError:
     e = err.errors()[0]
     loc = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in e["loc"]).replace(".[", "[")
-    rule = _PYDANTIC_RULES.get(e["type"], e["msg"].replace("Input should be", "must be"))
+    t = e["type"]
+    if t in ("too_long", "too_short"):
+        ctx = e.get("ctx") or {}
+        n = ctx.get("max_length") if t == "too_long" else ctx.get("min_length")
+        rule = f"must have at {'most' if t == 'too_long' else 'least'} {n} items"
+        if loc.endswith("_m") and n == 2:
+            rule = "must be an (x, y) pair of numbers"
+    else:
+        rule = _PYDANTIC_RULES.get(t, e["msg"].replace("Input should be", "must be"))
     value = e.get("input")
     if isinstance(value, dict):
         value = "{...}"
+    elif isinstance(value, (list, tuple)) and len(value) > 4:
+        value = "[...]"
+    elif isinstance(value, str) and len(value) > 80:
+        value = value[:77] + "..."
     return InputError(loc or "scenario", value, rule)
 
 
+def _json_default(x: Any) -> Any:
+    """JSON form of values a Python caller may pass (NumPy scalars/arrays, paths, dates)."""
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, (tuple, set)):
+        return list(x)
+    return str(x)  # dates, paths, ...: strings (rejected where a number is meant)
+
+
 def scenario_from_dict(data: dict) -> Scenario:
-    """Validate a nested dict (as parsed from TOML) into a :class:`Scenario`."""
+    """Validate a nested dict (as parsed from TOML) into a :class:`Scenario`.
+
+    The dict is validated as the JSON document it serialises to, in pydantic's strict mode:
+    numbers must be numbers (an integer is accepted for a float field, a float is not for an
+    integer field, booleans and strings never), every float finite, arrays accepted for (x, y)
+    pairs. A top-level ``base`` (``"paper"`` / ``"none"``) is resolved first (:func:`resolve_base`).
+    """
+    if not isinstance(data, dict):
+        raise InputError("scenario", type(data).__name__, "must be a table of sections")
+    data = resolve_base(data)
     try:
-        return Scenario.model_validate(copy.deepcopy(data))
+        text = json.dumps(data, default=_json_default, allow_nan=True)
+    except (TypeError, ValueError) as err:  # pragma: no cover - circular structures
+        raise InputError("scenario", "{...}", f"not serialisable: {err}") from None
+    try:
+        return Scenario.model_validate_json(text)
     except ValidationError as err:
         raise _translate(err) from None
 
 
-def load_scenario(path: str | Path | None = None) -> Scenario:
-    """Load and validate a scenario file; ``None`` gives the embedded paper scenario."""
-    if path is None:
-        return default_scenario()
-    p = Path(path)
-    if not p.is_file():
-        raise InputError("scenario", str(path), "file not found")
+# ------------------------------------------------------------------ base scenario and overrides
+#: pairs of alternative fields: a layer (file over base, or an override) that sets one of them
+#: removes the other from the layer below, unless it sets both (then the "not both" rule fires)
+ALTERNATIVES = {
+    "room": [("receiver_height_m", "h_below_ceiling_m")],
+    "leds": [("semi_angle_deg", "lambertian_order"), ("eta_lm_per_w", "intensity_cd_per_w")],
+}
+
+
+def _layer(lower: dict, upper: dict, path: str = "") -> dict:
+    """``upper`` over ``lower``: sections merged key by key, every other value replaced whole."""
+    out = copy.deepcopy(lower)
+    for key, value in upper.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            sec = out[key]
+            for a, b in ALTERNATIVES.get(key, []) if not path else []:
+                if a in value and b not in value:
+                    sec.pop(b, None)
+                if b in value and a not in value:
+                    sec.pop(a, None)
+            if not path and key == "leds" and value.get("layout") == "random" and "positions_m" not in value:
+                sec.pop("positions_m", None)
+            if not path and key == "sensing" and value.get("pd_layout") == "per-led" and "pd_positions_m" not in value:
+                sec.pop("pd_positions_m", None)
+            out[key] = _layer(sec, value, f"{path}{key}.")
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def paper_dict() -> dict:
+    """The embedded paper scenario as parsed TOML (a fresh copy)."""
+    return tomllib.loads(default_scenario_text())
+
+
+def resolve_base(data: dict) -> dict:
+    """Resolve the top-level ``base`` of a scenario dict (the result has no ``base`` key).
+
+    ``base = "paper"``: the file is layered over the embedded paper scenario (sections merged
+    key by key; a file that sets one of two alternative fields, e.g. ``leds.lambertian_order``,
+    drops the paper's ``semi_angle_deg``; ``leds.layout = "random"`` drops the paper's explicit
+    positions). ``base = "none"`` or no ``base``: the built-in defaults fill what the file
+    leaves out. See docs/scenario.md.
+    """
+    if "base" not in data:
+        return data
+    data = dict(data)
+    base = data.pop("base")
+    if not isinstance(base, str) or base not in BASES:
+        raise InputError("base", base, "must be 'paper' (start from the embedded paper scenario) or 'none'")
+    return _layer(paper_dict(), data) if base == "paper" else data
+
+
+def _section_model(name: str):
+    f = Scenario.model_fields.get(name)
+    ann = f.annotation if f is not None else None
+    return ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+
+
+def apply_overrides(data: dict, overrides: dict[str, Any] | None) -> dict:
+    """A copy of the scenario dict ``data`` with dotted-name overrides applied (not validated).
+
+    Every name must be a field of the schema (``"room.length_m"``, ``"seed"``); an unknown
+    one raises :class:`InputError` naming it. ``None`` removes the field (its default
+    applies). Alternative fields follow the rule of :func:`resolve_base`.
+    """
+    data = copy.deepcopy(data)
+    if not overrides:
+        return data
+    if not isinstance(overrides, dict):
+        raise InputError("overrides", overrides, "must be a mapping of dotted field names to values")
+    layer: dict = {}
+    removed: list[tuple[str, ...]] = []
+    for dotted, value in overrides.items():
+        parts = str(dotted).split(".") if isinstance(dotted, str) else [""]
+        if any(not p for p in parts) or len(parts) > 2:
+            raise InputError(str(dotted), value, "unknown scenario field (expected section.field or a top-level field)")
+        if len(parts) == 1:
+            name = parts[0]
+            if name == "base":
+                raise InputError("base", value, "set base in the scenario file, not as an override")
+            if name not in Scenario.model_fields or _section_model(name) is not None:
+                known = ", ".join(k for k in Scenario.model_fields if _section_model(k) is None)
+                raise InputError(name, value, f"unknown scenario field (top-level fields: {known}; "
+                                              "section fields are dotted, e.g. room.length_m)")
+        else:
+            sec, name = parts
+            model = _section_model(sec)
+            if model is None:
+                known = ", ".join(k for k in Scenario.model_fields if _section_model(k) is not None)
+                raise InputError(dotted, value, f"unknown scenario section {sec!r} (sections: {known})")
+            if name not in model.model_fields:
+                raise InputError(dotted, value, f"unknown scenario field: [{sec}] has no {name!r}")
+        if value is None:
+            removed.append(tuple(parts))
+            continue
+        node = layer
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = value
+    for parts in removed:
+        node = data
+        for p in parts[:-1]:
+            node = node.get(p, {}) if isinstance(node, dict) else {}
+        if isinstance(node, dict):
+            node.pop(parts[-1], None)
+    return _layer(data, layer)
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """Parse one ``NAME=VALUE`` (``--set`` on the command line) into ``(name, value)``.
+
+    VALUE is read as a TOML value (``0.2``, ``8``, ``true``, ``"weighted"``, ``[[1, 2], [3, 4]]``);
+    text that is not a TOML value is taken as a string (``refine=weighted``). The name is
+    checked against the schema when the override is applied.
+    """
+    if not isinstance(text, str) or "=" not in text:
+        raise InputError("--set", text, "expected NAME=VALUE with a dotted scenario field, e.g. sensing.refine=weighted")
+    name, _, raw = text.partition("=")
+    name, raw = name.strip(), raw.strip()
+    if not name:
+        raise InputError("--set", text, "NAME is empty (expected e.g. room.length_m=6)")
+    if raw == "":
+        raise InputError(name, raw, "VALUE is empty (expected a TOML value such as 0.2, 8, true or \"text\")")
     try:
-        data = tomllib.loads(p.read_text())
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return name, value
+
+
+# ------------------------------------------------------------------ files
+def check_input_file(field: str, path: str | os.PathLike | None) -> Path:
+    """The path of an input file that must exist and be a readable regular file.
+
+    Raises :class:`InputError` naming ``field``: "file not found", "not a regular file"
+    (a directory, ``/dev/null``, a FIFO), "not readable".
+    """
+    if path is None or str(path) == "":
+        raise InputError(field, path, "a file path is required")
+    p = Path(path)
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise InputError(field, str(path), "file not found") from None
+    except OSError as err:
+        raise InputError(field, str(path), f"cannot be read ({err.strerror or err})") from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a directory" if stat.S_ISDIR(st.st_mode) else "a device, FIFO or socket"
+        raise InputError(field, str(path), f"not a regular file (it is {kind})")
+    if not os.access(p, os.R_OK):
+        raise InputError(field, str(path), "not readable (permission denied)")
+    return p
+
+
+#: largest scenario file read, bytes (a scenario is a few kB; a larger file is not one)
+MAX_SCENARIO_BYTES = 16 * 2**20
+
+
+def read_text_file(field: str, path: str | os.PathLike, max_bytes: int = MAX_SCENARIO_BYTES) -> str:
+    """Text of a UTF-8 file (a leading BOM is dropped), after :func:`check_input_file`."""
+    p = check_input_file(field, path)
+    size = p.stat().st_size
+    if size > max_bytes:
+        raise InputError(field, str(path), f"is {size} bytes; a scenario file is at most {max_bytes} bytes")
+    try:
+        raw = p.read_bytes()
+    except OSError as err:
+        raise InputError(field, str(path), f"cannot be read ({err.strerror or err})") from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise InputError(field, str(path), f"not a UTF-8 text file (byte {err.start})") from None
+
+
+class PartialScenarioWarning(UserWarning):
+    """A scenario file without ``base`` that leaves out sections of the paper scenario."""
+
+
+def scenario_dict_from_file(path: str | os.PathLike) -> dict:
+    """Parsed TOML of a scenario file (``base`` not yet resolved); one-line errors."""
+    text = read_text_file("scenario", path)
+    if "\x00" in text:
+        raise InputError("scenario", str(path), "not a text file (contains NUL bytes)")
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise InputError("scenario", str(path), f"malformed TOML: {err}") from None
-    except UnicodeDecodeError:
-        raise InputError("scenario", str(path), "not a UTF-8 text file") from None
-    return scenario_from_dict(data)
+        raise InputError("scenario", str(path), f"malformed TOML: {' '.join(str(err).split())}") from None
+
+
+def load_scenario(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Load and validate a scenario file; ``None`` gives the embedded paper scenario.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        TOML scenario file (UTF-8, a BOM is accepted). A top-level ``base = "paper"`` layers
+        the file over the embedded paper scenario; without ``base`` (or ``base = "none"``)
+        the built-in defaults fill what the file leaves out (docs/scenario.md).
+    overrides : dict, optional
+        Dotted field names to values (``{"sensing.refine": "weighted"}``), applied after the
+        base/file merge (:func:`apply_overrides`; ``isci --set``). The result is validated
+        once; an unknown name raises :class:`InputError` naming it.
+
+    Warns
+    -----
+    PartialScenarioWarning
+        (after successful validation) when the file has no ``base`` and leaves out sections
+        of the paper scenario: they take the built-in defaults, not the paper's values.
+    """
+    if path is None:
+        data = paper_dict()
+        missing: list[str] = []
+    else:
+        data = scenario_dict_from_file(path)
+        missing = [] if "base" in data else [k for k in paper_dict() if isinstance(paper_dict()[k], dict)
+                                             and k not in data]
+        data = resolve_base(data)
+    sc = scenario_from_dict(apply_overrides(data, overrides))
+    if missing:
+        warnings.warn(PartialScenarioWarning(
+            f"{path}: no 'base' and no [{'], ['.join(missing)}]: built-in defaults used there (not the paper "
+            "scenario); add base = \"paper\" to start from the paper scenario or base = \"none\" to keep the defaults"),
+            stacklevel=2)
+    return sc
 
 
 def default_scenario_text() -> str:
@@ -459,4 +768,4 @@ def default_scenario_text() -> str:
 
 def default_scenario() -> Scenario:
     """The embedded paper scenario (``isci/data/paper.toml``)."""
-    return scenario_from_dict(tomllib.loads(default_scenario_text()))
+    return scenario_from_dict(paper_dict())
