@@ -31,6 +31,9 @@ __all__ = [
     "grid_points",
     "partition",
     "check_layout",
+    "COINCIDENT_REL",
+    "COLLINEAR_REL",
+    "HULL_AREA_REL",
 ]
 
 
@@ -59,14 +62,15 @@ def _cross(o, a, b) -> float:
     return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 
 
-def convex_hull(points) -> np.ndarray:
+def convex_hull(points, scale: float | None = None) -> np.ndarray:
     """Vertices of the convex hull in counter-clockwise order, shape (H, 2).
 
     Andrew's monotone chain; collinear points on an edge are dropped. Raises
-    :class:`GeometryError` when the points do not span a polygon (see :func:`check_layout`).
+    :class:`GeometryError` when the points do not span a polygon (see :func:`check_layout`;
+    ``scale`` is the length its tolerances are relative to).
     """
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
-    check_layout(pts)
+    check_layout(pts, scale=scale)
     order = np.lexsort((pts[:, 1], pts[:, 0]))
     P = [tuple(p) for p in pts[order]]
     lower: list[tuple[float, float]] = []
@@ -89,30 +93,66 @@ def polygon_area(poly) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
 
 
-def check_layout(points, field: str = "leds.positions_m") -> None:
-    """Raise :class:`GeometryError` for layouts whose regions are undefined.
+#: LEDs closer than this fraction of the room's larger side count as coinciding
+COINCIDENT_REL = 1e-4
+#: all LEDs within this fraction of the room's larger side of one line count as collinear
+COLLINEAR_REL = 1e-4
+#: a convex hull smaller than this fraction of the room's larger side squared is negligible
+HULL_AREA_REL = 1e-6
 
-    Rules: at least 3 LEDs; no two LEDs coincide (closer than 1e-9 m); not all collinear
-    (the hull's area must exceed 1e-12 of its bounding box's squared diagonal).
+
+def _scale(pts: np.ndarray, scale: float | None) -> float:
+    """Length that the tolerances are relative to: the room's larger side, else the LEDs' spread."""
+    if scale is not None and np.isfinite(scale) and scale > 0:
+        return float(scale)
+    spread = float(np.ptp(pts, axis=0).max()) if len(pts) else 0.0
+    return spread if spread > 0 else 1.0
+
+
+def check_layout(points, field: str = "leds.positions_m", scale: float | None = None) -> None:
+    """Raise :class:`GeometryError` for layouts whose regions are undefined or degenerate.
+
+    Rules, with ``s`` = ``scale`` (the room's larger side; default the LEDs' spread), all
+    invariant under permutation and translation of the LEDs and under scaling of layout and
+    room together:
+
+    - at least 3 LEDs;
+    - no two LEDs closer than ``COINCIDENT_REL * s`` (1e-4 s: 0.5 mm in a 5 m room);
+    - not all LEDs within ``COLLINEAR_REL * s`` of one line (the line through the two LEDs
+      farthest apart, found from the first LED's farthest one);
+    - the convex hull's area (checked in :func:`partition`) at least ``HULL_AREA_REL * s^2``.
     """
     pts = np.asarray(points, dtype=float).reshape(-1, 2)
     if len(pts) < 3:
         raise GeometryError(field, len(pts), "at least 3 LEDs are needed to span a convex hull")
-    diff = pts[:, None, :] - pts[None, :, :]
-    d = np.sqrt((diff**2).sum(-1))
-    iu = np.triu_indices(len(pts), 1)
-    close = np.nonzero(d[iu] < 1e-9)[0]
-    if close.size:
-        i, j = iu[0][close[0]], iu[1][close[0]]
-        raise GeometryError(field, [pts[i].tolist(), pts[j].tolist()], f"LEDs {i} and {j} coincide")
-    # collinearity: largest triangle area relative to the spread
-    span = float(np.ptp(pts, axis=0) @ np.ptp(pts, axis=0))
-    a = pts[0]
-    far = pts[np.argmax(((pts - a) ** 2).sum(1))]
-    u = far - a
-    cross = np.abs(u[0] * (pts[:, 1] - a[1]) - u[1] * (pts[:, 0] - a[0]))
-    if cross.max() <= 1e-12 * span:
-        raise GeometryError(field, "all LEDs", "LEDs are collinear: their convex hull has zero area")
+    if not np.isfinite(pts).all():
+        raise GeometryError(field, "non-finite", "LED positions must be finite numbers")
+    s = _scale(pts, scale)
+    tol = COINCIDENT_REL * s
+    # nearest pair: sort by x and compare each LED with the following ones within tol along x
+    order = np.argsort(pts[:, 0], kind="stable")
+    q = pts[order]
+    for k in range(1, len(q)):
+        dx = q[k:, 0] - q[:-k, 0]
+        if not (dx < tol).any():
+            break
+        d = np.hypot(dx, q[k:, 1] - q[:-k, 1])
+        hit = np.nonzero(d < tol)[0]
+        if hit.size:
+            a, b = sorted((int(order[hit[0]]), int(order[hit[0] + k])))
+            raise GeometryError(field, [pts[a].tolist(), pts[b].tolist()],
+                                f"LEDs {a} and {b} coincide: {float(d[hit[0]]):.3g} m apart, closer than "
+                                f"{tol:.3g} m ({COINCIDENT_REL:g} of the room's larger side, {s:g} m)")
+    a0 = pts[np.argmax(((pts - pts[0]) ** 2).sum(1))]
+    b0 = pts[np.argmax(((pts - a0) ** 2).sum(1))]
+    u = b0 - a0
+    n = float(np.hypot(*u))
+    off = np.abs(u[0] * (pts[:, 1] - a0[1]) - u[1] * (pts[:, 0] - a0[0])) / n
+    ctol = COLLINEAR_REL * s
+    if off.max() < ctol:
+        raise GeometryError(field, "all LEDs",
+                            f"LEDs are collinear: all lie within {off.max():.3g} m of one line, less than "
+                            f"{ctol:.3g} m ({COLLINEAR_REL:g} of the room's larger side); their convex hull has no area")
 
 
 # ---------------------------------------------------------------------------- MEC
@@ -328,7 +368,13 @@ class Regions:
 
 def partition(led_xy, length_m: float, width_m: float) -> Regions:
     """Hull, MEC, receiving plane I and activity area W of an LED layout in a room."""
-    hull = convex_hull(led_xy)
+    scale = max(float(length_m), float(width_m))
+    hull = convex_hull(led_xy, scale=scale)
+    area = abs(polygon_area(hull))
+    if area < HULL_AREA_REL * scale**2:
+        raise GeometryError("leds.positions_m", f"hull area {area:.3g} m^2",
+                            f"the LEDs' convex hull has negligible area: less than {HULL_AREA_REL:g} of the room's "
+                            f"larger side squared ({HULL_AREA_REL * scale**2:.3g} m^2)")
     mec = min_enclosing_circle(hull)
     mic = max_inscribed_circle(hull)
     area = {

@@ -15,7 +15,8 @@ from functools import cached_property
 
 import numpy as np
 
-from . import geometry
+from . import geometry, resources
+from .errors import GeometryError
 from .physics.channel import los_gain
 from .metrics import region_metrics
 from .physics.noise import NoiseParams, db_to_linear, required_received_power, snr, snr_db
@@ -85,6 +86,7 @@ class System:
         pd = sc.pd_xy()
         self.pd_xyz = np.column_stack([pd, np.full(len(pd), z_c)])
         self.regions = geometry.partition(self.led_xy, room.length_m, room.width_m)
+        resources.check_grid(sc, len(self.led_xy))  # refuse before allocating (L, M) matrices
         self.xs, self.ys, self.xy = geometry.grid_points(room.length_m, room.width_m, sc.receiver.grid_spacing_m)
         self.grid_shape = (len(self.ys), len(self.xs))
         self.rx_xyz = np.column_stack([self.xy, np.full(len(self.xy), room.receiver_z_m)])
@@ -94,12 +96,39 @@ class System:
                              r.refractive_index, r.filter_gain)
         self.illum_per_w = illuminance_per_watt(self.led_xyz, self.rx_xyz, m, sc.leds.intensity_per_watt_cd)
         self.masks = self.regions.masks(self.xy)
+        self._check_regions_sampled()
         self.noise = NoiseParams.from_scenario(sc)
         if sc.modes.snr_threshold_db is not None:
             self.snr_threshold_db = float(sc.modes.snr_threshold_db)
         else:
             self.snr_threshold_db = float(snr_db(shot_limited_snr_of_illuminance(sc, sc.modes.snr_threshold_equiv_lx)))
         self.snr_threshold_lin = float(db_to_linear(self.snr_threshold_db))
+
+    def _check_regions_sampled(self) -> None:
+        """The activity area W must hold at least one grid point, else every statement about
+        W (the enhanced mode's constraints, its statistics) would be vacuous."""
+        n_w = int(np.count_nonzero(self.masks["activity"]))
+        if n_w == 0:
+            mic = self.regions.mic
+            s = self.scenario.receiver.grid_spacing_m
+            raise GeometryError("receiver.grid_spacing_m", s,
+                                f"the activity area W (MIC radius {mic.radius:.3g} m at ({mic.center[0]:.3f}, "
+                                f"{mic.center[1]:.3f}) m) holds no point of the {self.grid_shape[1]} x "
+                                f"{self.grid_shape[0]} grid: use a finer grid (spacing below the MIC diameter) "
+                                "or spread the LEDs so that their hull has a larger inscribed circle")
+
+    def check_resources(self, sensing: bool = True, trajectory: bool = True) -> None:
+        """Refuse now (one-line :class:`InputError`) what later stages could not allocate.
+
+        The grid is checked when the System is built; this adds the fingerprint table
+        (``sensing.floor_element_m``, ``user.patch_m``) and the trajectory
+        (``trajectory.dt_s`` and the durations), so a command can fail before it creates any
+        output (:mod:`isci.resources`).
+        """
+        if sensing:
+            resources.check_table(self.scenario, self.n_leds, len(self.pd_xyz))
+        if trajectory:
+            resources.check_trajectory(self.scenario)
 
     # ------------------------------------------------------------------ sizes
     @property

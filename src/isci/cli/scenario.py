@@ -29,6 +29,7 @@ def _show(args) -> int:
 def _validate(args) -> int:
     sc = load_scenario(args.file)
     system = System(sc)  # builds the geometry: degenerate layouts fail here
+    system.check_resources()  # the table and trajectory this scenario implies fit in memory
     g = system.regions
     print(f"{args.file}: ok ({system.n_leds} LEDs, {len(system.pd_xyz)} sensing PDs, {system.n_points} grid points; "
           f"MEC r = {g.mec.radius:.3f} m, MIC r = {g.mic.radius:.3f} m)")

@@ -188,7 +188,7 @@ def _enhanced_total_w(scenario: Scenario, eta: float) -> float | None:
 
 
 def calibrate_efficacy(scenario: Scenario, target_power_w: float = PAPER_ENHANCED_POWER_W, *,
-                       lo: float = 20.0, hi: float = 2000.0, tol_w: float = 1e-3) -> dict:
+                       lo: float = 20.0, hi: float = 683.0, tol_w: float = 1e-3) -> dict:
     """Luminous efficacy at which the enhanced mode needs ``target_power_w`` in total.
 
     The paper gives neither eta nor its LED layout, but reports one absolute, trajectory-free

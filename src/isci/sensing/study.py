@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import resources
 from ..errors import InputError
 from .table import SensingModel
 
@@ -63,6 +64,12 @@ def localization_study(system, positions: int = 1000, seed: int | None = None, o
     """
     if isinstance(positions, bool) or not isinstance(positions, (int, np.integer)) or positions < 1:
         raise InputError("positions", positions, "must be an integer >= 1")
+    sc = system.scenario
+    floor_rows = resources.floor_shape(sc.room.length_m, sc.room.width_m, sc.sensing.floor_element_m)[1]
+    patches = resources.body_patch_count(sc.user.width_m, sc.user.depth_m, sc.user.height_m, sc.user.patch_m)[0]
+    if model is None:  # the table's own guard first, so that the message names its field
+        resources.check_table(sc, system.n_leds, len(system.pd_xyz))
+    resources.check_batch("--positions", int(positions), system.n_leds, len(system.pd_xyz), patches, floor_rows)
     model = model or SensingModel(system)
     rng = np.random.default_rng(seed) if seed is not None else system.scenario.rng("locate")
     p = system.baseline_powers() if powers_w is None else np.asarray(powers_w, float)

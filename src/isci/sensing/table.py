@@ -37,6 +37,7 @@ from collections import OrderedDict
 
 import numpy as np
 
+from .. import resources
 from ..physics.lambertian import concentrator_gain
 from ..physics.noise import NoiseParams, shot_variance, thermal_variance
 from .body import (BodyPatches, footprint_x_intervals, lattice_body_gain, patch_sum_gain,
@@ -90,6 +91,7 @@ class SensingModel:
         self.features = s.features
         self.occlusion = s.occlusion
         self.block = int(block)
+        resources.check_table(sc, self.M, self.N)  # refuse before allocating the table
         self.grid = FloorGrid(sc.room.length_m, sc.room.width_m, s.floor_element_m)
         self.candidates_xy = self.grid.xy
         self.patches = BodyPatches(u.width_m, u.depth_m, u.height_m, u.patch_m)
