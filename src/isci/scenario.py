@@ -19,7 +19,6 @@ import copy
 import json
 import math
 import os
-import stat
 import tomllib
 import warnings
 from importlib import resources
@@ -30,6 +29,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import InputError
+from .inputs import check_input_file, read_track_csv
 
 __all__ = [
     "Scenario",
@@ -380,7 +380,7 @@ class Scenario(_Strict):
                                  f"must be <= (m+1)/(2 pi) x 683 lm/W = {top:.6g} cd/W "
                                  "(no light source exceeds 683 lm per optical watt)")
         if t.kind == "csv":
-            check_input_file("trajectory.csv_path", t.csv_path)
+            _check_track(t.csv_path, r.length_m, r.width_m)
         return self
 
     def _check_inside(self, field: str, pts: list[tuple[float, float]], what: str = "position") -> None:
@@ -456,6 +456,28 @@ class Scenario(_Strict):
                 extra = sec_field.json_schema_extra or {}
                 out[sec_name] = extra.get("unit", "-")  # type: ignore[union-attr]
         return out
+
+
+_TRACK_CACHE: dict = {}
+
+
+def _check_track(path: str, length_m: float, width_m: float) -> None:
+    """Read the track file once per (file version, room): every line obeys the rules of
+    :func:`isci.inputs.read_track_csv`, so a bad track fails when the scenario is loaded."""
+    p = check_input_file("trajectory.csv_path", path)
+    st = p.stat()
+    key = (str(p.resolve()), st.st_size, st.st_mtime_ns, length_m, width_m)
+    if key in _TRACK_CACHE:
+        return
+    read_track_csv(p, _RoomBox(length_m, width_m))
+    if len(_TRACK_CACHE) > 64:
+        _TRACK_CACHE.clear()
+    _TRACK_CACHE[key] = True
+
+
+class _RoomBox:
+    def __init__(self, length_m: float, width_m: float):
+        self.length_m, self.width_m = length_m, width_m
 
 
 def _drop_none(d: Any) -> Any:
@@ -666,29 +688,6 @@ def parse_assignment(text: str) -> tuple[str, Any]:
 
 
 # ------------------------------------------------------------------ files
-def check_input_file(field: str, path: str | os.PathLike | None) -> Path:
-    """The path of an input file that must exist and be a readable regular file.
-
-    Raises :class:`InputError` naming ``field``: "file not found", "not a regular file"
-    (a directory, ``/dev/null``, a FIFO), "not readable".
-    """
-    if path is None or str(path) == "":
-        raise InputError(field, path, "a file path is required")
-    p = Path(path)
-    try:
-        st = p.stat()
-    except FileNotFoundError:
-        raise InputError(field, str(path), "file not found") from None
-    except OSError as err:
-        raise InputError(field, str(path), f"cannot be read ({err.strerror or err})") from None
-    if not stat.S_ISREG(st.st_mode):
-        kind = "a directory" if stat.S_ISDIR(st.st_mode) else "a device, FIFO or socket"
-        raise InputError(field, str(path), f"not a regular file (it is {kind})")
-    if not os.access(p, os.R_OK):
-        raise InputError(field, str(path), "not readable (permission denied)")
-    return p
-
-
 #: largest scenario file read, bytes (a scenario is a few kB; a larger file is not one)
 MAX_SCENARIO_BYTES = 16 * 2**20
 
