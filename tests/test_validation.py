@@ -445,3 +445,25 @@ def test_activity_area_too_small_for_the_grid_is_a_geometry_error(paper):
         System(sc)  # grid rows at y = 0.875, 1.125: both > 0.05 m from the centre (y = 1.05)
     fine = sc.with_overrides({"receiver.grid_spacing_m": 0.02})
     assert System(fine).masks["activity"].any()
+
+
+def test_batch_and_trajectory_estimates_bound_the_measured_peak(paper):
+    from isci.control.simulation import simulate
+    from isci.control.trajectory import generate_trajectory
+    from isci.optimize import solve_modes
+    from isci.sensing import localization_study
+    from isci.sensing.table import SensingModel
+    from isci.system import System
+
+    sc = paper.with_overrides({"receiver.grid_spacing_m": 0.1, "trajectory.dwell_s": 10.0})
+    system = System(sc)
+    model = SensingModel(system)
+    localization_study(system, 10, model=model)  # warm caches (localiser of the baseline powers)
+    n = 1500
+    _, peak = _traced(lambda: localization_study(system, n, model=model))
+    P = resources.body_patch_count(sc.user.width_m, sc.user.depth_m, sc.user.height_m, sc.user.patch_m)[0]
+    assert peak <= resources.batch_bytes(n, system.n_leds, len(system.pd_xyz), P, model.grid.ny)
+    modes = solve_modes(system)
+    steps = resources.trajectory_steps(sc)[0]
+    res, peak = _traced(lambda: simulate(system, generate_trajectory(system), sensing=model, modes=modes))
+    assert peak <= resources.trajectory_bytes(steps)
