@@ -81,6 +81,9 @@ CASES = [
      "greater than or equal to 0.01"),
     ("fov-tiny", "[receiver]\nfov_deg = 1e-300", "evaluate", "receiver.fov_deg", "greater than or equal to 1"),
     ("unknown-base", 'base = "komine"', "evaluate", "base", "must be 'paper'"),
+    # found by tests/test_fuzz.py: HiGHS rejected the model (exit 4) for e_min_u = 2.8e-131 lx
+    ("vanishing-illuminance", "[modes]\ne_min_u = 2.766832845694764e-131", "evaluate", "modes.e_min_u",
+     "must be 0 or at least 1e-30"),
 ]
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import InputError
 from .inputs import check_input_file, read_track_csv
@@ -60,6 +60,7 @@ MIN_SNR_DB, MAX_SNR_DB = -100.0, 200.0  # SNR threshold range, dB
 MIN_DT_S = 1e-3                # simulation time step, s
 MAX_DURATION_S = 1e6           # any duration of the trajectory (11.6 days), s
 MIN_SPEED_M_S, MAX_SPEED_M_S = 0.01, 10.0  # walking speeds, m/s
+TINY = 1e-30                   # nonzero magnitudes below this are rejected in every float field
 
 #: top-level ``base`` values: start from the embedded paper scenario, or from the built-in defaults
 BASES = ("paper", "none")
@@ -78,6 +79,19 @@ class _Strict(BaseModel):
     # accepted for a tuple field.
     model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False, strict=True,
                               allow_inf_nan=False)
+
+    @field_validator("*", mode="after")
+    @classmethod
+    def _not_vanishingly_small(cls, v: Any) -> Any:
+        """No physical quantity of a scenario lies between 0 and 1e-30 in magnitude (such values,
+        e.g. 1e-131 lx, are typing accidents that solvers reject); 0 itself is allowed where
+        the field's range allows it."""
+        vals = v if isinstance(v, (list, tuple)) else [v]
+        flat = [x for p in vals for x in (p if isinstance(p, (list, tuple)) else [p])]
+        for x in flat:
+            if isinstance(x, float) and x != 0.0 and abs(x) < TINY:
+                raise ValueError(f"must be 0 or at least {TINY:g} in magnitude")
+        return v
 
 
 class Room(_Strict):
@@ -514,6 +528,8 @@ def _translate(err: ValidationError) -> InputError:
             rule = "must be an (x, y) pair of numbers"
     else:
         rule = _PYDANTIC_RULES.get(t, e["msg"].replace("Input should be", "must be"))
+        if t == "value_error" and rule.startswith("Value error, "):
+            rule = rule[len("Value error, "):]
     value = e.get("input")
     if isinstance(value, dict):
         value = "{...}"
