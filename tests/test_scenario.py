@@ -154,7 +154,7 @@ def test_nonpositive_values_rejected_with_field_name(field, value):
 @given(st.floats(allow_nan=True, allow_infinity=True))
 @settings(max_examples=60, deadline=None)
 def test_any_reflectivity_is_validated(value):
-    ok = 0 <= value <= 1
+    ok = 0 <= value <= 1 and (value == 0 or value >= 1e-30)  # issue 9: no vanishing magnitudes
     try:
         sc = default_scenario().with_overrides({"sensing.floor_reflectivity": value})
         assert ok and sc.sensing.floor_reflectivity == value
