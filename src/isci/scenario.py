@@ -26,7 +26,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator,
+                      model_validator)
 
 from .errors import InputError
 from .inputs import check_input_file, read_track_csv
@@ -82,10 +83,14 @@ class _Strict(BaseModel):
 
     @field_validator("*", mode="after")
     @classmethod
-    def _not_vanishingly_small(cls, v: Any) -> Any:
+    def _not_vanishingly_small(cls, v: Any, info: ValidationInfo) -> Any:
         """No physical quantity of a scenario lies between 0 and 1e-30 in magnitude (such values,
         e.g. 1e-131 lx, are typing accidents that solvers reject); 0 itself is allowed where
-        the field's range allows it."""
+        the field's range allows it. Lengths and positions (unit m) are exempt: there a
+        vanishing value just means 0, and the geometry rules and resource guards apply."""
+        f = cls.model_fields.get(info.field_name or "")
+        if f is not None and (f.json_schema_extra or {}).get("unit") == "m":  # type: ignore[union-attr]
+            return v
         vals = v if isinstance(v, (list, tuple)) else [v]
         flat = [x for p in vals for x in (p if isinstance(p, (list, tuple)) else [p])]
         for x in flat:
