@@ -470,3 +470,18 @@ def test_batch_and_trajectory_estimates_bound_the_measured_peak(paper):
     steps = resources.trajectory_steps(sc)[0]
     res, peak = _traced(lambda: simulate(system, generate_trajectory(system), sensing=model, modes=modes))
     assert peak <= resources.trajectory_bytes(steps)
+
+
+@pytest.mark.parametrize("over, expect", [
+    ({"leds.positions_m": [[1.0, 2.0, 3.0], [2.0, 2.0], [3.0, 1.0]]}, "leds.positions_m[0] = [1.0, 2.0, 3.0]: must be an (x, y) pair"),
+    ({"leds.positions_m": [[1.0], [2.0, 2.0], [3.0, 1.0]]}, "leds.positions_m[0] = [1.0]: must be an (x, y) pair"),
+    ({"sensing.pd_offset_m": [0.1]}, "sensing.pd_offset_m = [0.1]: must be an (x, y) pair"),
+    ({"leds.positions_m": [[1.0, 1.0]] * 1001}, "leds.positions_m = '[...]': must have at most 1000 items"),
+    ({"leds.count": 2**70, "leds.layout": "random"}, "leds.count = 1180591620717411303424: must be less than or equal to 1000"),
+    ({"room.length_m": {"a": 1}}, "room.length_m = '{...}': must be a number"),
+    ({"noise.model": "x"}, "noise.model = 'x': must be 'full' or 'shot-limited'"),
+])
+def test_pydantic_errors_read_as_one_rule(paper, over, expect):
+    with pytest.raises(InputError) as ei:
+        paper.with_overrides(over)
+    assert str(ei.value).startswith(expect), str(ei.value)

@@ -521,16 +521,30 @@ _PYDANTIC_RULES = {
 }
 
 
+def _is_pair_field(parts) -> bool:
+    """Does this location lie inside an (x, y) pair field (``leds.positions_m[k]``, ``pd_offset_m``)?"""
+    names = [p for p in parts if isinstance(p, str)]
+    return bool(names) and names[-1] in _PAIR_FIELDS
+
+
+_PAIR_FIELDS = {"positions_m", "pd_positions_m", "pd_offset_m"}
+
+
 def _translate(err: ValidationError) -> InputError:
     e = err.errors()[0]
-    loc = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in e["loc"]).replace(".[", "[")
+    parts = list(e["loc"])
     t = e["type"]
-    if t in ("too_long", "too_short"):
+    pair = (t in ("too_long", "too_short", "missing") and _is_pair_field(parts)
+            and (isinstance(parts[-1], int) or parts[-1] == "pd_offset_m"))
+    if pair and t == "missing":
+        parts = parts[:-1]
+    loc = ".".join(str(p) if not isinstance(p, int) else f"[{p}]" for p in parts).replace(".[", "[")
+    if pair:
+        rule = "must be an (x, y) pair of numbers"
+    elif t in ("too_long", "too_short"):
         ctx = e.get("ctx") or {}
         n = ctx.get("max_length") if t == "too_long" else ctx.get("min_length")
         rule = f"must have at {'most' if t == 'too_long' else 'least'} {n} items"
-        if loc.endswith("_m") and n == 2:
-            rule = "must be an (x, y) pair of numbers"
     else:
         rule = _PYDANTIC_RULES.get(t, e["msg"].replace("Input should be", "must be"))
         if t == "value_error" and rule.startswith("Value error, "):
