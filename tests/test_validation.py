@@ -485,3 +485,19 @@ def test_pydantic_errors_read_as_one_rule(paper, over, expect):
     with pytest.raises(InputError) as ei:
         paper.with_overrides(over)
     assert str(ei.value).startswith(expect), str(ei.value)
+
+
+def test_optional_time_limit_refuses_long_work(capsys, monkeypatch, tmp_path):
+    monkeypatch.setenv(resources.TIME_ENV_VAR, "1")
+    out = tmp_path / "l.json"
+    rc, _, err = _run(capsys, ["locate", "--positions", "100000", "--json", out])
+    _assert_refused(rc, err, "--positions", "the time limit is 1 s (ISCI_TIME_LIMIT)", out)
+    f = _file(tmp_path, "[sensing]\nfloor_element_m = 0.01")
+    monkeypatch.setenv(resources.TIME_ENV_VAR, "1min")
+    rc, _, err = _run(capsys, ["scenario", "validate", f])
+    _assert_refused(rc, err, "sensing.floor_element_m", "(estimate); the time limit is 60 s")
+    monkeypatch.setenv(resources.TIME_ENV_VAR, "soon")
+    rc, _, err = _run(capsys, ["scenario", "validate", f])
+    _assert_refused(rc, err, "ISCI_TIME_LIMIT", "positive duration")
+    monkeypatch.delenv(resources.TIME_ENV_VAR)
+    assert resources.time_limit_s() is None  # no default time limit

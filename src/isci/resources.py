@@ -20,6 +20,12 @@ read from ``/proc/meminfo`` (``MemAvailable``) and capped by a cgroup v2 limit
 (``memory.max - memory.current``) when the process runs in one; fallback
 ``os.sysconf`` (available physical pages) and, failing that, 4 GiB.
 
+Time
+----
+``ISCI_TIME_LIMIT`` (environment; seconds, or ``90s``, ``20min``, ``2h``; default: none) refuses
+a table, trajectory or batch whose order-of-magnitude time estimate exceeds it. There is no
+default: estimates are per-unit costs measured on a loaded machine, and slow is not dangerous.
+
 The estimates
 -------------
 Each estimate is an upper bound of the peak measured with :mod:`tracemalloc` (which sees
@@ -59,6 +65,10 @@ __all__ = [
     "batch_bytes",
     "check_batch",
     "ENV_VAR",
+    "TIME_ENV_VAR",
+    "time_limit_s",
+    "require_time",
+    "table_seconds",
 ]
 
 ENV_VAR = "ISCI_MEMORY_LIMIT"
@@ -173,6 +183,35 @@ def require(field: str, value, nbytes: float, what: str, fix: str, limit: int | 
                                        f"({src}): {fix}")
 
 
+TIME_ENV_VAR = "ISCI_TIME_LIMIT"
+_TIME_UNITS = {"": 1.0, "s": 1.0, "min": 60.0, "m": 60.0, "h": 3600.0}
+
+
+def time_limit_s() -> float | None:
+    """The optional time limit (``ISCI_TIME_LIMIT``: seconds, or ``90s``, ``20min``, ``2h``); None = no limit."""
+    env = os.environ.get(TIME_ENV_VAR, "").strip()
+    if not env:
+        return None
+    m = re.fullmatch(r"([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([A-Za-z]*)", env)
+    if not m or m.group(2).lower() not in _TIME_UNITS or not float(m.group(1)) > 0:
+        raise InputError(TIME_ENV_VAR, env, "must be a positive duration such as 600, 90s, 20min or 2h")
+    return float(m.group(1)) * _TIME_UNITS[m.group(2).lower()]
+
+
+def require_time(field: str, value, seconds: float, what: str, fix: str) -> None:
+    """Raise :class:`InputError` when the estimated ``seconds`` exceed ``ISCI_TIME_LIMIT`` (if set).
+
+    Time estimates are order-of-magnitude (per-unit costs measured on a loaded 2-core machine;
+    a quiet machine is faster), so there is no default time limit: a slow run is not a
+    dangerous one. They exist so that batch jobs can refuse work that cannot finish in their slot.
+    """
+    lim = time_limit_s()
+    if lim is not None and not seconds <= lim:
+        est = f"about {seconds:.3g} s" if math.isfinite(seconds) else "unbounded time"
+        raise InputError(field, value, f"implies {est} for {what} (estimate); the time limit is {lim:g} s "
+                                       f"({TIME_ENV_VAR}): {fix}")
+
+
 # ---------------------------------------------------------------------------- the receiving-plane grid
 #: bytes per (grid point x LED): gain and illum_per_w (2 x 8 B) plus the LOS temporaries
 #: (physics.channel: distances, cosines, masks) and the optimiser's (L_I, M) copies
@@ -283,6 +322,21 @@ def table_bytes(scenario, M: int, N: int) -> float:
     return table_terms(scenario, M, N)["total"]
 
 
+#: seconds per (candidate x ceiling point x floor row): shadow removal (measured 1.4-2e-7, loaded)
+TABLE_S_PER_SHADOW_ROW = 2e-7
+#: seconds per (candidate x patch x ceiling point): direct body sums (measured 6.6-8e-8, loaded)
+TABLE_S_PER_DIRECT_PATCH = 1e-7
+
+
+def table_seconds(scenario, M: int, N: int) -> float:
+    """Order-of-magnitude time of building the fingerprint table, s."""
+    t = table_terms(scenario, M, N)
+    sec = TABLE_S_PER_SHADOW_ROW * t["K"] * (M + N) * t["ny"]
+    if t["lattice"] is None:
+        sec += TABLE_S_PER_DIRECT_PATCH * t["K"] * t["P"] * (M + N)
+    return sec
+
+
 def check_table(scenario, M: int, N: int, limit: int | None = None) -> None:
     """Refuse a fingerprint table (``sensing.floor_element_m``, ``user.patch_m``) above the limit."""
     s, u = scenario.sensing, scenario.user
@@ -294,6 +348,9 @@ def check_table(scenario, M: int, N: int, limit: int | None = None) -> None:
     require("sensing.floor_element_m", s.floor_element_m, t["total"],
             f"the fingerprint table (K = {_count(t['K'])} floor elements = {_count(t['nx'])} x {_count(t['ny'])}, "
             f"M = {M} LEDs, N = {N} PDs)", "use a larger sensing.floor_element_m (or a smaller room)", limit)
+    require_time("sensing.floor_element_m", s.floor_element_m, table_seconds(scenario, M, N),
+                 f"the fingerprint table (K = {_count(t['K'])} floor elements, {_count(t['P'])} body patches)",
+                 "use a larger sensing.floor_element_m or user.patch_m")
 
 
 # ---------------------------------------------------------------------------- trajectories
@@ -302,6 +359,8 @@ def check_table(scenario, M: int, N: int, limit: int | None = None) -> None:
 STEP_BYTES = 2048.0
 #: the closed loop's fixed part: localisers of the mode powers, measurement caches (measured: ~45 MiB)
 LOOP_BYTES = 96 * 2**20
+#: seconds per simulated step (measured ~5e-4 s, loaded)
+STEP_SECONDS = 1e-3
 
 
 def trajectory_steps(scenario) -> tuple[float, str, float]:
@@ -349,6 +408,7 @@ def check_trajectory(scenario, limit: int | None = None) -> None:
         what = f"the trajectory ({_count(steps)} steps = {dur:.6g} s / trajectory.dt_s = {t.dt_s} s)"
         fix = f"shorten {field} or use a larger trajectory.dt_s"
     require(field, value, trajectory_bytes(steps), what, fix, limit)
+    require_time(field, value, STEP_SECONDS * steps, what, fix)
 
 
 # ---------------------------------------------------------------------------- batches
@@ -357,6 +417,10 @@ def check_trajectory(scenario, limit: int | None = None) -> None:
 BATCH_BYTES_PER_POSITION = 1024.0
 BATCH_BYTES_PER_POSITION_MN = 16.0
 _MEASURE_BLOCK = 64  # positions per change-tensor block (SensingModel.block)
+#: seconds per located position, plus per (patch x ceiling point) of its direct body sum
+#: (measured ~0.8 ms per position at 924 patches, M = N = 8, loaded)
+BATCH_S_PER_POSITION = 2e-4
+BATCH_S_PER_PATCH = 5e-8
 
 
 def batch_bytes(n: float, M: int, N: int, patches: float = 0.0, floor_rows: float = 0.0) -> float:
@@ -374,5 +438,7 @@ def batch_bytes(n: float, M: int, N: int, patches: float = 0.0, floor_rows: floa
 def check_batch(field: str, n: float, M: int, N: int, patches: float = 0.0, floor_rows: float = 0.0,
                 limit: int | None = None) -> None:
     """Refuse a localisation batch of ``n`` positions (``--positions``) above the limit."""
-    require(field, n, batch_bytes(n, M, N, patches, floor_rows),
-            f"a batch of {_count(n)} located positions (M = {M} LEDs, N = {N} PDs)", f"use a smaller {field}", limit)
+    what = f"a batch of {_count(n)} located positions (M = {M} LEDs, N = {N} PDs)"
+    require(field, n, batch_bytes(n, M, N, patches, floor_rows), what, f"use a smaller {field}", limit)
+    require_time(field, n, n * (BATCH_S_PER_POSITION + BATCH_S_PER_PATCH * patches * (M + N)), what,
+                 f"use a smaller {field}")
