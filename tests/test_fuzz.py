@@ -108,7 +108,10 @@ def mutation(draw, doc):
 def documents(draw):
     start = draw(st.sampled_from(["full", "base"]))
     doc = _small_paper() if start == "full" else {"base": "paper", **{k: dict(v) for k, v in SMALL.items()}}
-    for _ in range(draw(st.integers(0, 3))):
+    if draw(st.booleans()) and isinstance(doc.get("leds"), dict):  # a random layout of a few LEDs
+        doc["leds"].update(layout="random", count=draw(st.integers(1, 12)), seed=draw(st.integers(0, 99)))
+        doc["leds"].pop("positions_m", None)
+    for _ in range(draw(st.integers(0, 4))):
         draw(mutation(doc))
     return doc
 
@@ -209,9 +212,13 @@ def test_fuzzed_argument_lists_exit_cleanly(capsys, words, command):
         if argv[:1] == ["locate"] and "--positions" not in argv:
             argv += ["--positions", "3"]
         capsys.readouterr()
+        cwd = os.getcwd()
+        os.chdir(folder)  # a relative output path (``--json 0``) lands in the temporary folder
         try:
             rc = main(argv)
         except SystemExit as exc:  # argparse's --help / usage paths
             rc = int(exc.code or 0)
+        finally:
+            os.chdir(cwd)
         _, err = capsys.readouterr()
         _check(rc, err, out if "--json" in argv else None)

@@ -783,8 +783,8 @@ def load_scenario(path: str | Path | None = None, overrides: dict[str, Any] | No
         missing: list[str] = []
     else:
         data = scenario_dict_from_file(path)
-        missing = [] if "base" in data else [k for k in paper_dict() if isinstance(paper_dict()[k], dict)
-                                             and k not in data]
+        paper = paper_dict()
+        missing = [] if "base" in data else [k for k, v in paper.items() if isinstance(v, dict) and k not in data]
         data = resolve_base(data)
     sc = scenario_from_dict(apply_overrides(data, overrides))
     if missing:
