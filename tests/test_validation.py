@@ -501,3 +501,14 @@ def test_optional_time_limit_refuses_long_work(capsys, monkeypatch, tmp_path):
     _assert_refused(rc, err, "ISCI_TIME_LIMIT", "positive duration")
     monkeypatch.delenv(resources.TIME_ENV_VAR)
     assert resources.time_limit_s() is None  # no default time limit
+
+
+def test_check_scenario_without_building_anything(paper, monkeypatch):
+    monkeypatch.setenv(resources.ENV_VAR, "4GiB")
+    assert resources.scenario_sizes(paper) == (8, 8)
+    resources.check_scenario(paper)  # the paper scenario fits
+    for over, field in [({"receiver.grid_spacing_m": 1e-5}, "receiver.grid_spacing_m"),
+                        ({"sensing.floor_element_m": 1e-4}, "sensing.floor_element_m"),
+                        ({"trajectory.dwell_s": 1e6, "trajectory.dt_s": 1e-3}, "trajectory.dwell_s")]:
+        with pytest.raises(InputError, match=rf"^{field.replace('.', r'[.]')} = .*implies"):
+            resources.check_scenario(paper.with_overrides(over))

@@ -69,6 +69,8 @@ __all__ = [
     "time_limit_s",
     "require_time",
     "table_seconds",
+    "scenario_sizes",
+    "check_scenario",
 ]
 
 ENV_VAR = "ISCI_MEMORY_LIMIT"
@@ -442,3 +444,27 @@ def check_batch(field: str, n: float, M: int, N: int, patches: float = 0.0, floo
     require(field, n, batch_bytes(n, M, N, patches, floor_rows), what, f"use a smaller {field}", limit)
     require_time(field, n, n * (BATCH_S_PER_POSITION + BATCH_S_PER_PATCH * patches * (M + N)), what,
                  f"use a smaller {field}")
+
+
+# ---------------------------------------------------------------------------- everything at once
+def scenario_sizes(scenario) -> tuple[int, int]:
+    """(M LEDs, N sensing PDs) of a scenario, without building its geometry."""
+    led = scenario.leds
+    M = len(led.positions_m) if led.layout == "explicit" and led.positions_m else int(led.count or 0)
+    s = scenario.sensing
+    N = len(s.pd_positions_m) if s.pd_layout == "explicit" and s.pd_positions_m else M
+    return M, N
+
+
+def check_scenario(scenario, sensing: bool = True, trajectory: bool = True, limit: int | None = None) -> None:
+    """Every guard a full run of ``scenario`` meets (grid, table, trajectory), without allocating.
+
+    For callers that validate many scenarios up front (a sweep's parameter combinations) or
+    must refuse before creating output; ``System.check_resources`` is the same for a built system.
+    """
+    M, N = scenario_sizes(scenario)
+    check_grid(scenario, M, limit)
+    if sensing:
+        check_table(scenario, M, N, limit)
+    if trajectory:
+        check_trajectory(scenario, limit)
