@@ -72,7 +72,7 @@ def _with(section, key, value, base=None):
         ("leds", "p_min_w", -1.0, "leds.p_min_w", "greater than or equal to 0"),
         ("leds", "p_min_w", 90.0, "leds.p_min_w", "<= leds.p_max_w"),
         ("leds", "p_fixed_w", 5.0, "leds.p_fixed_w", "must lie in [p_min_w, p_max_w]"),
-        ("receiver", "fov_deg", 0.0, "receiver.fov_deg", "greater than 0"),
+        ("receiver", "fov_deg", 0.0, "receiver.fov_deg", "greater than or equal to 1"),
         ("receiver", "fov_deg", 91.0, "receiver.fov_deg", "less than or equal to 90"),
         ("sensing", "fov_deg", 120.0, "sensing.fov_deg", "less than or equal to 90"),
         ("leds", "semi_angle_deg", 90.0, "leds.semi_angle_deg", "less than 90"),
@@ -154,7 +154,7 @@ def test_nonpositive_values_rejected_with_field_name(field, value):
 @given(st.floats(allow_nan=True, allow_infinity=True))
 @settings(max_examples=60, deadline=None)
 def test_any_reflectivity_is_validated(value):
-    ok = 0 <= value <= 1
+    ok = 0 <= value <= 1 and (value == 0 or value >= 1e-30)  # issue 9: no vanishing magnitudes
     try:
         sc = default_scenario().with_overrides({"sensing.floor_reflectivity": value})
         assert ok and sc.sensing.floor_reflectivity == value

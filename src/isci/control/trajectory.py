@@ -32,7 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import resources
 from ..errors import InputError
+from ..inputs import read_track_csv
 
 __all__ = ["TrajectoryData", "generate_trajectory", "load_csv_trajectory", "door_point"]
 
@@ -298,46 +300,15 @@ def rwp_trajectory(system, rng: np.random.Generator) -> TrajectoryData:
 
 
 def load_csv_trajectory(path: str | Path, room=None, dt_s: float | None = None) -> TrajectoryData:
-    """Read a ``t, x, y`` CSV track (s, m, m); an empty x or y cell = nobody in the room.
+    """Read a ``t, x, y`` CSV track (s, m, m); an empty x and y cell = nobody in the room.
 
-    A first row that does not parse as numbers is taken as a header. Times must be finite
-    and strictly increasing; positions, when ``room`` (:class:`isci.scenario.Room`) is
-    given, must lie on its floor plan. ``dt_s`` (default: the median time step) is the
-    duration of the last sample.
+    Parsing and its rules are :func:`isci.tracks.read_track_csv` (one-line errors naming the
+    file, the line and the rule). ``dt_s`` (default: the median time step) is the duration
+    of the last sample.
     """
-    p = Path(path)
-    field = "trajectory.csv_path"
-    if not p.is_file():
-        raise InputError(field, str(path), "file not found")
-    rows = list(csv.reader(p.read_text().splitlines()))
-    t, xy = [], []
-    for k, row in enumerate(rows):
-        if not row or all(not c.strip() for c in row):
-            continue
-        cells = [c.strip() for c in row] + ["", ""]
-        try:
-            tk = float(cells[0])
-            x = float(cells[1]) if cells[1] else math.nan
-            y = float(cells[2]) if cells[2] else math.nan
-        except ValueError:
-            if k == 0:
-                continue  # header
-            raise InputError(f"{field}[row {k + 1}]", ",".join(row), "must be numbers t,x,y (x,y may be empty)") from None
-        if not math.isfinite(tk) or (math.isfinite(x) != math.isfinite(y)):
-            raise InputError(f"{field}[row {k + 1}]", ",".join(row), "t must be finite and x, y both given or both empty")
-        if room is not None and math.isfinite(x) and not (0 <= x <= room.length_m and 0 <= y <= room.width_m):
-            raise InputError(f"{field}[row {k + 1}]", (x, y),
-                             f"position must lie inside the room [0, {room.length_m}] x [0, {room.width_m}] m")
-        t.append(tk)
-        xy.append((x, y))
-    if not t:
-        raise InputError(field, str(path), "has no t,x,y rows")
-    t_arr = np.asarray(t)
-    if np.any(np.diff(t_arr) <= 0):
-        raise InputError(field, str(path), "times must be strictly increasing")
+    t_arr, xy_arr = read_track_csv(path, room)
     if dt_s is None:
         dt_s = float(np.median(np.diff(t_arr))) if len(t_arr) > 1 else 1.0
-    xy_arr = np.asarray(xy, dtype=float)
     phase = np.where(np.isfinite(xy_arr).all(1), "csv", "empty")
     return TrajectoryData(t_arr, xy_arr, phase, "csv", float(dt_s))
 
@@ -357,6 +328,8 @@ def generate_trajectory(system, rng: np.random.Generator | None = None, kind: st
     sc = system.scenario
     kind = kind or sc.trajectory.kind
     rng = sc.rng("trajectory") if rng is None else rng
+    if kind != "csv":  # a track file is bounded by its size (load_csv_trajectory)
+        resources.check_trajectory(sc if kind == sc.trajectory.kind else sc.with_overrides({"trajectory.kind": kind}))
     if kind == "representative":
         return representative_trajectory(system, rng)
     if kind == "rwp":
