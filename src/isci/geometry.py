@@ -147,6 +147,9 @@ def check_layout(points, field: str = "leds.positions_m", scale: float | None = 
     b0 = pts[np.argmax(((pts - a0) ** 2).sum(1))]
     u = b0 - a0
     n = float(np.hypot(*u))
+    if not n > tol:  # the spread itself is below the tolerance (or underflows): one point
+        raise GeometryError(field, "all LEDs", f"LEDs coincide: all lie within {n:.3g} m of each other, "
+                            f"not more than {tol:.3g} m ({COINCIDENT_REL:g} of the length scale, {s:g} m)")
     off = np.abs(u[0] * (pts[:, 1] - a0[1]) - u[1] * (pts[:, 0] - a0[0])) / n
     ctol = COLLINEAR_REL * s
     if off.max() < ctol:
