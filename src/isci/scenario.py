@@ -105,6 +105,18 @@ class LEDs(_Strict):
     intensity_cd_per_w: float | None = _f(
         None, "cd/W", "centre luminous intensity per optical watt; alternative to eta_lm_per_w", gt=0
     )
+    # ---- luminaire photometry (issue 12)
+    photometry_file: str | None = _f(
+        None, "-", "IES LM-63-2002 (.ies) or EULUMDAT (.ldt) intensity distribution; relative to the scenario "
+        "file's folder; None: Lambertian of order m (docs/photometry.md)"
+    )
+    tilt_deg: float = _f(0.0, "deg", "tilt of every luminaire's photometric axis away from the nadir", ge=0, le=90)
+    tilt_azimuth_deg: float = _f(
+        0.0, "deg", "world azimuth (from +x, counter-clockwise seen from above) the axis tilts towards", ge=-360, le=360
+    )
+    rotation_deg: float = _f(
+        0.0, "deg", "spin of the luminaire's C0 plane about the vertical, before the tilt", ge=-360, le=360
+    )
 
     @property
     def m(self) -> float:
@@ -321,6 +333,17 @@ class Scenario(_Strict):
             raise InputError("trajectory.door_offset_m", t.door_offset_m, f"must lie on its wall, in [0, {side}] m")
         if t.kind == "csv" and not t.csv_path:
             raise InputError("trajectory.csv_path", t.csv_path, "kind='csv' needs a csv_path")
+        # ---- [leds] photometry (issue 12)
+        if led.photometry_file is not None:
+            if led.semi_angle_deg is not None or led.lambertian_order is not None:
+                which = "leds.semi_angle_deg" if led.semi_angle_deg is not None else "leds.lambertian_order"
+                raise InputError(which, led.semi_angle_deg if led.semi_angle_deg is not None else led.lambertian_order,
+                                 "give a photometry_file or a Lambertian semi-angle/order, not both")
+            if led.intensity_cd_per_w is not None:
+                raise InputError("leds.intensity_cd_per_w", led.intensity_cd_per_w,
+                                 "with a photometry_file give the efficacy eta_lm_per_w instead")
+            if not Path(led.photometry_file).is_file():
+                raise InputError("leds.photometry_file", led.photometry_file, "photometry file not found")
         return self
 
     def _check_inside(self, field: str, pts: list[tuple[float, float]], what: str = "position") -> None:
@@ -449,7 +472,17 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
         raise InputError("scenario", str(path), f"malformed TOML: {err}") from None
     except UnicodeDecodeError:
         raise InputError("scenario", str(path), "not a UTF-8 text file") from None
+    _resolve_relative(data, p.parent)
     return scenario_from_dict(data)
+
+
+def _resolve_relative(data: dict, folder: Path) -> None:
+    """Make file paths in the scenario absolute against the scenario file's folder (issue 12)."""
+    leds = data.get("leds")
+    if isinstance(leds, dict) and isinstance(leds.get("photometry_file"), str):
+        f = Path(leds["photometry_file"]).expanduser()
+        if not f.is_absolute():
+            leds["photometry_file"] = str((folder / f).resolve())
 
 
 def default_scenario_text() -> str:

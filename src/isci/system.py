@@ -17,6 +17,7 @@ import numpy as np
 
 from . import geometry
 from .physics.channel import los_gain
+from .physics.luminaire import efficacy_lm_per_w, luminaire_from_scenario
 from .metrics import region_metrics
 from .physics.noise import NoiseParams, db_to_linear, required_received_power, snr, snr_db
 from .physics.photometry import illuminance_per_watt
@@ -90,9 +91,12 @@ class System:
         self.rx_xyz = np.column_stack([self.xy, np.full(len(self.xy), room.receiver_z_m)])
         r = sc.receiver
         m = sc.leds.m
+        #: luminaire photometry (issue 12): None = the untilted Lambertian of order m (formulas unchanged)
+        self.luminaire = luminaire_from_scenario(sc)
+        self.eta_lm_per_w = efficacy_lm_per_w(sc)
         self.gain = los_gain(self.led_xyz, self.rx_xyz, m, r.area_m2, math.radians(r.fov_deg),
-                             r.refractive_index, r.filter_gain)
-        self.illum_per_w = illuminance_per_watt(self.led_xyz, self.rx_xyz, m, sc.leds.intensity_per_watt_cd)
+                             r.refractive_index, r.filter_gain, luminaire=self.luminaire)
+        self.illum_per_w = self.illuminance_per_watt_at(self.rx_xyz)
         self.masks = self.regions.masks(self.xy)
         self.noise = NoiseParams.from_scenario(sc)
         if sc.modes.snr_threshold_db is not None:
@@ -100,6 +104,13 @@ class System:
         else:
             self.snr_threshold_db = float(snr_db(shot_limited_snr_of_illuminance(sc, sc.modes.snr_threshold_equiv_lx)))
         self.snr_threshold_lin = float(db_to_linear(self.snr_threshold_db))
+
+    def illuminance_per_watt_at(self, rx_xyz) -> np.ndarray:
+        """Horizontal illuminance per optical watt at points ``rx_xyz`` (P, 3), (P, M) lx/W (Eq. 3,
+        or the scenario's luminaire photometry)."""
+        sc = self.scenario
+        return illuminance_per_watt(self.led_xyz, rx_xyz, sc.leds.m, sc.leds.intensity_per_watt_cd,
+                                    luminaire=self.luminaire, eta_lm_per_w=self.eta_lm_per_w)
 
     # ------------------------------------------------------------------ sizes
     @property

@@ -34,7 +34,6 @@ import numpy as np
 
 from .controller import MODES, Controller, classify_regions, mode_of_region
 from ..errors import InputError
-from ..physics.photometry import illuminance_per_watt
 from .trajectory import TrajectoryData, generate_trajectory
 
 __all__ = ["simulate", "SimulationResult", "energy_summary", "timeline_json"]
@@ -219,7 +218,7 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
     illum = np.full(T, np.nan)
     if occ.any():
         rx = np.column_stack([xy[occ], np.full(int(occ.sum()), sc.room.receiver_z_m)])
-        e_w = illuminance_per_watt(system.led_xyz, rx, sc.leds.m, sc.leds.intensity_per_watt_cd)  # (T_occ, M) lx/W
+        e_w = system.illuminance_per_watt_at(rx)  # (T_occ, M) lx/W (Eq. 3 or the luminaire photometry)
         illum[occ] = np.einsum("tm,tm->t", e_w, powers[occ])
     mb = sc.modes
     lo = np.select([true_mode == "uniformity", true_mode == "enhanced"], [mb.e_min_u, mb.e_min_e], -np.inf)

@@ -55,7 +55,15 @@ def geometry_cosines(tx_xyz, rx_xyz, tx_normal=_DOWN, rx_normal=_UP):
     return d, cos_phi, cos_psi
 
 
-def los_gain(tx_xyz, rx_xyz, m, area_m2, fov_rad, n, filter_gain=1.0, tx_normal=_DOWN, rx_normal=_UP):
+def _pair_vectors(tx_xyz, rx_xyz):
+    """Vectors from every emitter to every receiver, (L, M, 3), m."""
+    tx = np.asarray(tx_xyz, dtype=float).reshape(-1, 3)
+    rx = np.asarray(rx_xyz, dtype=float).reshape(-1, 3)
+    return rx[:, None, :] - tx[None, :, :]
+
+
+def los_gain(tx_xyz, rx_xyz, m, area_m2, fov_rad, n, filter_gain=1.0, tx_normal=_DOWN, rx_normal=_UP,
+             luminaire=None):
     """LOS DC channel gain matrix, paper Eq. 1 with the concentrator of Eq. 2.
 
     Parameters
@@ -76,6 +84,11 @@ def los_gain(tx_xyz, rx_xyz, m, area_m2, fov_rad, n, filter_gain=1.0, tx_normal=
         Optical filter gain T_s.
     tx_normal, rx_normal : array_like, shape (3,)
         Unit normals (default: LEDs facing down, receivers facing up).
+    luminaire : isci.physics.luminaire.Luminaire, optional
+        Intensity distribution of the LEDs (all alike). When given, ``(m+1)/(2 pi) cos^m(phi)``
+        is replaced by its radiant intensity per optical watt ``I(u)`` (1/sr) towards each
+        receiver, ``H = I(u) A T_s g cos(psi) / d^2``, and ``m`` / ``tx_normal`` are unused;
+        when None (default) the Lambertian formula above is evaluated exactly as before.
 
     Returns
     -------
@@ -85,6 +98,11 @@ def los_gain(tx_xyz, rx_xyz, m, area_m2, fov_rad, n, filter_gain=1.0, tx_normal=
     """
     d, cphi, cpsi = geometry_cosines(tx_xyz, rx_xyz, tx_normal, rx_normal)
     g = concentrator_gain(n, fov_rad)
+    if luminaire is not None:
+        inside = (cpsi >= np.cos(fov_rad) - 1e-12) & (cpsi > 0)
+        intensity = luminaire.intensity_toward(_pair_vectors(tx_xyz, rx_xyz))  # (L, M) 1/sr
+        h = area_m2 * filter_gain * g / d**2 * intensity * cpsi
+        return np.where(inside, h, 0.0)
     # psi <= Psi_c  <=>  cos(psi) >= cos(Psi_c); the tolerance keeps psi = Psi_c = 90 deg inside.
     inside = (cpsi >= np.cos(fov_rad) - 1e-12) & (cphi > 0) & (cpsi > 0)
     cphi_m = np.power(np.clip(cphi, 0.0, None), m)

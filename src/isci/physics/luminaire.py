@@ -63,7 +63,8 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["Luminaire", "lambertian", "read_ies", "read_ldt", "load_photometry", "parse_ies", "parse_ldt"]
+__all__ = ["Luminaire", "lambertian", "read_ies", "read_ldt", "load_photometry", "parse_ies", "parse_ldt",
+           "format_ies", "format_ldt", "luminaire_from_scenario", "efficacy_lm_per_w"]
 
 #: world vectors of the untilted luminaire frame: columns e_C0, e_C90, e_axis
 _BASE = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]]).T
@@ -604,6 +605,28 @@ def read_ldt(path, field="photometry_file") -> Luminaire:
     return parse_ldt(_read_text(path, field), path, field)
 
 
+def luminaire_from_scenario(sc) -> Luminaire | None:
+    """The scenario's luminaire (``[leds]``: ``photometry_file``, ``tilt_deg``, ``tilt_azimuth_deg``,
+    ``rotation_deg``), or None when it is today's untilted Lambertian of order m (the callers then
+    keep their original formulas, so results stay bit-identical)."""
+    led = sc.leds
+    if led.photometry_file is None and led.tilt_deg == 0 and led.rotation_deg == 0:
+        return None
+    base = (load_photometry(led.photometry_file, "leds.photometry_file") if led.photometry_file is not None
+            else lambertian(led.m))
+    return base.oriented(math.radians(led.tilt_deg), math.radians(led.tilt_azimuth_deg),
+                         math.radians(led.rotation_deg))
+
+
+def efficacy_lm_per_w(sc) -> float:
+    """Luminous efficacy eta (lm per optical W): ``leds.eta_lm_per_w``, or the value implied by
+    ``leds.intensity_cd_per_w`` for the order-m Lambertian, ``I(0)/P 2 pi / (m + 1)``."""
+    led = sc.leds
+    if led.eta_lm_per_w is not None:
+        return float(led.eta_lm_per_w)
+    return led.intensity_per_watt_cd * 2.0 * math.pi / (led.m + 1.0)
+
+
 def load_photometry(path, field="photometry_file") -> Luminaire:
     """Read an ``.ies`` or ``.ldt`` file (by suffix, case-insensitive) into a :class:`Luminaire`."""
     suffix = Path(path).suffix.lower()
@@ -612,3 +635,59 @@ def load_photometry(path, field="photometry_file") -> Luminaire:
     if suffix == ".ldt":
         return read_ldt(path, field)
     raise InputError(field, str(path), "photometry file must end in .ies (IES LM-63) or .ldt (EULUMDAT)")
+
+
+# ---------------------------------------------------------------------------- writers
+def _g(v) -> str:
+    return f"{float(v):.12g}"
+
+
+def format_ies(c_deg, gamma_deg, candela, lumens_per_lamp=-1.0, keywords=None, tilt=None) -> str:
+    """Text of an IES LM-63-2002 Type C file.
+
+    Parameters
+    ----------
+    c_deg : (nh,) horizontal angles as stored (0 | 0..90 | 0..180 | 90..270 | 0..360), deg.
+    gamma_deg : (nv,) vertical angles, deg.
+    candela : (nh, nv) luminous intensities, cd (12 significant digits are written).
+    lumens_per_lamp : lamp flux, lm, or -1 for absolute photometry.
+    keywords : dict of keyword -> text (``TEST``, ``MANUFAC``, ...).
+    tilt : None for ``TILT=NONE``, or (angles_deg, factors) for ``TILT=INCLUDE``.
+    """
+    c = np.atleast_1d(np.asarray(c_deg, float))
+    g = np.atleast_1d(np.asarray(gamma_deg, float))
+    cd = np.asarray(candela, float).reshape(len(c), len(g))
+    out = ["IESNA:LM-63-2002"]
+    for k, v in (keywords or {}).items():
+        out.append(f"[{k}] {v}")
+    if tilt is None:
+        out.append("TILT=NONE")
+    else:
+        ang, fac = (np.atleast_1d(np.asarray(x, float)) for x in tilt)
+        out += ["TILT=INCLUDE", "1", str(len(ang)), " ".join(map(_g, ang)), " ".join(map(_g, fac))]
+    out.append(f"1 {_g(lumens_per_lamp)} 1 {len(g)} {len(c)} 1 2 0 0 0")
+    out.append("1 1 0")
+    out.append(" ".join(map(_g, g)))
+    out.append(" ".join(map(_g, c)))
+    for row in cd:
+        out.append(" ".join(map(_g, row)))
+    return "\n".join(out) + "\n"
+
+
+def format_ldt(isym, mc, c_deg, gamma_deg, cd_per_klm, name="isci", lamp_flux_lm=1000.0) -> str:
+    """Text of a EULUMDAT file (Itype 1, one lamp set, cd/klm).
+
+    ``c_deg`` are all ``mc`` C angles (0 ... 360 - 360/mc); ``cd_per_klm`` holds the planes that
+    ``isym`` stores (see :func:`parse_ldt`), shape (n_stored, ng).
+    """
+    c = np.asarray(c_deg, float)
+    g = np.asarray(gamma_deg, float)
+    v = np.asarray(cd_per_klm, float).reshape(-1, len(g))
+    dc = 360.0 / mc if mc > 1 else 0.0
+    dg = float(g[1] - g[0]) if len(g) > 1 else 0.0
+    head = [name, "1", str(int(isym)), str(int(mc)), _g(dc), str(len(g)), _g(dg), "isci-generated",
+            name, name, f"{name}.ldt", "generated", "100", "100", "10", "100", "100", "0", "0", "0", "0",
+            "100", "100", "1", "0", "1", "1", "LED", _g(lamp_flux_lm), "4000", "80", "10"]
+    head += ["0"] * 10  # direct ratios (not used by isci)
+    body = [_g(x) for x in c] + [_g(x) for x in g] + [_g(x) for x in v.ravel()]
+    return "\n".join(head + body) + "\n"

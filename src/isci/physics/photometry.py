@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .channel import geometry_cosines
+from .channel import _pair_vectors, geometry_cosines
 
 __all__ = ["center_intensity_per_watt", "illuminance_per_watt"]
 
@@ -20,7 +20,8 @@ def center_intensity_per_watt(m, eta_lm_per_w):
     return (np.asarray(m, dtype=float) + 1.0) * eta_lm_per_w / (2.0 * np.pi)
 
 
-def illuminance_per_watt(tx_xyz, rx_xyz, m, intensity_cd_per_w, tx_normal=(0.0, 0.0, -1.0), rx_normal=(0.0, 0.0, 1.0)):
+def illuminance_per_watt(tx_xyz, rx_xyz, m, intensity_cd_per_w, tx_normal=(0.0, 0.0, -1.0), rx_normal=(0.0, 0.0, 1.0),
+                         luminaire=None, eta_lm_per_w=None):
     """Horizontal illuminance per watt of optical power, paper Eq. 3.
 
     Parameters
@@ -33,6 +34,14 @@ def illuminance_per_watt(tx_xyz, rx_xyz, m, intensity_cd_per_w, tx_normal=(0.0, 
         Lambertian order.
     intensity_cd_per_w : float
         Centre luminous intensity per optical watt I(0)/P, cd/W.
+    luminaire : isci.physics.luminaire.Luminaire, optional
+        Intensity distribution of the luminaires. When given, the luminous intensity per
+        optical watt towards each point is ``eta I(u)`` (cd/W) with ``I(u)`` its radiant
+        intensity per watt (1/sr) and ``eta = eta_lm_per_w`` (default
+        ``intensity_cd_per_w 2 pi / (m + 1)``, the efficacy implied for an order-m Lambertian);
+        ``E = eta I(u) cos(psi) / d^2``. None (default): Eq. 3 exactly as before.
+    eta_lm_per_w : float, optional
+        Luminous efficacy, lm per optical W (with ``luminaire`` only).
 
     Returns
     -------
@@ -41,6 +50,10 @@ def illuminance_per_watt(tx_xyz, rx_xyz, m, intensity_cd_per_w, tx_normal=(0.0, 
         illuminance is what falls on the surface).
     """
     d, cphi, cpsi = geometry_cosines(tx_xyz, rx_xyz, tx_normal, rx_normal)
+    if luminaire is not None:
+        eta = eta_lm_per_w if eta_lm_per_w is not None else intensity_cd_per_w * 2.0 * np.pi / (m + 1.0)
+        intensity = luminaire.intensity_toward(_pair_vectors(tx_xyz, rx_xyz))  # (L, M) 1/sr
+        return np.where(cpsi > 0, eta * intensity * np.clip(cpsi, 0.0, None) / d**2, 0.0)
     ok = (cphi > 0) & (cpsi > 0)
     e = intensity_cd_per_w * np.power(np.clip(cphi, 0.0, None), m) * np.clip(cpsi, 0.0, None) / d**2
     return np.where(ok, e, 0.0)

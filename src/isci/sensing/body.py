@@ -118,7 +118,8 @@ def body_patches(sc) -> BodyPatches:
     return BodyPatches(u.width_m, u.depth_m, u.height_m, u.patch_m)
 
 
-def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2, fov_rad, g, filter_gain=1.0):
+def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2, fov_rad, g, filter_gain=1.0,
+                   luminaire=None):
     """Body reflection gain summed over patches (Eq. 5 for each patch, the second sum of Eq. 7).
 
     ``G[b, i, j] = sum_p rho (m+1) A_s A_p / (2 pi^2) * a[b, p, i] * bb[b, p, j]`` with the
@@ -133,6 +134,8 @@ def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2
     led_xyz : (M, 3), pd_xyz : (N, 3) ceiling points facing down, m.
     m : Lambertian order; rho : body reflectivity; pd_area_m2 : A_s, m^2;
     fov_rad : Psi_s, rad; g : concentrator gain n^2/sin^2(Psi_s); filter_gain : T_s.
+    luminaire : optional :class:`isci.physics.luminaire.Luminaire`; replaces ``cos^m(phi)`` by
+        ``luminaire.pattern(u, m)`` (u: LED -> patch), i.e. ``a = pattern n.(S - q) / d^3``.
 
     Returns
     -------
@@ -157,7 +160,10 @@ def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2
     np.maximum(dot, 0.0, out=dot)
     # a = cos^m(phi) cos(alpha) / d^2 = vz^m dot / d^(m+3); b = vz dot / d^4 * T_s g [FOV]
     f = dot * vz / (d2 * d2)  # m = 1 form for every column
-    if m != 1.0:
+    if luminaire is not None:
+        u = np.stack([-vx[..., :M], -vy[..., :M], -np.broadcast_to(vz[:, :M], vx[..., :M].shape)], axis=-1)
+        f[..., :M] = luminaire.pattern(u, m) * dot[..., :M] / (d2[..., :M] * np.sqrt(d2[..., :M]))
+    elif m != 1.0:
         f[..., :M] *= np.power(vz[:, :M] / np.sqrt(d2[..., :M]), m - 1.0)
     cos2 = math.cos(fov_rad) ** 2
     fov_ok = (vz[:, M:] > 0) & (vz[:, M:] * vz[:, M:] >= (cos2 - 1e-12) * d2[..., M:])
@@ -174,7 +180,7 @@ def _commensurate(side, pitch):
 
 
 def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2, fov_rad, n,
-                      filter_gain=1.0):
+                      filter_gain=1.0, luminaire=None):
     """Body-patch gain at every candidate (floor-element centre) via lattice sums, (K, M, N).
 
     Equivalent to :func:`patch_sum_gain` at ``grid.xy`` when the element side is an integer
@@ -193,6 +199,10 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
     column slabs of 4,096 x 34 x 16 float64 = 18 MB temporaries; the column sums per side
     face are 100 x 105 x 8 x 8 float64 = 5.4 MB; the top-face prefix sums 108 x 105 x 64
     float64 = 5.8 MB.
+
+    With a ``luminaire`` the LED factor uses its intensity (``luminaire.pattern``, see
+    :func:`patch_sum_gain`); the column slabs then also hold the LED -> patch vectors,
+    4,096 x 34 x 8 x 3 float64 = 27 MB.
     """
     from .nlos import emitter_factor, receiver_factor
 
@@ -214,7 +224,8 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
     iy = np.arange(ny)
 
     def factors(q, normal):
-        return emitter_factor(led, q, normal, m), receiver_factor(q, normal, pd, fov_rad, n, filter_gain)
+        return (emitter_factor(led, q, normal, m, luminaire=luminaire),
+                receiver_factor(q, normal, pd, fov_rad, n, filter_gain))
 
     S = np.vstack([led, pd])
     cos2 = math.cos(fov_rad) ** 2
@@ -240,7 +251,12 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
             d2 = rho2[:, None, :] + vz2[None]  # (C, Z, S)
             f = (dot[:, None, :] * vz[None]) / (d2 * d2)
             fa = f[..., :M]
-            if m != 1.0:
+            if luminaire is not None:
+                shp = d2[..., :M].shape  # (C, Z, M)
+                u = np.stack([np.broadcast_to(-rx_[:, None, :M], shp), np.broadcast_to(-ry_[:, None, :M], shp),
+                              np.broadcast_to(-vz[None, :, :M], shp)], axis=-1)
+                fa = luminaire.pattern(u, m) * dot[:, None, :M] / (d2[..., :M] * np.sqrt(d2[..., :M]))
+            elif m != 1.0:
                 fa = fa * np.power(vz[None, :, :M] / np.sqrt(d2[..., :M]), m - 1.0)
             fb = np.where(vz2[None, :, M:] >= (cos2 - 1e-12) * d2[..., M:], f[..., M:], 0.0) * tg
             out[c0:c0 + len(q)] = np.matmul(fa.transpose(0, 2, 1), fb)

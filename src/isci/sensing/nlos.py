@@ -97,7 +97,7 @@ def _rel(pts, q, nq):
     return vx, vy, vz, dot
 
 
-def emitter_factor(src_xyz, patch_xyz, patch_normal, m, src_normal=_DOWN):
+def emitter_factor(src_xyz, patch_xyz, patch_normal, m, src_normal=_DOWN, luminaire=None):
     """Emitter -> surface factor ``a = cos^m(phi) cos(alpha) / d^2`` of Eq. 4, 1/m^2.
 
     Parameters
@@ -112,6 +112,10 @@ def emitter_factor(src_xyz, patch_xyz, patch_normal, m, src_normal=_DOWN):
         Lambertian order of the emitters.
     src_normal : array_like (3,)
         Emitter normal (default facing down).
+    luminaire : isci.physics.luminaire.Luminaire, optional
+        Intensity distribution of the emitters: ``cos^m(phi)`` is replaced by
+        ``luminaire.pattern(u, m) = 2 pi I(u) / (m + 1)`` (u: LED -> element), so that the
+        constant ``(m+1)/(2 pi^2)`` of Eq. 4 still applies; ``src_normal`` is then unused.
 
     Returns
     -------
@@ -127,6 +131,9 @@ def emitter_factor(src_xyz, patch_xyz, patch_normal, m, src_normal=_DOWN):
     d = np.sqrt(d2)
     cos_phi = -(ns[0] * vx + ns[1] * vy + ns[2] * vz) / d
     cos_alpha = dot / d
+    if luminaire is not None:
+        pat = luminaire.pattern(np.stack([-vx, -vy, -vz], axis=-1), m)
+        return np.where(cos_alpha > 0, pat * cos_alpha / d2, 0.0)
     ok = (cos_phi > 0) & (cos_alpha > 0)
     cphi_m = cos_phi if m == 1.0 else np.power(np.maximum(cos_phi, 0.0), m)
     return np.where(ok, cphi_m * cos_alpha / d2, 0.0)
@@ -182,7 +189,7 @@ def reflection_gain(src_xyz, patch_xyz, patch_normal, patch_area_m2, rho, rx_xyz
     return np.einsum("k,km,kn->mkn", c, a, b)
 
 
-def floor_factors(led_xyz, pd_xyz, elem_xy, m, fov_rad, n, filter_gain=1.0):
+def floor_factors(led_xyz, pd_xyz, elem_xy, m, fov_rad, n, filter_gain=1.0, luminaire=None):
     """Separable factors of the floor gain (Eq. 4) for up-facing elements at z = 0.
 
     LEDs and PDs face down (ceiling). For an element at horizontal distance rho from a
@@ -194,12 +201,14 @@ def floor_factors(led_xyz, pd_xyz, elem_xy, m, fov_rad, n, filter_gain=1.0):
     a : ndarray (M, K), 1/m^2
     b : ndarray (K, N), 1/m^2
         ``h[i, k, j] = c * a[i, k] * b[k, j]`` with ``c = rho (m+1) A_s A_k / (2 pi^2)``.
+        With a ``luminaire`` (see :func:`emitter_factor`) ``a`` uses its intensity instead of
+        ``cos^m(phi)``.
     """
     led = np.asarray(led_xyz, float).reshape(-1, 3)
     pd = np.asarray(pd_xyz, float).reshape(-1, 3)
     xy = np.asarray(elem_xy, float).reshape(-1, 2)
     q = np.column_stack([xy, np.zeros(len(xy))])
-    a = emitter_factor(led, q, _UP, m).T  # (M, K)
+    a = emitter_factor(led, q, _UP, m, luminaire=luminaire).T  # (M, K)
     b = receiver_factor(q, _UP, pd, fov_rad, n, filter_gain)  # (K, N)
     return a, b
 

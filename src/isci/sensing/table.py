@@ -93,8 +93,9 @@ class SensingModel:
         self.grid = FloorGrid(sc.room.length_m, sc.room.width_m, s.floor_element_m)
         self.candidates_xy = self.grid.xy
         self.patches = BodyPatches(u.width_m, u.depth_m, u.height_m, u.patch_m)
+        self.luminaire = getattr(system, "luminaire", None)  # issue 12: LED photometry (None: Lambertian)
         self.a, self.b = floor_factors(self.led_xyz, self.pd_xyz, self.grid.xy, self.m, self.fov_rad,
-                                       s.refractive_index, s.filter_gain)
+                                       s.refractive_index, s.filter_gain, luminaire=self.luminaire)
         self.c = s.floor_reflectivity * (self.m + 1.0) * s.area_m2 * self.grid.area_m2 / (2.0 * math.pi**2)
         self.empty_gain = self.c * (self.a @ self.b)  # (M, N)
         self._prefix()
@@ -323,7 +324,7 @@ class SensingModel:
         """Gain added by the body's patches at each position, ``(B, M, N)``, W per W (Eq. 5)."""
         s, u = self.scenario.sensing, self.scenario.user
         return patch_sum_gain(xy, self.patches, self.led_xyz, self.pd_xyz, self.m, u.reflectivity,
-                              s.area_m2, self.fov_rad, self.g, s.filter_gain)
+                              s.area_m2, self.fov_rad, self.g, s.filter_gain, luminaire=self.luminaire)
 
     def change_tensor(self, xy) -> np.ndarray:
         """Signed per-LED change ``D(x) = body gain - removed floor gain``, (B, M, N), W per W.
@@ -344,7 +345,8 @@ class SensingModel:
         s, u = self.scenario.sensing, self.scenario.user
         xy = self.candidates_xy
         body = lattice_body_gain(self.grid, self.patches, self.led_xyz, self.pd_xyz, self.m, u.reflectivity,
-                                 s.area_m2, self.fov_rad, s.refractive_index, s.filter_gain)
+                                 s.area_m2, self.fov_rad, s.refractive_index, s.filter_gain,
+                                 luminaire=self.luminaire)
         self.table_method = "lattice" if body is not None else "direct"
         out = np.empty((len(xy), self.M, self.N))
         step = 4 * self.block
