@@ -251,6 +251,44 @@ class Trajectory(_Strict):
     csv_path: str | None = _f(None, "-", "t,x,y file for kind='csv' (empty x,y: nobody in the room)")
 
 
+# ---- [surfaces] / [reflections] (issue 12)
+class Surfaces(_Strict):
+    """Reflectivities of the room surfaces, each an ideal diffuse (Lambertian) reflector.
+
+    Defaults: ceiling 0.8 and walls 0.6 (typical office finishes: white ceiling 0.7-0.9,
+    light walls 0.5-0.8; CIBSE Code for Lighting / EN 12464-1 recommended ranges); floor =
+    ``sensing.floor_reflectivity`` (0.54, the paper scenario's sensing floor) so that the
+    illumination and the sensing models see the same floor. Per-wall values override ``walls``.
+    """
+
+    floor: float | None = _f(None, "-", "floor reflectivity; None: sensing.floor_reflectivity (0.54)", ge=0, le=1)
+    ceiling: float = _f(0.8, "-", "ceiling reflectivity (white ceiling, 0.7-0.9)", ge=0, le=1)
+    walls: float = _f(0.6, "-", "reflectivity of every wall (light walls, 0.5-0.8)", ge=0, le=1)
+    x0: float | None = _f(None, "-", "wall x = 0 (overrides walls)", ge=0, le=1)
+    x1: float | None = _f(None, "-", "wall x = length_m (overrides walls)", ge=0, le=1)
+    y0: float | None = _f(None, "-", "wall y = 0 (overrides walls)", ge=0, le=1)
+    y1: float | None = _f(None, "-", "wall y = width_m (overrides walls)", ge=0, le=1)
+
+
+class Reflections(_Strict):
+    """Multi-bounce light from the room surfaces (radiosity; docs/reflections.md).
+
+    ``model = "none"``: line of sight only (the paper); ``"first"``: one bounce off every
+    surface; ``"all"``: every bounce (``bounces = K`` truncates at K).
+    """
+
+    model: Literal["none", "first", "all"] = _f("none", "-", "'none' LOS only, 'first' one bounce, 'all' bounces")
+    bounces: int | None = _f(None, "-", "with model='all': number of bounces K; None: all (to tolerance)", ge=1, le=10000)
+    patch_m: float = _f(0.1, "m", "largest side of a surface patch", gt=0, le=10)
+    tolerance: float = _f(1e-10, "-", "model='all': relative size of the neglected tail", gt=0, le=1e-3)
+    emission_order: int = _f(6, "-", "Gauss-Legendre points per patch side for the LED -> patch flux", ge=1, le=16)
+    pd_order: int = _f(6, "-", "Gauss-Legendre points per patch side for FOV-limited receivers", ge=1, le=16)
+    time_patch_m: float = _f(0.25, "m", "patch side of the time-resolved channel (isci channel)", gt=0, le=10)
+    time_bin_s: float = _f(0.5e-9, "s", "bin width of the impulse response", gt=0, le=1e-7)
+    channel_bounces: int = _f(3, "-", "bounces in the impulse response of isci channel", ge=1, le=10)
+    map_spacing_m: float = _f(0.5, "m", "spacing of the delay-spread map of isci channel", gt=0, le=10)
+
+
 class Scenario(_Strict):
     """One complete ISCI scenario. Build with :func:`load_scenario` or :func:`default_scenario`."""
 
@@ -265,6 +303,8 @@ class Scenario(_Strict):
     user: User = Field(default_factory=User)
     modes: Modes = Field(default_factory=Modes)
     trajectory: Trajectory = Field(default_factory=Trajectory)
+    surfaces: Surfaces = Field(default_factory=Surfaces)
+    reflections: Reflections = Field(default_factory=Reflections)
 
     # ------------------------------------------------------------------ validation
     @model_validator(mode="after")
@@ -344,7 +384,28 @@ class Scenario(_Strict):
                                  "with a photometry_file give the efficacy eta_lm_per_w instead")
             if not Path(led.photometry_file).is_file():
                 raise InputError("leds.photometry_file", led.photometry_file, "photometry file not found")
+        # ---- [surfaces] / [reflections] (issue 12)
+        rf = self.reflections
+        if rf.bounces is not None and rf.model != "all":
+            raise InputError("reflections.bounces", rf.bounces, "only with model='all' ('first' is one bounce)")
+        short = min(r.length_m, r.width_m, r.height_m)
+        for fname in ("patch_m", "time_patch_m", "map_spacing_m"):
+            v = getattr(rf, fname)
+            if v > short:
+                raise InputError(f"reflections.{fname}", v, f"must not exceed the shortest room side ({short} m)")
+        if rf.model == "all" and rf.bounces is None and min(self.surface_reflectivities().values()) >= 1:
+            raise InputError("surfaces.walls", self.surfaces.walls,
+                             "with every reflectivity 1 no light is ever absorbed: give reflections.bounces or a value < 1")
         return self
+
+    def surface_reflectivities(self) -> dict[str, float]:
+        """Reflectivity of each room face (floor, ceiling, x0, x1, y0, y1) as resolved (issue 12)."""
+        s = self.surfaces
+        out = {"floor": self.sensing.floor_reflectivity if s.floor is None else s.floor, "ceiling": s.ceiling}
+        for w in ("x0", "x1", "y0", "y1"):
+            v = getattr(s, w)
+            out[w] = s.walls if v is None else v
+        return {k: float(v) for k, v in out.items()}
 
     def _check_inside(self, field: str, pts: list[tuple[float, float]], what: str = "position") -> None:
         L, W = self.room.length_m, self.room.width_m

@@ -21,6 +21,7 @@ from .physics.luminaire import efficacy_lm_per_w, luminaire_from_scenario
 from .metrics import region_metrics
 from .physics.noise import NoiseParams, db_to_linear, required_received_power, snr, snr_db
 from .physics.photometry import illuminance_per_watt
+from .physics.radiosity import RoomLight
 from .scenario import Scenario
 
 __all__ = ["System", "shot_limited_snr_of_illuminance"]
@@ -104,6 +105,28 @@ class System:
         else:
             self.snr_threshold_db = float(snr_db(shot_limited_snr_of_illuminance(sc, sc.modes.snr_threshold_equiv_lx)))
         self.snr_threshold_lin = float(db_to_linear(self.snr_threshold_db))
+        self._add_reflections()
+
+    def _add_reflections(self) -> None:
+        """Reflections (issue 12, docs/reflections.md): with ``reflections.model != "none"`` the
+        gain and illuminance matrices include the light reflected by the room surfaces
+        (:class:`isci.physics.radiosity.RoomLight`); the LOS parts stay in ``gain_los`` and
+        ``illum_per_w_los``. ``room_light`` is None without reflections (matrices unchanged)."""
+        self.gain_los, self.illum_per_w_los = self.gain, self.illum_per_w
+        self.room_light = None
+        sc = self.scenario
+        if sc.reflections.model == "none":
+            return
+        r = sc.receiver
+        rl = self.room_light = RoomLight(sc, self.led_xyz, self.luminaire)
+        irr = rl.irradiance(self.rx_xyz)  # (L, M) W/m^2 per W, full hemisphere facing up
+        self.illum_per_w_refl = self.eta_lm_per_w * irr  # lx/W (gray surfaces)
+        fov = math.radians(r.fov_deg)
+        irr_fov = irr if r.fov_deg >= 90.0 else rl.irradiance(self.rx_xyz, fov_rad=fov)
+        g = r.refractive_index**2 / math.sin(fov) ** 2
+        self.gain_refl = r.area_m2 * r.filter_gain * g * irr_fov  # W/W
+        self.gain = self.gain_los + self.gain_refl
+        self.illum_per_w = self.illum_per_w_los + self.illum_per_w_refl
 
     def illuminance_per_watt_at(self, rx_xyz) -> np.ndarray:
         """Horizontal illuminance per optical watt at points ``rx_xyz`` (P, 3), (P, M) lx/W (Eq. 3,
