@@ -46,7 +46,9 @@ def test_point_factors_catalogue():
 @pytest.mark.parametrize("dims,patch", [((2.0, 1.5, 1.2), 0.25), ((1.0, 0.7, 0.9), 0.3)])
 def test_dense_F_closure_and_reciprocity(dims, patch):
     S = R.RoomSurfaces(dims, _rho(), patch)
-    F = R.Transport(S).dense()
+    T = R.Transport(S)
+    F = T.dense()
+    assert np.abs(T.dense_by_apply() - F).max() < 1e-14  # the FFT operator = the gathered kernels
     assert np.abs(F.sum(axis=1) - 1.0).max() < 1e-12  # closed box: every row sums to 1
     AF = S.areas[:, None] * F
     assert np.abs(AF - AF.T).max() <= 1e-12 * AF.max()  # reciprocity A_i F_ij = A_j F_ji

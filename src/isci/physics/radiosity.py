@@ -293,6 +293,7 @@ class Transport:
         h = [e[1] - e[0] for e in S.grid_edges]
         self._par = []  # (f_idx, g_idx, Kf2d) with f, g opposite faces
         self._perp = []  # (f_idx, g_idx, s_axis, Kf (nf, n_y, n_eta) for f <- g)
+        self._par_sp, self._perp_sp = [], []  # the same kernels in space (for dense())
         faces = S.faces
         for fi, f in enumerate(faces):
             for gi, g in enumerate(faces):
@@ -309,6 +310,7 @@ class Transport:
                     AF = _d2(_d2(G, 0), 1) / _TWO_PI  # (2 n0 - 1, 2 n1 - 1), index = offset + n - 1
                     Kf = np.fft.rfft2(AF, s=(self.nfft[a0], self.nfft[a1]))
                     self._par.append((fi, gi, Kf))
+                    self._par_sp.append((fi, gi, AF))
                 else:
                     if gi < fi:
                         continue
@@ -327,6 +329,7 @@ class Transport:
                     if _FACE_GEOM[f.name][1] == 1:
                         AF = AF[:, :, ::-1]
                     AF = np.ascontiguousarray(AF)
+                    self._perp_sp.append((fi, gi, s_ax, AF))
                     nf = self.nfft[s_ax]
                     K_fg = np.fft.rfft(AF, n=nf, axis=0)  # f <- g: out_f[a, y] = sum K[a - c, y, e] B_g[c, e]
                     K_gf = np.fft.rfft(AF[::-1], n=nf, axis=0).transpose(0, 2, 1)  # g <- f (reversed offset)
@@ -373,12 +376,40 @@ class Transport:
         return np.concatenate([o.reshape(-1, C) for o in out], axis=0)
 
     def dense(self) -> np.ndarray:
-        """The full matrix F (P, P) by applying the operator to the identity (small rooms only:
-        P^2 float64; refuses P > 6000)."""
-        P = self.s.n
-        if P > 6000:
+        """The full matrix F (P, P), ``F[j, k]`` = fraction of the flux leaving j that reaches k,
+        gathered from the same Toeplitz kernels (small grids only: P^2 float64; refuses
+        P > 8000, i.e. 0.5 GB)."""
+        S = self.s
+        P = S.n
+        if P > 8000:
             raise ValueError(f"dense F of {P} patches would need {P * P * 8 / 1e9:.1f} GB")
-        return self.apply(np.eye(P))
+        F = np.zeros((P, P))
+        for fi, gi, AF in self._par_sp:
+            f, g = S.faces[fi], S.faces[gi]
+            n0, n1 = f.shape
+            ia = np.arange(n0)[:, None] - np.arange(n0)[None, :] + n0 - 1
+            ib = np.arange(n1)[:, None] - np.arange(n1)[None, :] + n1 - 1
+            blk = AF[ia[:, None, :, None], ib[None, :, None, :]].reshape(f.n, g.n)
+            F[f.offset:f.offset + f.n, g.offset:g.offset + g.n] = blk / f.patch_area_m2
+            F[g.offset:g.offset + g.n, f.offset:f.offset + f.n] = blk.T / g.patch_area_m2
+        for fi, gi, s_ax, AF in self._perp_sp:
+            f, g = S.faces[fi], S.faces[gi]
+            ns, ny, ne = S.counts[s_ax], AF.shape[1], AF.shape[2]
+            ia = np.arange(ns)[:, None] - np.arange(ns)[None, :] + ns - 1  # (a, c)
+            blk = AF[ia[:, None, :, None], np.arange(ny)[None, :, None, None], np.arange(ne)[None, None, None, :]]
+            # (a, y, c, e) -> f's (axes0, axes1) x g's (axes0, axes1)
+            if f.axes.index(s_ax) == 1:
+                blk = blk.transpose(1, 0, 2, 3)
+            if g.axes.index(s_ax) == 1:
+                blk = blk.transpose(0, 1, 3, 2)
+            blk = blk.reshape(f.n, g.n)
+            F[f.offset:f.offset + f.n, g.offset:g.offset + g.n] = blk / f.patch_area_m2
+            F[g.offset:g.offset + g.n, f.offset:f.offset + f.n] = blk.T / g.patch_area_m2
+        return F
+
+    def dense_by_apply(self) -> np.ndarray:
+        """F by applying the FFT operator to the identity (a check of :meth:`dense`; slow)."""
+        return self.apply(np.eye(self.s.n))
 
 
 # ---------------------------------------------------------------------------- emission
