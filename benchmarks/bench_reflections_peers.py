@@ -9,22 +9,26 @@ the same quantities here, in this process. A peer that does not install is skipp
 reason recorded.
 
 The room: 5 x 5 x 3 m (the paper's), floor 0.3, ceiling 0.8, walls 0.6; one LED (m = 1)
-facing down at (1.8125, 2.3125, 3.0) m; three receivers facing up at z = 0.75 m, A = 1 cm^2,
-FOV 85 deg (vlc-rm refuses 90), n = 1.5. Coordinates are exact in float16 (vlc-rm stores its
-grid points as float16) and patch sizes divide the room sides, so both tools tile the room
-with the same patch centres.
+facing down at (1.78125, 2.3125, 3.0) m (on no patch centre for patches of 0.25, 0.2, 0.125,
+0.1 or 0.05 m); three receivers facing up at z = 0.75 m, A = 1 cm^2, FOV 85 deg (vlc-rm
+refuses 90), n = 1.5. Coordinates are exact in float16 (vlc-rm stores its grid points as
+float16) and patch sizes divide the room sides, so every tool tiles the room with the same
+patch centres.
 
 Constant factors (read from the peers' code, see the runners' docstrings):
 * vlc-rm omits the receiver's concentrator gain: its gains are multiplied by ``g = n^2 /
   sin^2(FOV)`` = 2.267 before comparing.
 * vlppy's first-bounce gain lacks the ``1/pi`` of the Lambertian reflection: divided by pi.
 
-Agreement is reported per bounce order as ``max_r |peer_r / isci_r - 1|`` at the same patch
-size (discretisation: vlc-rm and vlppy use point-to-point (midpoint) kernels between patch
-centres, isci exact patch form factors and quadrature; both converge to the same limit), and
-against isci at 0.1 m. Impulse responses: order 1 (vlc-rm's only like-for-like order; its
-higher orders use mean delays) compared by mean delay, RMS delay spread and the L1 distance of
-the unit-area shapes on 1 ns bins.
+Agreement is reported per bounce order as ``max_r |peer_r / isci_r - 1|``, at the same patch
+size and against isci at 0.1 m (isci is converged there: 0.1 vs 0.05 m is reported too).
+The peers use point-to-point (patch-centre, "midpoint") kernels, isci exact patch form factors
+and quadrature; ``midpoint_room`` re-implements the peers' kernel here in float64 so that the
+report separates the peers' discretisation error (midpoint vs isci, shrinking with the patch
+size) from any difference in the physics (peer vs midpoint: rounding only).
+Impulse responses: per order, mean delay, RMS delay spread and the L1 distance of the
+unit-area shapes on 1 ns bins, against :class:`isci.physics.impulse.TimeModel` on the same
+patches. Order 1 is the like-for-like comparison: vlc-rm's orders >= 2 use mean delays.
 
 Speed: isci (surfaces, transport, direct irradiance, 3 bounces, receiver factors) vs vlc-rm
 (its full run for the same receivers and 3 bounces) at the same patch sizes, side by side on
@@ -56,7 +60,7 @@ ROOM = {
     "room_m": [5.0, 5.0, 3.0],
     "patch_m": 0.25,
     "reflectivity": {"floor": 0.3, "ceiling": 0.8, "x0": 0.6, "x1": 0.6, "y0": 0.6, "y1": 0.6},
-    "led": {"position_m": [1.8125, 2.3125, 3.0], "lambertian_order": 1.0},
+    "led": {"position_m": [1.78125, 2.3125, 3.0], "lambertian_order": 1.0},
     "receivers": {"positions_m": [[2.5, 2.5, 0.75], [1.0, 4.0, 0.75], [4.25, 0.5, 0.75]],
                   "area_m2": 1e-4, "fov_deg": 85.0, "refractive_index": 1.5},
     "bounces": 3,
@@ -64,6 +68,7 @@ ROOM = {
 }
 RUNNERS = {"vlc-rm": HERE / "peers" / "run_vlcrm.py", "vlppy": HERE / "peers" / "run_vlppy.py"}
 TOL_VLCRM = 0.01  # must-hold 3: per bounce, after the concentrator gain
+IR_MIN_PATCH_M = 0.2  # impulse responses compared at these coarse grids only (isci's TimeModel is dense P^2)
 
 
 def n_patches(room: dict, patch_m: float) -> int:
@@ -143,29 +148,67 @@ def isci_room(room: dict, patch_m: float | None = None) -> dict:
     return {"n_patches": int(S.n), "dc_gain": np.array(h), "elapsed_s": elapsed}
 
 
-def isci_impulse_order1(room: dict, patch_m: float, bin_s: float) -> list[np.ndarray]:
-    """isci's first-order impulse response of each receiver on bins of ``bin_s`` from t = 0, 1/s.
+def midpoint_room(room: dict, patch_m: float, block: int = 512) -> dict:
+    """The peers' discretisation, re-implemented here in float64: per-order gains with
+    point-to-point (patch-centre) kernels, as vlc-rm computes them (times its missing g).
 
-    LED -> patch k -> receiver with the delay (d_sk + d_kr) / c of the patch centre and the
-    weight of the radiosity computation (E0 by quadrature, point-to-patch factor): the same
-    patch-by-patch construction as vlc-rm's order 1 (Barry et al. 1993 recursion, first term).
+    ``E0_k = (m+1)/(2 pi) cos^m(phi) cos(alpha) / d^2`` at the centre,
+    ``F_kj = A_j cos(theta_kj) cos(theta_jk) / (pi d_kj^2)``, ``B^(1) = rho E0``,
+    ``B^(n+1) = rho F B^(n)``, ``h_n = A g sum_k B^(n)_k A_k cos(beta) cos(psi) [FOV] / (pi d^2)``.
+    It separates the two causes of a peer-vs-isci difference: this agrees with the peer to its
+    float16/float32 rounding, and converges to isci's exact-form-factor result as the patches
+    shrink. Memory: F is P x P float32 (0.1 m: 11,000^2 x 4 B = 0.48 GB), built in row blocks of
+    ``block`` (temporaries block x P x 3 float64, 135 MB).
     """
-    from isci.physics.radiosity import RoomSurfaces, emission_irradiance, receiver_factors_quadrature
+    from isci.physics.radiosity import RoomSurfaces
 
-    c = 299_792_458.0
     rec = room["receivers"]
-    led = np.asarray(room["led"]["position_m"], float)
-    rx = np.asarray(rec["positions_m"], float)
     S = RoomSurfaces(room["room_m"], room["reflectivity"], patch_m)
-    E0 = emission_irradiance(S, led[None, :], float(room["led"]["lambertian_order"]))[:, 0]
-    R = receiver_factors_quadrature(S, rx, (0.0, 0.0, 1.0), math.radians(rec["fov_deg"]))
-    w = rec["area_m2"] * concentrator_gain(room) * R * (S.rho * E0)[None, :]  # (R, P)
-    d = (np.linalg.norm(S.centres - led, axis=1)[None, :] + np.linalg.norm(S.centres[None] - rx[:, None], axis=2)) / c
-    out = []
-    for r in range(len(rx)):
-        idx = np.floor(d[r] / bin_s).astype(int)
-        out.append(np.bincount(idx, weights=w[r], minlength=int(idx.max()) + 1) / bin_s)
-    return out
+    c, nrm, A, rho = S.centres, S.normals, S.areas, S.rho
+    P = S.n
+    s = np.asarray(room["led"]["position_m"], float)
+    m = float(room["led"]["lambertian_order"])
+    v = c - s
+    d2 = (v * v).sum(1)
+    cphi = np.clip(-v[:, 2] / np.sqrt(d2), 0.0, None)
+    calpha = np.clip(-(v * nrm).sum(1) / np.sqrt(d2), 0.0, None)
+    E0 = (m + 1) / (2 * math.pi) * cphi**m * calpha / d2
+    F = np.empty((P, P), np.float32)
+    for i0 in range(0, P, block):
+        u = c[None, :, :] - c[i0:i0 + block, None, :]  # (b, P, 3) from k to j
+        dd = (u * u).sum(2)
+        np.fill_diagonal(dd[:, i0:i0 + block], np.inf)
+        ck = np.clip((u * nrm[i0:i0 + block, None, :]).sum(2), 0.0, None)
+        cj = np.clip(-(u * nrm[None, :, :]).sum(2), 0.0, None)
+        F[i0:i0 + block] = (A[None, :] * ck * cj / (math.pi * dd * dd)).astype(np.float32)
+    rx = np.asarray(rec["positions_m"], float)
+    w = c[None, :, :] - rx[:, None, :]  # (R, P, 3) receiver -> patch
+    dr2 = (w * w).sum(2)
+    cpsi = w[..., 2] / np.sqrt(dr2)
+    cbeta = np.clip(-(w * nrm[None]).sum(2) / np.sqrt(dr2), 0.0, None)
+    fov_ok = cpsi >= math.cos(math.radians(rec["fov_deg"]))
+    Rk = np.where(fov_ok, A[None, :] * cbeta * cpsi / (math.pi * dr2), 0.0)  # (R, P)
+    g = concentrator_gain(room)
+    B = rho * E0
+    h = []
+    for _ in range(int(room["bounces"])):
+        h.append(rec["area_m2"] * g * (Rk @ B))
+        B = rho * (F @ B.astype(np.float32)).astype(float)
+    return {"n_patches": int(P), "dc_gain_reflected": np.array(h)}
+
+
+def isci_impulse(room: dict, patch_m: float, bin_s: float) -> np.ndarray:
+    """isci's impulse responses per order (R, K+1, T) in 1/s (bin weight / bin width), from
+    :class:`isci.physics.impulse.TimeModel` (radiosity in time, Barry et al. 1993) on the same
+    patches, no rescale to a finer grid, no LOS term."""
+    from isci.physics.impulse import TimeModel
+
+    rec = room["receivers"]
+    tm = TimeModel(room["room_m"], room["reflectivity"], np.asarray(room["led"]["position_m"], float)[None, :],
+                   float(room["led"]["lambertian_order"]), [1.0], patch_m, bin_s, int(room["bounces"]))
+    res = tm.responses(np.asarray(rec["positions_m"], float), (0.0, 0.0, 1.0), rec["area_m2"],
+                       math.radians(rec["fov_deg"]), rec["refractive_index"])
+    return res.h / bin_s
 
 
 def shape_stats(h, bin_s: float) -> dict:
@@ -211,6 +254,17 @@ def run() -> dict:
     res["isci"] = {f"{p:g}": {"n_patches": v["n_patches"], "elapsed_s": v["elapsed_s"],
                               "dc_gain": v["dc_gain"].tolist()} for p, v in isci.items()}
     ref = isci[0.1]["dc_gain"]
+    fine = isci_room(room, 0.05)
+    res["isci_convergence"] = {"rel_diff_0p1m_vs_0p05m_per_order": agreement(ref, fine["dc_gain"]),
+                               "elapsed_0p05m_s": fine["elapsed_s"], "n_patches_0p05m": fine["n_patches"]}
+    # the peers' point-to-point discretisation, re-implemented (float64): separates the peer's
+    # discretisation error from any difference in the physics
+    mid = {}
+    for p in sorted(set(patches + [0.1]), reverse=True):
+        mid[p] = midpoint_room(room, p)["dc_gain_reflected"]
+    res["midpoint_reference"] = {f"{p:g}": {"rel_diff_vs_isci_same_patch_orders_1_to_K": agreement(h, isci[p]["dc_gain"][1:]),
+                                            "rel_diff_vs_isci_0p1m_orders_1_to_K": agreement(h, ref[1:])}
+                                 for p, h in mid.items()}
 
     # ---- vlc-rm
     vr: dict = {"patches": {}}
@@ -226,19 +280,20 @@ def run() -> dict:
         same = agreement(h, isci[p]["dc_gain"])
         entry = {"n_patches": out["n_patches"], "dc_gain_raw": out["dc_gain"], "dc_gain_corrected": h.tolist(),
                  "rel_diff_vs_isci_same_patch": same, "rel_diff_vs_isci_0p1m": agreement(h, ref),
+                 "rel_diff_vs_midpoint_reference_orders_1_to_K": agreement(h[1:], mid[p]),
                  "elapsed_s": out["elapsed_s"], "peak_rss_mb": out["peak_rss_mb"],
                  "isci_elapsed_s": isci[p]["elapsed_s"],
                  "speed_ratio_same_patch": out["elapsed_s"]["total"] / isci[p]["elapsed_s"],
                  "agree_within_tol": bool(max(same) <= TOL_VLCRM)}
-        # order-1 impulse response shape
-        ir_peer = out["impulse"]["per_order"][1] if len(out["impulse"]["per_order"]) > 1 else []
-        if ir_peer:
-            ir_isci = isci_impulse_order1(room, p, room["ir_bin_s"])
-            entry["impulse_order1"] = [
-                {"vlcrm": shape_stats(np.asarray(a) * concentrator_gain(room), room["ir_bin_s"]),
-                 "isci": shape_stats(b, room["ir_bin_s"]),
-                 "l1_shape_distance_1ns": l1_shape_distance(a, b, room["ir_bin_s"])}
-                for a, b in zip(ir_peer, ir_isci)]
+        # impulse-response shapes, per order (order 1 is the like-for-like one, see the docstring)
+        ir_peer = out["impulse"]["per_order"]
+        if p >= IR_MIN_PATCH_M and len(ir_peer) > 1:
+            ir_isci = isci_impulse(room, p, room["ir_bin_s"])  # (R, K+1, T)
+            entry["impulse"] = [[
+                {"vlcrm": shape_stats(ir_peer[k][r], room["ir_bin_s"]),
+                 "isci": shape_stats(ir_isci[r, k], room["ir_bin_s"]),
+                 "l1_shape_distance_1ns": l1_shape_distance(ir_peer[k][r], ir_isci[r, k], room["ir_bin_s"])}
+                for r in range(len(ir_isci))] for k in range(1, len(ir_peer))]
         vr["patches"][f"{p:g}"] = entry
         times.append((out["n_patches"], out["elapsed_s"]["total"]))
     if times:

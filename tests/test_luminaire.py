@@ -401,3 +401,23 @@ def test_photometry_file_excludes_lambertian_fields(paper, tmp_path):
     with pytest.raises(InputError, match="eta_lm_per_w"):
         paper.with_overrides({"leds.photometry_file": str(p), "leds.semi_angle_deg": None,
                               "leds.eta_lm_per_w": None, "leds.intensity_cd_per_w": 30.0})
+
+
+# ---------------------------------------------------------------------------- first bounce (radiosity)
+def test_radiosity_first_bounce_takes_the_luminaire():
+    """The radiosity's direct irradiance E0 uses the luminaire: the flux reaching the room's
+    surfaces, sum_k A_k E0_k, is the part of the emission below the ceiling plane. Untilted
+    batwing: all of it (1 W per W). Lambertian tilted by t: (1 + cos t) / 2 (the rest points
+    above the ceiling plane the LED sits in; the view factor of a tilted plane)."""
+    from isci.physics.radiosity import RoomSurfaces, emission_irradiance
+
+    rho = {k: 0.5 for k in ("floor", "ceiling", "x0", "x1", "y0", "y1")}
+    S = RoomSurfaces((5.0, 5.0, 3.0), rho, 0.1)
+    led = np.array([[2.45, 2.55, 3.0]])
+    bat = load_photometry(EXAMPLES / "batwing.ldt")
+    flux = float(S.areas @ emission_irradiance(S, led, 1.0, bat, order=6)[:, 0])
+    assert flux == pytest.approx(1.0, abs=1e-6)  # measured 1.2e-8 (quadrature)
+    t = math.radians(30)
+    tilted = lambertian(1.0).oriented(t, math.radians(60))
+    flux = float(S.areas @ emission_irradiance(S, led, 1.0, tilted, order=6)[:, 0])
+    assert flux == pytest.approx((1 + math.cos(t)) / 2, abs=1e-6)  # measured 6e-10
