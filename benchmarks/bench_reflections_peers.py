@@ -30,12 +30,13 @@ Impulse responses: per order, mean delay, RMS delay spread and the L1 distance o
 unit-area shapes on 1 ns bins, against :class:`isci.physics.impulse.TimeModel` on the same
 patches. Order 1 is the like-for-like comparison: vlc-rm's orders >= 2 use mean delays.
 
-Speed: isci (surfaces, transport, direct irradiance, 3 bounces, receiver factors) vs vlc-rm
-(its full run for the same receivers and 3 bounces) at the same patch sizes, side by side on
-this machine. vlc-rm at 0.1 m needs about 10 GB and many minutes here, so by default it runs at
-0.25 and 0.2 m and its time at 0.1 m is extrapolated with the power law fitted to the measured
-points (t ~ N^b, N patches); ``ISCI_BENCH_PEERS_PATCHES="0.25,0.2,0.125,0.1"`` measures more.
-Timings on the shared machine are under load.
+Speed: isci (surfaces, transport, direct irradiance, 3 bounces, receiver factors, LOS) vs
+vlc-rm (its run for the same three receivers and 3 bounces) at the same patch sizes, side by
+side on this machine; by default at 0.25, 0.2 and 0.1 m (vlc-rm at 0.1 m: about 80 s and
+5.4 GB here). If vlc-rm's largest run is coarser than 0.1 m (``ISCI_BENCH_PEERS_PATCHES``, e.g.
+"0.25,0.2" on a small machine), its 0.1 m time is extrapolated with the power law t ~ N^b fitted
+to the measured points (N patches) and flagged ``vlcrm_0p1m_is_extrapolated``. Timings on the
+shared machine are under load.
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "peers"))
 
 import venvs  # noqa: E402  (benchmarks/peers/venvs.py)
+from _timing import timings  # noqa: E402  (benchmarks/_timing.py)
 
 ROOM = {
     "room_m": [5.0, 5.0, 3.0],
@@ -194,7 +196,9 @@ def midpoint_room(room: dict, patch_m: float, block: int = 512) -> dict:
     for _ in range(int(room["bounces"])):
         h.append(rec["area_m2"] * g * (Rk @ B))
         B = rho * (F @ B.astype(np.float32)).astype(float)
-    return {"n_patches": int(P), "dc_gain_reflected": np.array(h)}
+    rows = F.sum(axis=1, dtype=float)  # closed box: exactly 1 for exact form factors
+    closure = {"mean_row_sum": float((A * rows).sum() / A.sum()), "max_row_sum": float(rows.max())}
+    return {"n_patches": int(P), "dc_gain_reflected": np.array(h), "closure": closure}
 
 
 def isci_impulse(room: dict, patch_m: float, bin_s: float) -> np.ndarray:
@@ -238,7 +242,7 @@ def l1_shape_distance(a, b, bin_s: float, coarse_s: float = 1e-9) -> float:
 
 def _patches() -> list[float]:
     env = os.environ.get("ISCI_BENCH_PEERS_PATCHES")
-    return [float(x) for x in env.split(",")] if env else [0.25, 0.2]
+    return [float(x) for x in env.split(",")] if env else [0.25, 0.2, 0.1]
 
 
 def run() -> dict:
@@ -251,7 +255,9 @@ def run() -> dict:
     isci = {}
     for p in sorted(set(patches + [0.1]), reverse=True):
         isci[p] = isci_room(room, p)
-    res["isci"] = {f"{p:g}": {"n_patches": v["n_patches"], "elapsed_s": v["elapsed_s"],
+    for p in isci:  # median of 5 (the first call also imports and warms up)
+        isci[p]["elapsed_s"] = float(np.median(timings(lambda: isci_room(room, p), 5)))
+    res["isci"] = {f"{p:g}": {"n_patches": v["n_patches"], "elapsed_median_s": v["elapsed_s"],
                               "dc_gain": v["dc_gain"].tolist()} for p, v in isci.items()}
     ref = isci[0.1]["dc_gain"]
     fine = isci_room(room, 0.05)
@@ -259,12 +265,16 @@ def run() -> dict:
                                "elapsed_0p05m_s": fine["elapsed_s"], "n_patches_0p05m": fine["n_patches"]}
     # the peers' point-to-point discretisation, re-implemented (float64): separates the peer's
     # discretisation error from any difference in the physics
-    mid = {}
+    mid, closure = {}, {}
     for p in sorted(set(patches + [0.1]), reverse=True):
-        mid[p] = midpoint_room(room, p)["dc_gain_reflected"]
-    res["midpoint_reference"] = {f"{p:g}": {"rel_diff_vs_isci_same_patch_orders_1_to_K": agreement(h, isci[p]["dc_gain"][1:]),
-                                            "rel_diff_vs_isci_0p1m_orders_1_to_K": agreement(h, ref[1:])}
-                                 for p, h in mid.items()}
+        mr = midpoint_room(room, p)
+        mid[p], closure[p] = mr["dc_gain_reflected"], mr["closure"]
+    res["midpoint_reference"] = {
+        f"{p:g}": {"rel_diff_vs_isci_same_patch_orders_1_to_K": agreement(h, isci[p]["dc_gain"][1:]),
+                   "rel_diff_vs_isci_0p1m_orders_1_to_K": agreement(h, ref[1:]),
+                   "closure_area_weighted_mean_row_sum_of_F": closure[p]["mean_row_sum"],
+                   "closure_max_row_sum_of_F": closure[p]["max_row_sum"]}
+        for p, h in mid.items()}
 
     # ---- vlc-rm
     vr: dict = {"patches": {}}
