@@ -287,6 +287,8 @@ class Reflections(_Strict):
     time_bin_s: float = _f(0.5e-9, "s", "bin width of the impulse response", gt=0, le=1e-7)
     channel_bounces: int = _f(3, "-", "bounces in the impulse response of isci channel", ge=1, le=10)
     map_spacing_m: float = _f(0.5, "m", "spacing of the delay-spread map of isci channel", gt=0, le=10)
+    sensing_patch_m: float = _f(0.25, "m", "patch side of the body's second-order reflection terms (sensing)",
+                                gt=0, le=10)
 
 
 class Scenario(_Strict):
@@ -389,7 +391,7 @@ class Scenario(_Strict):
         if rf.bounces is not None and rf.model != "all":
             raise InputError("reflections.bounces", rf.bounces, "only with model='all' ('first' is one bounce)")
         short = min(r.length_m, r.width_m, r.height_m)
-        for fname in ("patch_m", "time_patch_m", "map_spacing_m"):
+        for fname in ("patch_m", "time_patch_m", "map_spacing_m", "sensing_patch_m"):
             v = getattr(rf, fname)
             if v > short:
                 raise InputError(f"reflections.{fname}", v, f"must not exceed the shortest room side ({short} m)")

@@ -42,6 +42,7 @@ from ..physics.noise import NoiseParams, shot_variance, thermal_variance
 from .body import (BodyPatches, footprint_x_intervals, lattice_body_gain, patch_sum_gain,
                    shadow_x_core, shadow_x_intervals, shadow_y_extent)
 from .nlos import FloorGrid, floor_factors
+from .reflections import BodyReflections
 
 __all__ = ["SensingModel"]
 
@@ -98,6 +99,10 @@ class SensingModel:
                                        s.refractive_index, s.filter_gain, luminaire=self.luminaire)
         self.c = s.floor_reflectivity * (self.m + 1.0) * s.area_m2 * self.grid.area_m2 / (2.0 * math.pi**2)
         self.empty_gain = self.c * (self.a @ self.b)  # (M, N)
+        #: issue 12: room reflections (None without them; then nothing below changes)
+        self.reflections = BodyReflections(self, system) if getattr(system, "room_light", None) is not None else None
+        if self.reflections is not None:
+            self.empty_gain = self.empty_gain + self.reflections.empty_extra
         self._prefix()
         self.noise = NoiseParams.sensing_from_scenario(sc)
         self.D = self._build_table()
@@ -336,6 +341,8 @@ class SensingModel:
         for k0 in range(0, len(xy), self.block):
             blk = xy[k0:k0 + self.block]
             out[k0:k0 + len(blk)] = self.body_gain(blk) - self.removed_gain(blk)
+        if self.reflections is not None:
+            out += self.reflections.change(xy)
         return out
 
     def _build_table(self) -> np.ndarray:
@@ -354,6 +361,8 @@ class SensingModel:
             blk = xy[k0:k0 + step]
             rem = self.removed_gain(blk)
             out[k0:k0 + len(blk)] = (body[k0:k0 + len(blk)] if body is not None else self.body_gain(blk)) - rem
+        if self.reflections is not None:
+            out += self.reflections.change(xy)
         return out
 
     # ------------------------------------------------------------------ tables at a power vector
