@@ -126,6 +126,15 @@ class Luminaire:
             self._mu[self.gamma_deg == 90.0] = 0.0
             self._mu[self.gamma_deg == 180.0] = -1.0
             self._c_rad = np.radians(self.c_deg)
+            # lookup helpers of _eval (bilinear in (C, mu)); table rows are C planes
+            self._neg_mu = -self._mu
+            self._inv_dmu = 1.0 / (self._mu[:-1] - self._mu[1:])
+            dc = np.diff(self._c_rad)
+            self._inv_dc = 1.0 / dc
+            self._dc_uniform = bool(np.all(np.abs(dc - dc[0]) <= 1e-12 * dc[0]))
+            self._flat = np.ascontiguousarray(self.table).ravel()
+            #: every C plane alike: the azimuth is not needed
+            self.rotational = bool(np.all(self.table == self.table[:1]))
 
     # ------------------------------------------------------------------ construction helpers
     @property
@@ -173,25 +182,34 @@ class Luminaire:
             pos = np.clip(mu, 0.0, None)
             val = pos if m == 1.0 else np.power(pos, m)
             return np.where(mu > 0, (m + 1.0) / (2.0 * math.pi) * val, 0.0)
-        gm = self._mu  # decreasing
+        shape = mu.shape
+        mu = mu.ravel()
+        gm = self._mu  # decreasing, >= 2 samples
         ng = len(gm)
-        # interval j with gm[j] >= mu >= gm[j+1]
-        j = np.searchsorted(-gm, -mu, side="right") - 1
+        # interval j with gm[j] >= mu >= gm[j+1]; wj: weight of j + 1 (linear in mu)
+        j = np.clip(np.searchsorted(self._neg_mu, -mu, side="right") - 1, 0, ng - 2)
+        wj = (gm[j] - mu) * self._inv_dmu[j]
         inside = (mu <= gm[0]) & (mu >= gm[-1])
-        j = np.clip(j, 0, max(ng - 2, 0))
-        if ng == 1:
-            wj = np.zeros_like(mu)
-            j1 = j
+        T = self._flat
+        if self.rotational:
+            t0 = T.take(j)
+            v = t0 + wj * (T.take(j + 1) - t0)
         else:
-            j1 = j + 1
-            wj = (gm[j] - mu) / (gm[j] - gm[j1])  # weight of j+1
-        cr = np.mod(c_rad, 2.0 * math.pi)
-        ct = self._c_rad
-        i = np.clip(np.searchsorted(ct, cr, side="right") - 1, 0, len(ct) - 2)
-        wi = (cr - ct[i]) / (ct[i + 1] - ct[i])
-        T = self.table
-        v = ((1 - wi) * ((1 - wj) * T[i, j] + wj * T[i, j1]) + wi * ((1 - wj) * T[i + 1, j] + wj * T[i + 1, j1]))
-        return np.where(inside, v, 0.0)
+            cr = np.mod(c_rad.ravel(), 2.0 * math.pi)
+            ct = self._c_rad
+            if self._dc_uniform:
+                i = np.minimum((cr * self._inv_dc[0]).astype(np.intp), len(ct) - 2)
+            else:
+                i = np.clip(np.searchsorted(ct, cr, side="right") - 1, 0, len(ct) - 2)
+            wi = (cr - ct[i]) * self._inv_dc[i]
+            base = i * ng + j
+            t00 = T.take(base)
+            t10 = T.take(base + ng)
+            a = t00 + wj * (T.take(base + 1) - t00)
+            b = t10 + wj * (T.take(base + ng + 1) - t10)
+            v = a + wi * (b - a)
+        v[~inside] = 0.0
+        return v.reshape(shape)
 
     def local_coords(self, v):
         """``(mu, C)`` of world vectors v (..., 3) (need not be unit): cos(gamma) and C (rad)."""
@@ -213,6 +231,9 @@ class Luminaire:
         if self.m is not None and np.array_equal(self.frame, _BASE):
             d = np.sqrt(np.einsum("...k,...k->...", v, v))
             return self._eval(-v[..., 2] / d, 0.0)
+        if self.m is None and self.rotational:
+            d = np.sqrt(np.einsum("...k,...k->...", v, v))
+            return self._eval((v @ self.frame[:, 2]) / d, 0.0)
         mu, c = self.local_coords(v)
         return self._eval(mu, c)
 
