@@ -54,6 +54,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "peers"))
+sys.path.insert(0, str(HERE))  # _timing (run.py adds it too)
 
 import venvs  # noqa: E402  (benchmarks/peers/venvs.py)
 from _timing import timings  # noqa: E402  (benchmarks/_timing.py)
