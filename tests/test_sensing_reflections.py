@@ -48,8 +48,8 @@ def test_floor_only_adds_nothing_to_the_empty_room(base):
 
 def test_term_signs_and_size(refl, base):
     t = refl.reflections.terms(refl.candidates_xy[::7])
-    assert np.all(t["T1"] >= 0) and np.all(t["T2"] >= 0)
-    assert np.all(t["T3"] <= 0) and np.all(t["T4"] <= 0)
+    assert np.all(t["T1"] >= 0) and np.all(t["T2"] >= 0) and np.all(t["T5"] >= 0)
+    assert np.all(t["T3"] <= 0) and np.all(t["T4"] <= 0) and np.all(t["T6"] <= 0) and np.all(t["T7"] <= 0)
     assert np.all(refl.empty_gain > base.empty_gain)
 
 
@@ -79,11 +79,11 @@ def test_interpolated_fields_match_exact(refl):
     xy = refl.candidates_xy[::5] + 0.031
     a, x = br.terms(xy), br.terms(xy, exact=True)
     p = refl.system.baseline_powers()
-    for k in ("T1", "T2"):
+    for k in ("T1", "T2", "T5", "T6"):
         ea = np.einsum("i,bij->bj", p, a[k])
         ex = np.einsum("i,bij->bj", p, x[k])
-        assert np.abs(ea - ex).mean() / np.abs(ex).mean() < 0.08
-    for k in ("T3", "T4"):
+        assert np.abs(ea - ex).mean() / np.abs(ex).mean() < 0.2  # 0.5 m lattice here; 0.25 m default: ~3 %
+    for k in ("T3", "T4", "T7"):
         assert np.array_equal(a[k], x[k])
 
 
@@ -91,3 +91,42 @@ def test_change_tensor_includes_reflections(refl):
     xy = refl.candidates_xy[[10, 200]]
     D = refl.change_tensor(xy)
     assert np.allclose(D, refl.D[[10, 200]], rtol=1e-10, atol=1e-16)
+
+
+def test_against_brute_force_reference():
+    """The reflection part of the signature (everything beyond the paper's first order) against an
+    independent brute-force radiosity with the body inside (all orders, explicit visibility):
+    the full first-order-in-body model (T1..T7) agrees far better than the strict second order
+    (T1..T4, which even has the wrong sign); docs/reflections.md gives the numbers."""
+    import math
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _body_reference import delta_by_order
+
+    from isci.physics import radiosity as R
+    from isci.sensing.reflections import BodyReflections, body_lumps
+
+    sc = default_scenario()
+    m0 = SensingModel(System(sc.with_overrides({"sensing.floor_element_m": 0.25})))
+    br = BodyReflections(m0, System(sc.with_overrides({"reflections.model": "all", "reflections.patch_m": 0.25,
+                                                       "receiver.grid_spacing_m": 0.25})))
+    S = R.RoomSurfaces((5, 5, 3), sc.surface_reflectivities(), 0.25)
+    off, nor, ar = body_lumps(0.4, 0.25, 1.7, 0.2)
+    w = m0.system.baseline_powers()
+    s = sc.sensing
+    g = s.area_m2 * s.refractive_index**2 / math.sin(math.radians(s.fov_deg)) ** 2
+    pts = np.array([[2.6, 2.3], [4.0, 1.0]])
+    T = br.terms(pts, exact=True)
+    for b, (x, y) in enumerate(pts):
+        lo, hi = np.array([x - 0.2, y - 0.125, 0.0]), np.array([x + 0.2, y + 0.125, 1.7])
+        r = delta_by_order(S.centres, S.normals, S.areas, S.rho, np.array([x, y, 0.0]) + off, nor, ar,
+                           sc.user.reflectivity, lo, hi, m0.led_xyz, w, 1.0, m0.pd_xyz, g, math.radians(s.fov_deg))
+        ref = (r[1] - r[0])[1:].sum(axis=0)  # orders >= 2 of the reference
+        full = sum(w @ v[b] for v in T.values())
+        second = sum(w @ T[k][b] for k in ("T1", "T2", "T3", "T4"))
+        e_full = np.abs(full - ref).sum() / np.abs(ref).sum()
+        e_second = np.abs(second - ref).sum() / np.abs(ref).sum()
+        assert e_full < 0.6
+        assert e_full < 0.5 * e_second

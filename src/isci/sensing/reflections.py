@@ -25,10 +25,23 @@ and with the body lumped into ``lumps`` (top face + each side face cut in ~0.4 m
 * T4  the body shadows floor patches from LED i: their direct light no longer feeds the
   further bounces, ``-sum_k E0_ki (Y_jk - rho_k R_jk)`` (the direct floor -> PD part is Eq. 7's).
 
-Neglected (third order and beyond, or geometric): body -> body, the body blocking
-surface-to-surface exchange and LED -> wall paths, walls hidden from a PD (its 60 deg FOV looks
-at the floor), the double removal of a path that is both shadowed from the LED and hidden from
-the PD. docs/reflections.md states the measured size of every term.
+* T5  surfaces -> body -> surfaces (-> further bounces) -> PD: the room light the body
+  intercepts, re-emitted, ``rho_u A_u E_u G_uk Y_jk``.
+* T6  the body blocks surface-to-surface exchange: lump u intercepts ``B_k A_k A_u G_uk`` from
+  patch k, which would have landed on the patch its ray continues to (``_hit``): that
+  irradiance and all its further bounces are lost (``-Y / A`` at the hit patch).
+* T7  the body blocks LED -> wall/ceiling light the same way (LED -> floor is T4 and Eq. 7).
+
+T1..T4 are the second-order terms the issue asks for; T5..T7 complete the model to first
+order in the body and all orders in the room (a convex body never sees itself, so there is
+no body -> body path). Measured against an independent brute-force radiosity with the body
+inside (tests/_body_reference.py): the strict second order even has the wrong sign of the
+reflected part; T1..T7 agree to the reference's own discretisation (docs/reflections.md).
+Neglected: paths meeting the body twice (body -> room -> body), walls hidden from a PD (its
+60 deg FOV looks at the floor), the double removal of a path both shadowed and hidden.
+The smooth lump fields (E_u, GY_u and T6) are computed on a lattice of body positions of
+spacing ``sensing_patch_m`` and interpolated bilinearly (error ~3 %, tested); T1-T4 and T7's
+geometry are exact per position.
 
 Memory per block of b positions: b x U x P float64 (64 x 17 x 1,760 = 15 MB at 0.25 m).
 """
@@ -130,6 +143,7 @@ class BodyReflections:
         self.R = self.kr * receiver_factors_quadrature(S, pd, _DOWN, fov, rf.pd_order)  # (N, P) W per W/m^2
         self.Y = self._adjoint(rl, self.R)  # (N, P)
         self.Yp = self.Y - self.R * S.rho[None, :]
+        self.YoA = self.Y / S.areas[None, :]  # response to a flux (W) landing on patch k
         self.offsets, self.normals, self.areas = body_lumps(u.width_m, u.depth_m, u.height_m)
         self.rho_u = u.reflectivity
         self.lum = lum
@@ -159,10 +173,38 @@ class BodyReflections:
                 break
         return (rho * acc).T
 
+    def _hit(self, c, v):
+        """Index of the room patch where rays from points c along directions v (..., 3) leave
+        the box (the light a lump intercepts would have landed there)."""
+        S = self.S
+        D = S.dims
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(v > 0, (D - c) / v, np.where(v < 0, -c / v, np.inf))
+        ax = np.argmin(t, axis=-1)
+        tt = np.take_along_axis(t, ax[..., None], -1)
+        p = c + tt * v
+        hi = np.take_along_axis(v, ax[..., None], -1)[..., 0] > 0
+        idx = np.zeros(ax.shape, np.intp)
+        h = [e[1] - e[0] for e in S.grid_edges]
+        for f in S.faces:
+            sel = (ax == f.axis) & (hi == (f.plane_m > 0))
+            if not np.any(sel):
+                continue
+            a0, a1 = f.axes
+            n0, n1 = f.shape
+            i0 = np.clip((p[..., a0][sel] / h[a0]).astype(np.intp), 0, n0 - 1)
+            i1 = np.clip((p[..., a1][sel] / h[a1]).astype(np.intp), 0, n1 - 1)
+            idx[sel] = f.offset + i0 * n1 + i1
+        return idx
+
     def _fields(self, xy):
-        """Smooth fields of the lumps at body positions (B, 2): the irradiance from the room
-        ``E_u`` (B, U, M) [W/m^2 per W] and the PD response to the lump's exitance
-        ``GY_u`` (B, U, N) [W per W/m^2 ... per unit exitance area]: P-sized sums, exact."""
+        """Fields of the lumps at body positions (B, 2), exact P-sized sums:
+
+        * ``E_u`` (B, U, M): irradiance of lump u from the room, W/m^2 per W;
+        * ``GY_u`` (B, U, N): PD response to a unit exitance of lump u (all further bounces);
+        * ``X`` (B, M, N): the blocked surface-to-surface exchange (T6): every lump intercepts
+          ``B_k A_k A_u G_uk`` from patch k, which would have landed on the patch its ray reaches.
+        """
         c = np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)[:, None, :] + self.offsets[None]  # (B, U, 3)
         nrm = self.normals
         Sq, Sn, SA = self.S.centres, self.S.normals, self.S.areas
@@ -172,8 +214,15 @@ class BodyReflections:
         cth = np.einsum("bupk,uk->bup", v, nrm) / d
         cbe = -np.einsum("bupk,pk->bup", v, Sn) / d
         G = np.where((cth > 0) & (cbe > 0), cth * cbe / (math.pi * d2), 0.0)  # (B, U, P)
-        del v, d2, d, cth, cbe
-        return G @ (SA[:, None] * self.B), G @ self.Y.T
+        del d2, d, cth, cbe
+        hit = self._hit(np.broadcast_to(c[:, :, None, :], v.shape), -v)  # continuation beyond the lump
+        del v
+        B, U, P = G.shape
+        W = (G * self.areas[None, :, None]).reshape(B, U * P)
+        AB = np.tile(SA[:, None] * self.B, (U, 1))  # (U P, M)
+        Yh = self.YoA.T[hit.reshape(B, U * P)]  # (B, U P, N)
+        X = -np.matmul((W[:, :, None] * AB[None]).transpose(0, 2, 1), Yh)  # (B, M, N)
+        return G @ (SA[:, None] * self.B), G @ self.Y.T, X
 
     def _lattice(self):
         """The fields on a lattice of body positions (spacing ``sensing_patch_m``, covering the
@@ -185,18 +234,20 @@ class BodyReflections:
             ys = np.linspace(0.0, r.width_m, max(2, int(math.ceil(r.width_m / h)) + 1))
             gx, gy = np.meshgrid(xs, ys, indexing="ij")
             pts = np.column_stack([gx.ravel(), gy.ravel()])
-            E, GY = [], []
-            for k0 in range(0, len(pts), self.block):
-                e, g = self._fields(pts[k0:k0 + self.block])
+            E, GY, X = [], [], []
+            for k0 in range(0, len(pts), 16):
+                e, g, x = self._fields(pts[k0:k0 + 16])
                 E.append(e)
                 GY.append(g)
+                X.append(x)
             U = len(self.areas)
             self._lat = (xs, ys, np.concatenate(E).reshape(len(xs), len(ys), U, -1),
-                         np.concatenate(GY).reshape(len(xs), len(ys), U, -1))
+                         np.concatenate(GY).reshape(len(xs), len(ys), U, -1),
+                         np.concatenate(X).reshape(len(xs), len(ys), self.model.M, self.model.N))
         return self._lat
 
     def _interp(self, xy):
-        xs, ys, E, GY = self._lattice()
+        xs, ys, E, GY, X = self._lattice()
         fx = np.clip((xy[:, 0] - xs[0]) / (xs[1] - xs[0]), 0, len(xs) - 1 - 1e-12)
         fy = np.clip((xy[:, 1] - ys[0]) / (ys[1] - ys[0]), 0, len(ys) - 1 - 1e-12)
         ix, iy = fx.astype(int), fy.astype(int)
@@ -206,17 +257,21 @@ class BodyReflections:
             return ((1 - tx) * (1 - ty) * A[ix, iy] + tx * (1 - ty) * A[ix + 1, iy]
                     + (1 - tx) * ty * A[ix, iy + 1] + tx * ty * A[ix + 1, iy + 1])
 
-        return bil(E), bil(GY)
+        return bil(E), bil(GY), bil(X)
 
     def terms(self, xy, exact: bool = False) -> dict:
-        """The four terms T1..T4 at positions (B, 2), each (B, M, N) W/W. The room fields of
+        """The terms T1..T5 at positions (B, 2), each (B, M, N) W/W. The room fields of
         T1/T2 are interpolated from the lattice unless ``exact``."""
         xy = np.asarray(xy, float).reshape(-1, 2)
         sc = self.model.scenario
         u, s = sc.user, sc.sensing
         nrm = self.normals
         c = np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)[:, None, :] + self.offsets[None]  # (B, U, 3)
-        E_u, GY = self._fields(xy) if exact else self._interp(xy)
+        if exact:
+            parts = [self._fields(xy[k0:k0 + 16]) for k0 in range(0, len(xy), 16)]
+            E_u, GY, T6 = (np.concatenate([p_[i] for p_ in parts]) for i in range(3))
+        else:
+            E_u, GY, T6 = self._interp(xy)
         # T1: surfaces -> lump -> PD
         b = receiver_factor(c.reshape(-1, 3), np.repeat(nrm[None], len(xy), 0).reshape(-1, 3),
                             self.model.pd_xyz, self.fov, s.refractive_index, s.filter_gain).reshape(len(xy), -1,
@@ -230,13 +285,21 @@ class BodyReflections:
         I = emission_intensity(self.model.led_xyz, c, self.model.m, self.lum)  # (B, U, M)
         E_dir = np.where(ca > 0, I * np.clip(ca, 0, None) / dl2, 0.0)
         T2 = np.einsum("bum,bun,u->bmn", E_dir, GY, self.rho_u * self.areas)
+        # T5: surfaces -> lump -> surfaces -> PD (re-emission of the room light the body intercepts)
+        T5 = np.einsum("bum,bun,u->bmn", E_u, GY, self.rho_u * self.areas)
+        # T7: LED light a lump intercepts that would have reached a wall or the ceiling (the floor is T4)
+        hit = self._hit(np.broadcast_to(c[:, :, None, :], vl.shape), vl)  # (B, U, M)
+        fl = self.S.face("floor")
+        on_floor = (hit >= fl.offset) & (hit < fl.offset + fl.n)
+        flux = np.where(on_floor, 0.0, E_dir * self.areas[None, :, None])  # (B, U, M) W per W
+        T7 = -np.einsum("bum,bumn->bmn", flux, self.YoA.T[hit])
         # T3 / T4: floor patches in the body's shadow
         shp = self._coverage(xy, self.model.pd_xyz)  # (B, N, Kf) shadowed fraction of each floor patch
         shl = self._coverage(xy, self.model.led_xyz)  # (B, M, Kf)
         fs = self.floor_sl
         T3 = -np.einsum("bnk,nk,km->bmn", shp, self.R[:, fs], self.Bhigh[fs])
         T4 = -np.einsum("bmk,km,nk->bmn", shl, self.E0[fs], self.Yp[:, fs])
-        return {"T1": T1, "T2": T2, "T3": T3, "T4": T4}
+        return {"T1": T1, "T2": T2, "T3": T3, "T4": T4, "T5": T5, "T6": T6, "T7": T7}
 
     def _coverage(self, xy, src):
         """Shadowed fraction of every coarse floor patch, (B, S, Kf): on each of ``sub`` rows
@@ -254,10 +317,10 @@ class BodyReflections:
         return frac.transpose(0, 1, 3, 2).reshape(B, Sn, n0 * n1)  # patch index i0 * n1 + i1 (x major)
 
     def change(self, xy) -> np.ndarray:
-        """Sum of the reflection terms, (B, M, N) W/W, in blocks of ``block`` positions."""
+        """Sum of the reflection terms T1..T5, (B, M, N) W/W, in blocks of ``block`` positions."""
         xy = np.asarray(xy, float).reshape(-1, 2)
         out = np.empty((len(xy), self.model.M, self.model.N))
         for k0 in range(0, len(xy), self.block):
             t = self.terms(xy[k0:k0 + self.block])
-            out[k0:k0 + len(t["T1"])] = t["T1"] + t["T2"] + t["T3"] + t["T4"]
+            out[k0:k0 + len(t["T1"])] = sum(t.values())
         return out
