@@ -421,3 +421,19 @@ def test_radiosity_first_bounce_takes_the_luminaire():
     tilted = lambertian(1.0).oriented(t, math.radians(60))
     flux = float(S.areas @ emission_irradiance(S, led, 1.0, tilted, order=6)[:, 0])
     assert flux == pytest.approx((1 + math.cos(t)) / 2, abs=1e-6)  # measured 6e-10
+
+
+@pytest.mark.parametrize("field, value", [("leds.tilt_deg", 95.0), ("leds.tilt_deg", -1.0),
+                                          ("leds.tilt_deg", float("nan")), ("leds.tilt_azimuth_deg", 400.0),
+                                          ("leds.rotation_deg", float("inf"))])
+def test_orientation_fields_are_bounded(paper, field, value):
+    with pytest.raises(InputError) as e:
+        paper.with_overrides({field: value})
+    assert e.value.field == field
+
+
+def test_tilt_without_file_tilts_the_lambertian(paper):
+    s = System(paper.with_overrides({"receiver.grid_spacing_m": 0.5, "leds.tilt_deg": 20.0,
+                                     "leds.tilt_azimuth_deg": 90.0}))
+    assert s.luminaire is not None and s.luminaire.is_lambertian
+    np.testing.assert_allclose(s.luminaire.axis, _unit(20, 90), atol=1e-15)
