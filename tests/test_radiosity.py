@@ -199,3 +199,12 @@ def test_photon_tracer_agrees():
     direct = (2 / (2 * np.pi) * (v[:, 2] / np.sqrt(d2)) * (v[:, 2] / np.sqrt(d2)) / d2).mean()
     assert abs(mc - (direct + refl)) < 3.5 * se
     assert refl > 10 * se  # the reflected part is resolved, not hidden in the noise
+
+
+def test_illuminance_at_points_includes_reflections():
+    """System.illuminance_per_watt_at (used by the closed-loop compliance) = the grid matrix."""
+    sc = default_scenario().with_overrides({"receiver.grid_spacing_m": 0.25, "reflections.patch_m": 0.25,
+                                            "reflections.model": "all"})
+    s = System(sc)
+    idx = [0, 37, 150, 399]
+    assert np.allclose(s.illuminance_per_watt_at(s.rx_xyz[idx]), s.illum_per_w[idx], rtol=1e-12)

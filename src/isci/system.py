@@ -132,8 +132,12 @@ class System:
         """Horizontal illuminance per optical watt at points ``rx_xyz`` (P, 3), (P, M) lx/W (Eq. 3,
         or the scenario's luminaire photometry)."""
         sc = self.scenario
-        return illuminance_per_watt(self.led_xyz, rx_xyz, sc.leds.m, sc.leds.intensity_per_watt_cd,
-                                    luminaire=self.luminaire, eta_lm_per_w=self.eta_lm_per_w)
+        e = illuminance_per_watt(self.led_xyz, rx_xyz, sc.leds.m, sc.leds.intensity_per_watt_cd,
+                                 luminaire=self.luminaire, eta_lm_per_w=self.eta_lm_per_w)
+        rl = getattr(self, "room_light", None)  # issue 12: + the reflected light (exact, per point)
+        if rl is not None:
+            e = e + self.eta_lm_per_w * rl.irradiance(np.asarray(rx_xyz, float).reshape(-1, 3))
+        return e
 
     # ------------------------------------------------------------------ sizes
     @property

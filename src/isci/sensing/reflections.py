@@ -43,7 +43,7 @@ The smooth lump fields (E_u, GY_u and T6) are computed on a lattice of body posi
 spacing ``sensing_patch_m`` and interpolated bilinearly (error ~3 %, tested); T1-T4 and T7's
 geometry are exact per position.
 
-Memory per block of b positions: b x U x P float64 (64 x 17 x 1,760 = 15 MB at 0.25 m).
+Memory per block of 16 positions: 16 x U x P x N float64 for T6 (16 x 17 x 1,760 x 8 = 31 MB at 0.25 m).
 """
 
 from __future__ import annotations
