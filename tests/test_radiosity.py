@@ -208,3 +208,15 @@ def test_illuminance_at_points_includes_reflections():
     s = System(sc)
     idx = [0, 37, 150, 399]
     assert np.allclose(s.illuminance_per_watt_at(s.rx_xyz[idx]), s.illum_per_w[idx], rtol=1e-12)
+
+
+@pytest.mark.parametrize("up", [True, False])
+def test_receiver_grid_one_height_fast_path(up):
+    """A grid of receivers at one height (the contracted wall path) = the dense exact factors."""
+    S = R.RoomSurfaces((2.0, 1.5, 1.2), _rho(), 0.2)
+    xs = (np.arange(8) + 0.5) * 0.25
+    ys = (np.arange(6) + 0.5) * 0.25
+    gx, gy = np.meshgrid(xs, ys)
+    rx = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.7)])
+    X = np.random.default_rng(4).random((S.n, 2))
+    assert np.abs(R.receiver_irradiance(S, X, rx, up) - R.receiver_factors(S, rx, up) @ X).max() < 1e-13

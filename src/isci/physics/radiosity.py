@@ -546,6 +546,14 @@ def _unique_index(vals, decimals=12):
     return u, inv.reshape(np.shape(vals))
 
 
+def _unique_offsets(edges, coord, decimals=12):
+    """Unique values of ``edges[None, :] - coord[:, None]`` and their index (L, n), computed on
+    the unique receiver coordinates first (a grid has few)."""
+    uc, inv = np.unique(coord, return_inverse=True)
+    u, ism = _unique_index(edges[None, :] - uc[:, None], decimals)
+    return u, ism[inv.reshape(-1)]
+
+
 def _corner_weights(Bf):
     """Corner weights of a piecewise-constant field (n0, n1, C) -> (n0+1, n1+1, C):
     ``W[A, B] = sum_{i,j in {0,1}} (-1)^(i+j) X[A-i, B-j]`` (zero outside)."""
@@ -598,8 +606,8 @@ def receiver_irradiance(surfaces: RoomSurfaces, X, rx_xyz, up: bool = True, bloc
         r = rx[idx]
         if f.axis == 2:
             c = np.abs(f.plane_m - r[:, 2])
-            ua, ia = _unique_index(e0[None, :] - r[:, [f.axes[0]]])
-            ub, ib = _unique_index(e1[None, :] - r[:, [f.axes[1]]])
+            ua, ia = _unique_offsets(e0, r[:, f.axes[0]])
+            ub, ib = _unique_offsets(e1, r[:, f.axes[1]])
             uc, ic = _unique_index(c)
             if ua.size * ub.size * uc.size <= 4 * len(r) * W.shape[0] * W.shape[1]:
                 T = point_parallel(ua[:, None, None], ub[None, :, None], uc[None, None, :])
@@ -614,8 +622,9 @@ def receiver_irradiance(surfaces: RoomSurfaces, X, rx_xyz, up: bool = True, bloc
             if f.axes[0] != s_ax:
                 W = W.transpose(1, 0, 2)
             c = np.abs(r[:, f.axis] - f.plane_m)
-            ua, ia = _unique_index(es[None, :] - r[:, [s_ax]])
-            ub, ib = _unique_index(np.clip(sgn * (ez[None, :] - r[:, [2]]), 0.0, None))
+            ua, ia = _unique_offsets(es, r[:, s_ax])
+            ub, ib = _unique_offsets(ez, r[:, 2])
+            ub = np.clip(sgn * ub, 0.0, None)  # heights in front of the receiver plane (repeats allowed)
             uc, ic = _unique_index(c)
             if ua.size * ub.size * uc.size <= 4 * len(r) * W.shape[0] * W.shape[1]:
                 T = point_perpendicular(ua[:, None, None], ub[None, :, None], uc[None, None, :])
@@ -624,6 +633,18 @@ def receiver_irradiance(surfaces: RoomSurfaces, X, rx_xyz, up: bool = True, bloc
                 get = lambda s: point_perpendicular(ua[ia[s]][:, :, None], ub[ib[s]][:, None, :],  # noqa: E731
                                                     uc[ic[s]][:, None, None])
             W = sgn * W  # heights measured downwards for a down-facing receiver reverse the z limits
+            nA, nB = W.shape[:2]
+            if np.all(ib == ib[:1]) and ua.size * uc.size * nA * C <= 3e7 and \
+                    ua.size * ub.size * uc.size <= 4 * len(r) * nA * nB:
+                # one receiver height: contract the heights first, Q[a, c, A] = sum_B T[a, B, c] W[A, B]
+                Tz = T[:, ib[0], :].transpose(0, 2, 1).reshape(-1, nB)  # (ua uc, nB)
+                Q = (Tz @ W.transpose(1, 0, 2).reshape(nB, -1)).reshape(ua.size, uc.size, nA, C)
+                rows = (ia * uc.size + ic[:, None]) * nA + np.arange(nA)[None, :]  # (L, nA)
+                Qf = Q.reshape(-1, C)
+                for k0 in range(0, len(r), 4 * block):
+                    sl = slice(k0, k0 + 4 * block)
+                    out[idx[sl]] += np.take(Qf, rows[sl], axis=0).sum(axis=1)
+                continue
         Wm = W.reshape(-1, C)
         for k0 in range(0, len(r), block):
             sl = slice(k0, k0 + block)
