@@ -220,3 +220,32 @@ def test_receiver_grid_one_height_fast_path(up):
     rx = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.7)])
     X = np.random.default_rng(4).random((S.n, 2))
     assert np.abs(R.receiver_irradiance(S, X, rx, up) - R.receiver_factors(S, rx, up) @ X).max() < 1e-13
+
+
+# ----------------------------------------------------------------- scenario sections
+@pytest.mark.parametrize("over,field", [
+    ({"reflections.bounces": 3}, "reflections.bounces"),  # only with model 'all'
+    ({"reflections.model": "first", "reflections.bounces": 2}, "reflections.bounces"),
+    ({"reflections.patch_m": 3.5}, "reflections.patch_m"),  # longer than the 3 m height
+    ({"reflections.model": "all", "surfaces.floor": 1.0, "surfaces.ceiling": 1.0, "surfaces.walls": 1.0},
+     "surfaces.walls"),
+    ({"surfaces.ceiling": 1.2}, "surfaces.ceiling"),
+    ({"surfaces.x0": -0.1}, "surfaces.x0"),
+    ({"reflections.model": "some"}, "reflections.model"),
+])
+def test_bad_reflection_fields(over, field):
+    from isci.errors import InputError
+
+    with pytest.raises(InputError) as err:
+        default_scenario().with_overrides(over)
+    assert str(err.value).startswith(field)
+
+
+def test_surface_defaults_and_overrides():
+    sc = default_scenario()
+    assert sc.surface_reflectivities() == {"floor": 0.54, "ceiling": 0.8, "x0": 0.6, "x1": 0.6, "y0": 0.6, "y1": 0.6}
+    sc2 = sc.with_overrides({"surfaces.y1": 0.2, "sensing.floor_reflectivity": 0.3})
+    assert sc2.surface_reflectivities()["y1"] == 0.2 and sc2.surface_reflectivities()["floor"] == 0.3
+    # all-1 surfaces are fine with a finite bounce count
+    sc.with_overrides({"reflections.model": "all", "reflections.bounces": 4, "surfaces.floor": 1.0,
+                       "surfaces.ceiling": 1.0, "surfaces.walls": 1.0})
