@@ -82,15 +82,15 @@ def delay_metrics(h, dt_s):
     """Mean delay, mean excess delay and RMS delay spread of binned responses h (..., T), s.
 
     ``tau_mean = sum t h / sum h``, ``tau_rms = sqrt(sum (t - tau_mean)^2 h / sum h)`` over the
-    bin centres (Kahn & Barry 1997, Eq. 9); the excess delay is measured from the first
-    non-zero bin (the first arrival).
+    bin centres (Kahn & Barry 1997, Eq. 9); the excess delay is measured from the first bin
+    above 1e-9 of the peak (the first arrival; FFT round-off never counts as an arrival).
     """
     h = np.asarray(h, float)
     t = (np.arange(h.shape[-1]) + 0.5) * dt_s
     tot = h.sum(axis=-1)
     mean = (h * t).sum(axis=-1) / tot
     rms = np.sqrt(np.clip((h * (t - mean[..., None]) ** 2).sum(axis=-1) / tot, 0.0, None))
-    first = np.argmax(h > 0, axis=-1)
+    first = np.argmax(h > 1e-9 * h.max(axis=-1, keepdims=True), axis=-1)
     return mean, mean - (first + 0.5) * dt_s, rms
 
 
@@ -242,6 +242,7 @@ class TimeModel:
                 W2f = np.fft.rfft(W2, n=2 * T, axis=1)
                 for order in range(3, self.K + 1):
                     c = np.fft.irfft((self._Bf[order - 1] * W2f).sum(axis=0), n=2 * T)
+                    c[c < 1e-12 * max(c.max(), 0.0)] = 0.0  # FFT round-off (~1e-16 of the peak) in empty bins
                     # bins b1 + b2 hold times in [(b1+b2) dt, (b1+b2+2) dt): half to each of the two bins
                     h[l, order] = 0.5 * c[:T]
                     h[l, order, 1:] += 0.5 * c[:T - 1]
