@@ -103,3 +103,12 @@ def test_channel_command_bad_arguments(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert all(line.startswith("isci: error:") for line in err)
     assert not out.exists()
+
+
+def test_round_off_is_not_an_arrival():
+    h = np.zeros(50)
+    h[:] = 1e-22  # FFT round-off level
+    h[10], h[20] = 1.0, 0.5
+    _, excess, _ = delay_metrics(h, 1e-9)
+    mean = (10.5 * 1.0 + 20.5 * 0.5 + 1e-22 * (np.arange(50) + 0.5).sum()) / (1.5 + 48e-22) * 1e-9
+    assert excess == pytest.approx(mean - 10.5e-9, rel=1e-9)
