@@ -8,6 +8,8 @@
   of the child, includes the interpreter and NumPy, ~60 MB). Target <= 2 GB.
 * ``impulse_one_rx_s``: one receiver, all 8 LEDs, 3 bounces, 0.5 ns bins, 0.25 m time patches
   (1,760): coarse grid, dense F, B^(1), B^(2), the receiver's W^(2) and orders 0-3. Target <= 1 s.
+* ``sensing_build_reflections_s``: the sensing table (K = 2,500) with every reflection term
+  (coarse room, 0.25 m body-position lattice, T1..T7); no target (0.4 s without reflections).
 Medians over repeats, wall-clock (``time.perf_counter``); CPU time beside it.
 """
 
@@ -87,6 +89,14 @@ def run() -> dict:
     res["impulse_one_rx_s"] = statistics.median(t)
     res["impulse_one_rx_cpu_s"] = (time.process_time() - c0) / 3
     res["impulse_bins"] = int(impulse().h.shape[-1])
+    # the sensing table (2,500 candidates at 0.1 m) with every reflection term
+    from isci.sensing import SensingModel
+
+    srefl = System(sc)
+    c0 = time.process_time()
+    t = timings(lambda: SensingModel(srefl), 1)
+    res["sensing_build_reflections_s"] = t[0]
+    res["sensing_build_reflections_cpu_s"] = time.process_time() - c0
     return res
 
 
