@@ -130,3 +130,24 @@ def test_against_brute_force_reference():
         e_second = np.abs(second - ref).sum() / np.abs(ref).sum()
         assert e_full < 0.6
         assert e_full < 0.5 * e_second
+
+
+def test_ray_continuation_hits_the_right_patch(refl):
+    """_hit: the returned patch lies in the plane where the ray leaves the room and contains the
+    exit point (checked against the patch rectangles directly)."""
+    br = refl.reflections
+    S = br.S
+    rng = np.random.default_rng(2)
+    c = rng.uniform([0.2, 0.2, 0.1], [4.8, 4.8, 2.9], (500, 3))
+    v = rng.normal(size=(500, 3))
+    k = br._hit(c, v)
+    for ci, vi, ki in zip(c, v, k):
+        f = next(f for f in S.faces if f.offset <= ki < f.offset + f.n)
+        t = (f.plane_m - ci[f.axis]) / vi[f.axis]
+        assert t > 0
+        p = ci + t * vi
+        assert np.all((p >= -1e-9) & (p <= S.dims + 1e-9))  # the first plane the ray meets
+        i0, i1 = divmod(ki - f.offset, f.shape[1])
+        e0, e1 = f.edges
+        assert e0[i0] - 1e-9 <= p[f.axes[0]] <= e0[i0 + 1] + 1e-9
+        assert e1[i1] - 1e-9 <= p[f.axes[1]] <= e1[i1 + 1] + 1e-9

@@ -175,27 +175,30 @@ class BodyReflections:
 
     def _hit(self, c, v):
         """Index of the room patch where rays from points c along directions v (..., 3) leave
-        the box (the light a lump intercepts would have landed there)."""
+        the box (the light a lump intercepts would have landed there). Vectorised: the exit
+        axis is the smallest positive distance to a wall plane; the patch index follows from
+        the uniform grid of each axis."""
         S = self.S
         D = S.dims
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(v > 0, (D - c) / v, np.where(v < 0, -c / v, np.inf))
+            t = np.where(v > 0, D - c, -c) / v  # distance (in units of |v|) to each axis' exit plane
+        t = np.where(v != 0, t, np.inf)
         ax = np.argmin(t, axis=-1)
         tt = np.take_along_axis(t, ax[..., None], -1)
         p = c + tt * v
         hi = np.take_along_axis(v, ax[..., None], -1)[..., 0] > 0
-        idx = np.zeros(ax.shape, np.intp)
-        h = [e[1] - e[0] for e in S.grid_edges]
+        n = np.asarray(S.counts)
+        h = D / n
+        I = np.clip((p / h).astype(np.intp), 0, n - 1)  # (..., 3) cell index along every axis
+        ix, iy, iz = I[..., 0], I[..., 1], I[..., 2]
+        ia0 = np.where(ax == 0, iy, ix)  # first in-plane axis: y for x-walls, else x
+        ia1 = np.where(ax == 2, iy, iz)  # second: y for floor/ceiling, else z
+        n1 = np.where(ax == 2, n[1], n[2])
+        code = 2 * ax + hi  # FACE order: floor(2,0) ceiling(2,1) x0 x1 y0 y1
+        offs = np.empty(6, np.intp)
         for f in S.faces:
-            sel = (ax == f.axis) & (hi == (f.plane_m > 0))
-            if not np.any(sel):
-                continue
-            a0, a1 = f.axes
-            n0, n1 = f.shape
-            i0 = np.clip((p[..., a0][sel] / h[a0]).astype(np.intp), 0, n0 - 1)
-            i1 = np.clip((p[..., a1][sel] / h[a1]).astype(np.intp), 0, n1 - 1)
-            idx[sel] = f.offset + i0 * n1 + i1
-        return idx
+            offs[2 * f.axis + int(f.plane_m > 0)] = f.offset
+        return offs[code] + ia0 * n1 + ia1
 
     def _fields(self, xy):
         """Fields of the lumps at body positions (B, 2), exact P-sized sums:
