@@ -216,6 +216,13 @@ class System:
             "derived.h_m": "m", "derived.grid_nx": "-", "derived.grid_ny": "-", "derived.grid_dx_m": "m",
             "derived.grid_dy_m": "m", "derived.snr_threshold_db": "dB", "derived.required_received_power_w": "W",
         })
+        if self.room_light is not None:  # issue 12: the reflectivities as resolved, and the solve
+            rl = self.room_light
+            d["derived"]["surface_reflectivities"] = sc.surface_reflectivities()
+            d["derived"]["reflection_patches"] = int(rl.surfaces.n)
+            d["derived"]["reflection_bounces"] = int(rl.result.iterations)
+            units.update({f"derived.surface_reflectivities.{k}": "-" for k in sc.surface_reflectivities()})
+            units.update({"derived.reflection_patches": "-", "derived.reflection_bounces": "-"})
         d["units"] = units
         return d
 
