@@ -18,9 +18,11 @@ import numpy as np
 from . import geometry, resources
 from .errors import GeometryError
 from .physics.channel import los_gain
+from .physics.luminaire import efficacy_lm_per_w, luminaire_from_scenario
 from .metrics import region_metrics
 from .physics.noise import NoiseParams, db_to_linear, required_received_power, snr, snr_db
 from .physics.photometry import illuminance_per_watt
+from .physics.radiosity import RoomLight
 from .scenario import Scenario
 
 __all__ = ["System", "shot_limited_snr_of_illuminance"]
@@ -92,9 +94,12 @@ class System:
         self.rx_xyz = np.column_stack([self.xy, np.full(len(self.xy), room.receiver_z_m)])
         r = sc.receiver
         m = sc.leds.m
+        #: luminaire photometry (issue 12): None = the untilted Lambertian of order m (formulas unchanged)
+        self.luminaire = luminaire_from_scenario(sc)
+        self.eta_lm_per_w = efficacy_lm_per_w(sc)
         self.gain = los_gain(self.led_xyz, self.rx_xyz, m, r.area_m2, math.radians(r.fov_deg),
-                             r.refractive_index, r.filter_gain)
-        self.illum_per_w = illuminance_per_watt(self.led_xyz, self.rx_xyz, m, sc.leds.intensity_per_watt_cd)
+                             r.refractive_index, r.filter_gain, luminaire=self.luminaire)
+        self.illum_per_w = self.illuminance_per_watt_at(self.rx_xyz)
         self.masks = self.regions.masks(self.xy)
         self._check_regions_sampled()
         self.noise = NoiseParams.from_scenario(sc)
@@ -103,6 +108,39 @@ class System:
         else:
             self.snr_threshold_db = float(snr_db(shot_limited_snr_of_illuminance(sc, sc.modes.snr_threshold_equiv_lx)))
         self.snr_threshold_lin = float(db_to_linear(self.snr_threshold_db))
+        self._add_reflections()
+
+    def _add_reflections(self) -> None:
+        """Reflections (issue 12, docs/reflections.md): with ``reflections.model != "none"`` the
+        gain and illuminance matrices include the light reflected by the room surfaces
+        (:class:`isci.physics.radiosity.RoomLight`); the LOS parts stay in ``gain_los`` and
+        ``illum_per_w_los``. ``room_light`` is None without reflections (matrices unchanged)."""
+        self.gain_los, self.illum_per_w_los = self.gain, self.illum_per_w
+        self.room_light = None
+        sc = self.scenario
+        if sc.reflections.model == "none":
+            return
+        r = sc.receiver
+        rl = self.room_light = RoomLight(sc, self.led_xyz, self.luminaire)
+        irr = rl.irradiance(self.rx_xyz)  # (L, M) W/m^2 per W, full hemisphere facing up
+        self.illum_per_w_refl = self.eta_lm_per_w * irr  # lx/W (gray surfaces)
+        fov = math.radians(r.fov_deg)
+        irr_fov = irr if r.fov_deg >= 90.0 else rl.irradiance(self.rx_xyz, fov_rad=fov)
+        g = r.refractive_index**2 / math.sin(fov) ** 2
+        self.gain_refl = r.area_m2 * r.filter_gain * g * irr_fov  # W/W
+        self.gain = self.gain_los + self.gain_refl
+        self.illum_per_w = self.illum_per_w_los + self.illum_per_w_refl
+
+    def illuminance_per_watt_at(self, rx_xyz) -> np.ndarray:
+        """Horizontal illuminance per optical watt at points ``rx_xyz`` (P, 3), (P, M) lx/W (Eq. 3,
+        or the scenario's luminaire photometry)."""
+        sc = self.scenario
+        e = illuminance_per_watt(self.led_xyz, rx_xyz, sc.leds.m, sc.leds.intensity_per_watt_cd,
+                                 luminaire=self.luminaire, eta_lm_per_w=self.eta_lm_per_w)
+        rl = getattr(self, "room_light", None)  # issue 12: + the reflected light (exact, per point)
+        if rl is not None:
+            e = e + self.eta_lm_per_w * rl.irradiance(np.asarray(rx_xyz, float).reshape(-1, 3))
+        return e
 
     def _check_regions_sampled(self) -> None:
         """The activity area W must hold at least one grid point, else every statement about
@@ -207,6 +245,13 @@ class System:
             "derived.h_m": "m", "derived.grid_nx": "-", "derived.grid_ny": "-", "derived.grid_dx_m": "m",
             "derived.grid_dy_m": "m", "derived.snr_threshold_db": "dB", "derived.required_received_power_w": "W",
         })
+        if self.room_light is not None:  # issue 12: the reflectivities as resolved, and the solve
+            rl = self.room_light
+            d["derived"]["surface_reflectivities"] = sc.surface_reflectivities()
+            d["derived"]["reflection_patches"] = int(rl.surfaces.n)
+            d["derived"]["reflection_bounces"] = int(rl.result.iterations)
+            units.update({f"derived.surface_reflectivities.{k}": "-" for k in sc.surface_reflectivities()})
+            units.update({"derived.reflection_patches": "-", "derived.reflection_bounces": "-"})
         d["units"] = units
         return d
 

@@ -44,6 +44,7 @@ from .body import (BodyPatches, footprint_x_intervals, lattice_body_gain, patch_
                    shadow_x_core, shadow_x_intervals, shadow_y_extent)
 from .localize import require_no_user_detectable
 from .nlos import FloorGrid, floor_factors
+from .reflections import BodyReflections
 
 __all__ = ["SensingModel"]
 
@@ -96,10 +97,15 @@ class SensingModel:
         self.grid = FloorGrid(sc.room.length_m, sc.room.width_m, s.floor_element_m)
         self.candidates_xy = self.grid.xy
         self.patches = BodyPatches(u.width_m, u.depth_m, u.height_m, u.patch_m)
+        self.luminaire = getattr(system, "luminaire", None)  # issue 12: LED photometry (None: Lambertian)
         self.a, self.b = floor_factors(self.led_xyz, self.pd_xyz, self.grid.xy, self.m, self.fov_rad,
-                                       s.refractive_index, s.filter_gain)
+                                       s.refractive_index, s.filter_gain, luminaire=self.luminaire)
         self.c = s.floor_reflectivity * (self.m + 1.0) * s.area_m2 * self.grid.area_m2 / (2.0 * math.pi**2)
         self.empty_gain = self.c * (self.a @ self.b)  # (M, N)
+        #: issue 12: room reflections (None without them; then nothing below changes)
+        self.reflections = BodyReflections(self, system) if getattr(system, "room_light", None) is not None else None
+        if self.reflections is not None:
+            self.empty_gain = self.empty_gain + self.reflections.empty_extra
         self._prefix()
         self.noise = NoiseParams.sensing_from_scenario(sc)
         self.D = self._build_table()
@@ -328,7 +334,7 @@ class SensingModel:
         """Gain added by the body's patches at each position, ``(B, M, N)``, W per W (Eq. 5)."""
         s, u = self.scenario.sensing, self.scenario.user
         return patch_sum_gain(xy, self.patches, self.led_xyz, self.pd_xyz, self.m, u.reflectivity,
-                              s.area_m2, self.fov_rad, self.g, s.filter_gain)
+                              s.area_m2, self.fov_rad, self.g, s.filter_gain, luminaire=self.luminaire)
 
     def change_tensor(self, xy) -> np.ndarray:
         """Signed per-LED change ``D(x) = body gain - removed floor gain``, (B, M, N), W per W.
@@ -340,6 +346,8 @@ class SensingModel:
         for k0 in range(0, len(xy), self.block):
             blk = xy[k0:k0 + self.block]
             out[k0:k0 + len(blk)] = self.body_gain(blk) - self.removed_gain(blk)
+        if self.reflections is not None:
+            out += self.reflections.change(xy)
         return out
 
     def _build_table(self) -> np.ndarray:
@@ -349,7 +357,8 @@ class SensingModel:
         s, u = self.scenario.sensing, self.scenario.user
         xy = self.candidates_xy
         body = lattice_body_gain(self.grid, self.patches, self.led_xyz, self.pd_xyz, self.m, u.reflectivity,
-                                 s.area_m2, self.fov_rad, s.refractive_index, s.filter_gain)
+                                 s.area_m2, self.fov_rad, s.refractive_index, s.filter_gain,
+                                 luminaire=self.luminaire)
         self.table_method = "lattice" if body is not None else "direct"
         out = np.empty((len(xy), self.M, self.N))
         step = 4 * self.block
@@ -357,6 +366,8 @@ class SensingModel:
             blk = xy[k0:k0 + step]
             rem = self.removed_gain(blk)
             out[k0:k0 + len(blk)] = (body[k0:k0 + len(blk)] if body is not None else self.body_gain(blk)) - rem
+        if self.reflections is not None:
+            out += self.reflections.change(xy)
         return out
 
     # ------------------------------------------------------------------ tables at a power vector
