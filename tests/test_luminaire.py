@@ -396,8 +396,13 @@ def test_cli_exit_2_on_bad_photometry(tmp_path, content, suffix, words):
 
 def test_photometry_file_excludes_lambertian_fields(paper, tmp_path):
     p = _lambertian_ies(tmp_path)
+    # a layer that gives a photometry file replaces the Lambertian model of the layer below it
+    # (the paper's semi_angle_deg), as one of two alternative fields does (docs/scenario.md) ...
+    sc = paper.with_overrides({"leds.photometry_file": str(p)})
+    assert sc.leds.semi_angle_deg is None and sc.leds.photometry_file == str(p)
+    # ... but one layer may not give both
     with pytest.raises(InputError, match="not both"):
-        paper.with_overrides({"leds.photometry_file": str(p)})  # paper sets semi_angle_deg
+        paper.with_overrides({"leds.photometry_file": str(p), "leds.semi_angle_deg": 60.0})
     with pytest.raises(InputError, match="eta_lm_per_w"):
         paper.with_overrides({"leds.photometry_file": str(p), "leds.semi_angle_deg": None,
                               "leds.eta_lm_per_w": None, "leds.intensity_cd_per_w": 30.0})
