@@ -10,7 +10,7 @@ import isci
 
 #: top-level module or subpackage of isci -> layer; a module may import only equal or lower layers
 LAYER = {
-    "errors": 0, "scenario": 0, "io": 0,
+    "errors": 0, "scenario": 0, "io": 0, "progress": 0,
     "physics": 1,
     "geometry": 2, "metrics": 2,
     "system": 3,

@@ -98,9 +98,13 @@ def test_dask_engine_with_a_scheduler_address(tmp_path):
     assert comparable(read_rows(tmp_path / "d")).equals(comparable(read_rows(tmp_path / "p")))
 
 
-def test_unreachable_scheduler_is_input_error():
-    with pytest.raises(InputError, match="cannot connect"):
+def test_unreachable_scheduler_is_an_io_error():
+    # issue 9: an address that parses but does not answer is an I/O failure (exit 5), not bad input
+    from isci.errors import IsciIOError
+
+    with pytest.raises(IsciIOError, match="cannot connect") as err:
         DaskEngine(scheduler="tcp://127.0.0.1:9", connect_timeout_s=1.0).start()
+    assert err.value.exit_code == 5
 
 
 def test_dead_worker_keeps_stored_rows_and_resumes(tmp_path, monkeypatch):

@@ -4,20 +4,27 @@ Non-finite floats are written as ``null`` (JSON has no NaN); NumPy scalars and a
 converted. Files are written to a temporary name in the target folder, flushed, fsync-ed and
 renamed, and the folder is fsync-ed too, so a reader (or a process killed at any moment, as
 a resumable sweep may be) never sees a half-written file and a completed write survives.
+Files get mode ``0o666 & ~umask`` (0644 by default) like any ``open()``-created file.
+:func:`atomic_write` is the one writer used for JSON, text, PNG figures and Parquet chunks.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["to_json_text", "write_json"]
+from .errors import IsciIOError
+
+__all__ = ["to_json_text", "write_json", "write_text", "atomic_write", "file_mode", "warn", "TMP_PREFIX"]
 
 
 def _jsonable(x: Any) -> Any:
@@ -42,24 +49,75 @@ def to_json_text(data: Any) -> str:
     return json.dumps(_jsonable(data), indent=2, allow_nan=False)
 
 
-def write_json(path: str | os.PathLike, data: Any) -> Path:
-    """Write JSON atomically (temp file in the same folder, then rename): never half-written."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    text = to_json_text(data)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+def _umask() -> int:
+    """The process umask (read from /proc on Linux; otherwise set-and-restore)."""
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text + "\n")
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):  # pragma: no cover - not Linux
+        pass
+    old = os.umask(0o022)  # pragma: no cover
+    os.umask(old)  # pragma: no cover
+    return old  # pragma: no cover
+
+
+def file_mode() -> int:
+    """Mode of every file isci writes: ``0o666 & ~umask`` (0644 with the usual umask 022), as
+    ``open()`` would create it; the temporary file's private 0600 must not survive the rename."""
+    return 0o666 & ~_umask()
+
+
+#: Temporary files of :func:`atomic_write` are named ``.tmp-<name>.<random>`` in the target
+#: folder; a process killed mid-write leaves one, which no reader ever takes for a result
+#: (the sweep removes them on its next start).
+TMP_PREFIX = ".tmp-"
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike, mode: str = "w") -> Iterator[IO]:
+    """Open a temporary file beside ``path``; on success fsync, chmod, rename it to ``path``.
+
+    ``with atomic_write(p, "wb") as f: f.write(...)``: a reader sees either the old file or the
+    complete new one, never a partial file. On any error (a full disk, a kill by Ctrl-C) the
+    temporary file is removed and nothing is left at ``path``. The file gets the mode an
+    ordinary ``open()`` would give it (:func:`file_mode`). ``OSError`` becomes
+    :class:`~isci.errors.IsciIOError` naming ``path`` (exit status 5).
+    """
+    p = Path(path)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f"{TMP_PREFIX}{p.name}.", dir=p.parent)
+    except OSError as err:
+        raise IsciIOError.from_os_error(err, p) from None
+    try:
+        with os.fdopen(fd, mode) as f:
+            yield f
             f.flush()
             os.fsync(f.fileno())
+            os.fchmod(f.fileno(), file_mode())
         os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
+    except BaseException as err:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(err, OSError):
+            raise IsciIOError.from_os_error(err, p) from None
         raise
     _fsync_dir(p.parent)
-    return p
+
+
+def write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` atomically (:func:`atomic_write`)."""
+    with atomic_write(path, "w") as f:
+        f.write(text)
+    return Path(path)
+
+
+def write_json(path: str | os.PathLike, data: Any) -> Path:
+    """Write JSON atomically (temp file in the same folder, then rename): never half-written."""
+    text = to_json_text(data)
+    return write_text(path, text + "\n")
 
 
 def _fsync_dir(path: Path) -> None:
@@ -73,3 +131,18 @@ def _fsync_dir(path: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def warn(message: str) -> None:
+    """One warning line on stderr (``isci: warning: ...``), e.g. a quarantined sweep chunk."""
+    print(f"isci: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
+def save_figure(fig: Any, path: str | os.PathLike, **savefig_kwargs: Any) -> Path:
+    """Write a matplotlib figure atomically (:func:`atomic_write`): a full disk or a kill
+    leaves no partial PNG. The format is taken from the file name (``.png`` -> PNG)."""
+    p = Path(path)
+    fmt = savefig_kwargs.pop("format", None) or (p.suffix[1:].lower() or "png")
+    with atomic_write(p, "wb") as f:
+        fig.savefig(f, format=fmt, **savefig_kwargs)
+    return p

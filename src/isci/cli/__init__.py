@@ -1,9 +1,17 @@
 """Command-line interface: thin shells over the library API.
 
 Each sub-command lives in its own module exposing ``register(subparsers)``; the
-module's handler returns an exit status. Errors derived from
-:class:`isci.errors.IsciError` are printed as one line on stderr and mapped to their
-exit code (2 bad input, 3 infeasible, 4 solver failure) without a traceback.
+module's handler returns an exit status. The exit statuses are the same for every command
+(see :mod:`isci.errors` and ``docs/cli.md``): 0 ok, 1 internal error, 2 bad input,
+3 infeasible, 4 solver failure, 5 I/O failure, 130 interrupted, 143 terminated (SIGTERM),
+141 closed stdout. Errors are printed as one line on stderr (``isci: error: ...``)
+without a traceback, unless ``--debug`` is given.
+
+Adding a command: create ``isci/cli/<name>.py`` with ``register(sub)`` that calls
+``sub.add_parser("<name>", help=...)`` and ``set_defaults(handler=run)``, and add ``"<name>"``
+to :data:`COMMANDS`. The sub-parser gets the global options (``--debug``, ``--progress``,
+``--no-progress``) and the help formatter that shows every default by itself; a command
+reading a scenario uses ``_common.add_scenario_argument`` (``SCENARIO`` and ``--set``).
 """
 
 from __future__ import annotations
@@ -11,23 +19,63 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
+import threading
 
-from ..errors import InputError, IsciError
+from .. import progress
+from ..errors import InputError, IsciError, IsciIOError, Terminated
+from ._common import HelpFormatter, add_global_options, progress_mode
 
 COMMANDS = ["evaluate", "scenario", "locate", "reproduce", "fit_layout", "sweep"]
 
+#: Exit status of an unexpected exception (a bug): one line, ``--debug`` for the traceback.
+INTERNAL_ERROR = 1
+
+
+def _version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("isci")
+    except metadata.PackageNotFoundError:  # a source tree on PYTHONPATH, not installed
+        from .. import __version__
+
+        return __version__
+
 
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports bad arguments as one line and exit status 2."""
+    """argparse that reports bad arguments as one line and exit status 2; every sub-command
+    parser gets the global options and shows the defaults of its options in ``--help``."""
+
+    def __init__(self, *args, _top: bool = False, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        if not _top:
+            kwargs.setdefault("conflict_handler", "resolve")  # a command may redefine a global option
+        super().__init__(*args, **kwargs)
+        self._top = _top
+        if not _top:
+            add_global_options(self, top=False)
+
+    def add_subparsers(self, **kwargs):
+        kwargs.setdefault("parser_class", _Parser)
+        return super().add_subparsers(**kwargs)
 
     def error(self, message: str) -> None:  # pragma: no cover - exercised via CLI tests
-        raise InputError("arguments", " ".join(sys.argv[1:]), message)
+        raise InputError(self.prog, " ".join(_ARGV), message)
+
+
+_ARGV: list[str] = []
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="isci", description="Adaptive ISCI for indoor visible light systems")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = _Parser(prog="isci", description="Adaptive ISCI for indoor visible light systems. "
+                     "Exit status: 0 ok, 2 bad input, 3 infeasible, 4 solver failure, 5 I/O failure, "
+                     "130 interrupted (see docs/cli.md).", _top=True)
+    parser.add_argument("--version", action="version", version=f"isci {_version()}",
+                        help="print the version and exit")
+    add_global_options(parser, top=True)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS:
         try:
             mod = importlib.import_module(f".{name}", __name__)
@@ -39,16 +87,47 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated(f"terminated by signal {signum}")
+
+
+def _print_error(message: str, debug: bool) -> None:
+    if debug:
+        import traceback
+
+        traceback.print_exc(file=sys.stderr)
+    print(f"isci: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one ``isci`` command; return its exit status (never raises, except ``SystemExit``
+    from ``--help`` / ``--version`` being turned into their status)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    _ARGV[:] = argv
+    debug = "--debug" in argv[: argv.index("--")] if "--" in argv else "--debug" in argv
+    old_term = None
+    if threading.current_thread() is threading.main_thread():
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)  # clean up (flush, stop workers), exit 143
+    old_progress = progress.mode()
     try:
         parser = build_parser()
-        args = parser.parse_args(argv)
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as ex:  # --help, --version
+            return int(ex.code or 0) if not isinstance(ex.code, str) else 2
+        if getattr(args, "handler", None) is None:  # plain `isci` (or only global options): usage, status 2
+            parser.print_help(sys.stderr)
+            return 2
+        progress.configure(progress_mode(args))
         return int(args.handler(args) or 0)
     except IsciError as err:
-        print(f"isci: error: {err}", file=sys.stderr)
+        _print_error(f"error: {err}", debug)
         return err.exit_code
+    except Terminated:
+        _print_error("terminated", debug)
+        return Terminated.exit_code
     except KeyboardInterrupt:
-        print("isci: interrupted", file=sys.stderr)
+        _print_error("interrupted", debug)
         return 130
     except BrokenPipeError:
         # the reader went away (``isci ... | head``): stop quietly, like any Unix filter,
@@ -56,6 +135,21 @@ def main(argv: list[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    except OSError as err:  # an I/O failure nobody wrapped: still one line naming the path
+        e = IsciIOError.from_os_error(err, action="I/O error on")
+        _print_error(f"error: {e}", debug)
+        return e.exit_code
+    except MemoryError:
+        _print_error("error: out of memory (reduce the grid, table or batch sizes; see docs/cli.md)", debug)
+        return IsciIOError.exit_code
+    except Exception as err:  # a bug: one line, the traceback with --debug
+        text = " ".join(str(err).split())[:300]
+        _print_error(f"internal error: {type(err).__name__}: {text} (rerun with --debug for the traceback)", debug)
+        return INTERNAL_ERROR
+    finally:
+        progress.configure(old_progress)
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -2,36 +2,42 @@
 
 from __future__ import annotations
 
-from ._common import add_scenario_argument, check_output_path, fmt, scenario_from_args, table, write_json
+from .. import progress
+from ..errors import InputError
+from ._common import (add_scenario_argument, check_output_path, float_arg, fmt, int_arg, scenario_from_args, table,
+                      write_json)
 
 
 def register(sub) -> None:
     p = sub.add_parser("fit-layout", help="search seeded random layouts for the paper's baseline statistics")
     add_scenario_argument(p)
-    p.add_argument("--count", type=int, default=500, help="number of seeded layouts to screen (default 500)")
-    p.add_argument("--seed-start", type=int, default=0, help="first layout seed (default 0)")
-    p.add_argument("--leds", type=int, default=None, help="LEDs per layout (default: as in the scenario)")
-    p.add_argument("--wall-margin", type=float, default=0.25, help="LED distance from the walls, m (default 0.25)")
-    p.add_argument("--screen-spacing", type=float, default=0.1, help="screening grid spacing, m (default 0.1)")
-    p.add_argument("--top", type=int, default=10, help="best screened layouts confirmed at full resolution")
-    p.add_argument("--calibrate-eta", nargs="?", type=float, const=300.06, default=None, metavar="WATTS",
+    p.add_argument("--count", type=int_arg("--count", 0), default=500, metavar="N",
+                   help="number of seeded layouts to screen; 0 with --calibrate-eta: calibrate the scenario's "
+                        "own layout (default 500)")
+    p.add_argument("--seed-start", type=int_arg("--seed-start", 0), default=0, metavar="S",
+                   help="first layout seed (default 0)")
+    p.add_argument("--leds", type=int_arg("--leds", 3), default=None, metavar="M",
+                   help="LEDs per layout, >= 3 (default: as in the scenario)")
+    p.add_argument("--wall-margin", type=float_arg("--wall-margin", 0.0, strict=False), default=0.25, metavar="M",
+                   help="LED distance from the walls, m (default 0.25)")
+    p.add_argument("--screen-spacing", type=float_arg("--screen-spacing", 0.0, strict=True), default=0.1,
+                   metavar="M", help="screening grid spacing, m (default 0.1)")
+    p.add_argument("--top", type=int_arg("--top", 1), default=10, metavar="N",
+                   help="best screened layouts confirmed at full resolution")
+    p.add_argument("--calibrate-eta", nargs="?", type=float_arg("--calibrate-eta", 0.0, strict=True), const=300.06, default=None, metavar="WATTS",
                    help="also find the luminous efficacy at which the enhanced mode totals WATTS "
                         "(default: the paper's 300.06 W) on the chosen layout; with --count 0, on the "
                         "scenario's own layout")
     p.add_argument("--json", metavar="FILE", help="write the search result as JSON")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=run)
 
 
 def run(args) -> int:
-    from ..errors import InputError
     from ..reporting.fit_layout import PAPER_BASELINE, fit_layout, leds_toml_lines
 
     out = check_output_path(args.json) if args.json else None
-    if args.wall_margin < 0:
-        raise InputError("--wall-margin", args.wall_margin, "must be >= 0")
-    if args.screen_spacing <= 0:
-        raise InputError("--screen-spacing", args.screen_spacing, "must be > 0")
+    if args.count == 0 and args.calibrate_eta is None:
+        raise InputError("--count", 0, "must be >= 1 (0 only with --calibrate-eta)")
     sc = scenario_from_args(args)
     if args.count == 0 and args.calibrate_eta is not None:
         from ..reporting.fit_layout import calibrate_efficacy
@@ -43,7 +49,7 @@ def run(args) -> int:
             write_json(out, {"calibration": cal})
         return 0
     res = fit_layout(sc, args.count, args.seed_start, n_leds=args.leds, wall_margin_m=args.wall_margin,
-                     screen_spacing_m=args.screen_spacing, top=args.top, progress=not args.no_progress)
+                     screen_spacing_m=args.screen_spacing, top=args.top, progress=progress.enabled())
     rows = [[k, fmt(PAPER_BASELINE[k]), fmt(res.stats[k])] for k in PAPER_BASELINE]
     print(f"screened {res.screened} layouts; best seed {res.seed}, distance D = {res.distance:.3f}")
     print(table(rows, ["baseline statistic", "paper", "best layout"]))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ._common import add_scenario_argument, check_output_path, fmt, scenario_from_args, write_json
+from ._common import add_scenario_argument, check_output_dir, check_output_path, fmt, scenario_from_args, write_json
 
 
 def register(sub) -> None:
@@ -13,6 +13,8 @@ def register(sub) -> None:
     p.add_argument("--out", metavar="DIR", default="out", help="folder for report.json and the PNGs (default: out)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures (faster)")
     p.add_argument("--json", metavar="FILE", help="also write the report JSON to FILE")
+    p.epilog = ("Exit status 3 when a lighting mode is infeasible (its fallback powers are used and every "
+                "output is still written), as `isci evaluate`.")
     p.set_defaults(handler=run)
 
 
@@ -42,25 +44,21 @@ def render(report: dict) -> str:
 
 
 def run(args) -> int:
-    from pathlib import Path
-
     from ..reporting.reproduce import reproduce
 
     js = check_output_path(args.json) if args.json else None
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        from ..errors import InputError
-
-        raise InputError("--out", args.out, "must be a folder")
+    out = check_output_dir(args.out, "--out")
     check_output_path(out / "report.json", "--out")
     sc = scenario_from_args(args)
     report = reproduce(sc, out_dir=out, figures=not args.no_figures)
     print(render(report))
     print(f"wrote {out / 'report.json'}")
-    for name, m in report.get("modes", {}).items():
-        if m.get("status") not in (None, "optimal"):
-            print(f"isci: warning: mode {name} is {m['status']}; its fallback powers were used"
-                  f"{' (fallback)' if m.get('fallback') else ''}", file=sys.stderr)
     if js is not None:
         write_json(js, report)
-    return 0
+    # like `isci evaluate`: an infeasible mode is exit status 3, after every output is written
+    bad = [(name, m) for name, m in report.get("modes", {}).items() if m.get("status") not in (None, "optimal")]
+    for name, m in bad:
+        print(f"isci: infeasible: mode {name} is {m['status']}"
+              f"{'; its fallback powers were used' if m.get('fallback') else ''} (outputs written to {out})",
+              file=sys.stderr)
+    return 3 if bad else 0

@@ -14,8 +14,13 @@ import argparse
 import sys
 from pathlib import Path
 
+from .. import progress
 from ..errors import InputError
-from ._common import int_arg
+from ._common import add_set_option, check_output_dir, int_arg, overrides_from_args
+
+
+#: = isci.sweep.engine.CONNECT_TIMEOUT_S (not imported: `isci --help` must not load pyarrow)
+CONNECT_TIMEOUT_S = 5.0
 
 
 def _positive_float(name: str):
@@ -40,7 +45,9 @@ def register(subparsers) -> None:
         "command to continue a killed sweep.",
     )
     p.add_argument("scenario", nargs="?", default=None, help="scenario TOML (default: the embedded paper scenario)")
-    p.add_argument("--layouts", type=int_arg("--layouts", 1), help="random LED layouts per parameter combination (>= 1)")
+    add_set_option(p)
+    p.add_argument("--layouts", type=int_arg("--layouts", 1), metavar="N",
+                   help="required (except with --rerun): random LED layouts per parameter combination, >= 1")
     p.add_argument("--seed", type=int_arg("--seed", 0), default=0, help="sweep seed, root of all per-run seeds (default 0)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="scenario field (dotted name) and its values; repeat for a grid")
@@ -50,17 +57,20 @@ def register(subparsers) -> None:
     g.add_argument("--workers", type=int_arg("--workers", 1), default=None,
                    help="local worker processes (default: CPU count); with --engine dask: LocalCluster size")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="Dask scheduler address, e.g. tcp://host:8786 (implies --engine dask)")
-    p.add_argument("--out", default=None, metavar="DIR", help="sweep directory (created or resumed)")
-    p.add_argument("--chunk-rows", type=int_arg("--chunk-rows", 1), default=50,
+                   help="Dask scheduler address, e.g. tcp://host:8786 (implies --engine dask; default: none, "
+                        "local workers)")
+    p.add_argument("--connect-timeout", type=_positive_float("--connect-timeout"), default=CONNECT_TIMEOUT_S,
+                   metavar="S", help="how long to wait for the --scheduler before giving up (exit 5), s")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="required (except with --rerun): sweep directory, created or resumed")
+    p.add_argument("--chunk-rows", type=int_arg("--chunk-rows", 1), default=50, metavar="N",
                    help="rows per Parquet chunk (default 50)")
-    p.add_argument("--flush-s", type=_positive_float("--flush-s"), default=10.0,
+    p.add_argument("--flush-s", type=_positive_float("--flush-s"), default=10.0, metavar="S",
                    help="also write a chunk when buffered rows are this old, s (default 10)")
     p.add_argument("--pipeline", default="paper", choices=["paper", "stand-in"],
                    help="'paper' (default) or the synthetic 'stand-in' used to test the machinery")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--rerun", nargs=2, metavar=("DIR", "RUN_ID"), default=None,
-                   help="recompute one stored row and compare it with the stored values")
+                   help="recompute one stored row and compare it with the stored values (exit 1 if they differ)")
     p.set_defaults(handler=_sweep)
 
     r = subparsers.add_parser(
@@ -70,7 +80,7 @@ def register(subparsers) -> None:
         "of layouts where each mode is feasible, the percentile of each paper headline number, PNG plots.",
     )
     r.add_argument("dir", metavar="DIR", help="sweep directory")
-    r.add_argument("--out", default=None, metavar="DIR", help="report directory (default DIR/report)")
+    r.add_argument("--out", default=None, metavar="OUT", help="report directory (default DIR/report)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     r.set_defaults(handler=_report)
 
@@ -81,7 +91,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
     if args.rerun is not None:
         others = [n for n in ("layouts", "out", "scheduler") if getattr(args, n) is not None]
-        if others or args.param or args.scenario:
+        if others or args.param or args.scenario or args.set:
             raise InputError("--rerun", " ".join(args.rerun), "takes only DIR RUN_ID (the sweep's spec is read from DIR)")
         directory, rid = args.rerun
         run_id = int_arg("RUN_ID", 0)(rid)
@@ -90,11 +100,19 @@ def _sweep(args: argparse.Namespace) -> int:
         raise InputError("--layouts", None, "is required (number of random layouts, >= 1)")
     if args.out is None:
         raise InputError("--out", None, "is required (sweep directory)")
-    engine = make_engine(args.engine, args.workers, args.scheduler)
-    spec = SweepSpec.build(args.scenario, args.layouts, args.seed, args.param, args.pipeline)
+    check_output_dir(args.out, "--out")
+    engine = make_engine(args.engine, args.workers, args.scheduler, connect_timeout_s=args.connect_timeout)
+    spec = SweepSpec.build(args.scenario, args.layouts, args.seed, args.param, args.pipeline,
+                           overrides=overrides_from_args(args))
     summary = run_sweep(spec, args.out, engine, chunk_rows=args.chunk_rows, flush_s=args.flush_s,
-                        progress=not args.no_progress)
+                        progress=progress.enabled())
     print(summary.text())
+    if summary.all_failed:
+        from ..sweep.runner import AllRunsFailedError
+
+        why, n = summary.error_reasons[0] if summary.error_reasons else ("(no reason recorded)", summary.runs_total)
+        raise AllRunsFailedError(f"all {summary.runs_total} runs of the sweep failed; most common reason "
+                                 f"({n} runs): {why}")
     return 0
 
 

@@ -33,13 +33,17 @@ def _plt():
     return plt
 
 
-def _save(fig, path) -> Path:
-    """Lay out, write the PNG and free the figure."""
-    fig.tight_layout()
-    p = Path(path)
-    fig.savefig(p, dpi=_DPI)
-    _plt().close(fig)
-    return p
+def _save(fig, path, layout: bool = True) -> Path:
+    """Lay out, write the PNG atomically (``isci.io.save_figure``: temp file in the same folder,
+    fsync, rename; never a partial PNG) and free the figure, also when the write fails."""
+    from ..io import save_figure
+
+    try:
+        if layout:
+            fig.tight_layout()
+        return save_figure(fig, path, dpi=_DPI)
+    finally:
+        _plt().close(fig)
 
 
 def _draw_regions(ax, system, leds: bool = True) -> None:
@@ -93,10 +97,7 @@ def map_figure(system, values, path, title: str, cbar_label: str, contours=None,
               framealpha=0.8, facecolor="0.85")
     ax.set_title(title, fontsize=9.5)
     fig.subplots_adjust(left=0.11, right=0.97, bottom=0.1, top=0.93)  # fixed layout: one draw per PNG
-    p = Path(path)
-    fig.savefig(p, dpi=_DPI)
-    plt.close(fig)
-    return p
+    return _save(fig, path, layout=False)
 
 
 def fig2_maps(system, mode_powers: dict, out_dir) -> list[Path]:

@@ -28,9 +28,10 @@ checked for feasibility, best first.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
-from ..errors import InputError
+from ..errors import InputError, SolverError
 from ..scenario import Scenario, scenario_from_dict
 
 __all__ = ["PAPER_BASELINE", "PAPER_ENHANCED_POWER_W", "VAR_WEIGHT", "baseline_stats", "layout_distance",
@@ -125,20 +126,24 @@ def fit_layout(scenario: Scenario, count: int = 500, seed_start: int = 0, *, n_l
         raise InputError("--seed-start", seed_start, "must be >= 0")
     if top < 1:
         raise InputError("--top", top, "must be >= 1")
+    if n_leds is not None and (isinstance(n_leds, bool) or int(n_leds) != n_leds or n_leds < 3):
+        raise InputError("--leds", n_leds, "must be an integer >= 3 (the regions need a hull of three LEDs)")
     M = int(n_leds if n_leds is not None else len(scenario.led_xy()))
     seeds = range(seed_start, seed_start + count)
-    it = seeds
-    if progress:
-        from tqdm import tqdm
+    from .. import progress as _progress
 
-        it = tqdm(seeds, desc="screening layouts", unit="layout", leave=False)
-    screen = []
-    for s in it:
+    screen, last_error = [], None
+    for s in _progress.wrap(seeds, desc="screening layouts", unit="layout", show=None if progress else False):
         try:
             sys_c = System(_random_layout_scenario(scenario, s, M, wall_margin_m, screen_spacing_m))
-        except InputError:  # degenerate layout (collinear hull ...): skip
+        except InputError as err:  # degenerate layout (collinear hull ...): skip
+            last_error = err
             continue
         screen.append((layout_distance(baseline_stats(sys_c)), s))
+    if not screen:
+        field, value = ("--leds", M) if n_leds is not None else ("--wall-margin", wall_margin_m)
+        raise InputError(field, value, f"none of the {count} random layouts is usable with {M} LEDs and a "
+                                       f"{wall_margin_m} m wall margin (last problem: {last_error})")
     screen.sort()
     from ..optimize import solve_modes
 
@@ -206,19 +211,40 @@ def calibrate_efficacy(scenario: Scenario, target_power_w: float = PAPER_ENHANCE
     if scenario.leds.intensity_cd_per_w is not None:
         raise InputError("leds.intensity_cd_per_w", scenario.leds.intensity_cd_per_w,
                          "efficacy calibration needs leds.eta_lm_per_w instead")
-    if not target_power_w > 0:
-        raise InputError("--calibrate-eta", target_power_w, "target power must be > 0 W")
+    if not (target_power_w > 0 and math.isfinite(target_power_w)):
+        raise InputError("--calibrate-eta", target_power_w, "target power must be a finite number > 0 W")
+    n = len(scenario.led_xy())
+    p_lo, p_hi = n * scenario.leds.p_min_w, n * scenario.leds.p_max_w
+    if not p_lo <= target_power_w <= p_hi:
+        raise InputError("--calibrate-eta", target_power_w,
+                         f"target unreachable: the enhanced-mode total of {n} LEDs lies in [{p_lo:g}, {p_hi:g}] W "
+                         f"(leds.p_min_w and leds.p_max_w) whatever the efficacy")
+    seen: list[tuple[float, float]] = []  # (eta, total) of every feasible evaluation
 
     def too_much(eta: float) -> tuple[bool, float | None]:
-        t = _enhanced_total_w(scenario, eta)
+        try:
+            t = _enhanced_total_w(scenario, eta)
+        except SolverError:  # at the edge of feasibility the LP may be inconsistent: not usable
+            t = None
+        if t is not None:
+            seen.append((eta, t))
         return (t is None or t > target_power_w), t
+
+    def unreachable(detail: str) -> InputError:
+        if seen:
+            lo_t, hi_t = min(t for _, t in seen), max(t for _, t in seen)
+            etas = [e for e, _ in seen]
+            rng = (f"achievable totals found: {lo_t:.2f} .. {hi_t:.2f} W for eta in "
+                   f"[{min(etas):.4g}, {max(etas):.4g}] lm/W")
+        else:
+            rng = "the enhanced mode is infeasible at every eta tried"
+        return InputError("--calibrate-eta", target_power_w, f"target unreachable: {detail}; {rng}")
 
     # Bracket by a geometric scan upwards: at very high eta even p_min exceeds e_max_e and the
     # mode is infeasible again, so the upper end cannot simply be a large number.
     lo_much, t_lo = too_much(lo)
     if not lo_much:
-        raise InputError("--calibrate-eta", target_power_w,
-                         f"not reachable: the enhanced mode needs only {t_lo} W already at eta = {lo} lm/W")
+        raise unreachable(f"the enhanced mode needs only {t_lo:.2f} W already at eta = {lo} lm/W")
     it, t, bracket = 0, None, None
     eta = lo
     while eta < hi:
@@ -230,8 +256,7 @@ def calibrate_efficacy(scenario: Scenario, target_power_w: float = PAPER_ENHANCE
             break
         eta = nxt
     if bracket is None:
-        raise InputError("--calibrate-eta", target_power_w,
-                         f"not reachable for eta in [{lo}, {hi}] lm/W with this layout and these bounds")
+        raise unreachable(f"no eta in [{lo}, {hi}] lm/W gives it with this layout and these bounds")
     lo, hi = bracket
     while it < 200:
         it += 1
@@ -243,4 +268,8 @@ def calibrate_efficacy(scenario: Scenario, target_power_w: float = PAPER_ENHANCE
             hi, t = mid, t_mid
         if abs(t - target_power_w) <= tol_w or hi - lo < 1e-9 * hi:
             break
+    if t is None or abs(t - target_power_w) > max(10 * tol_w, 1e-4 * target_power_w):
+        # the bisection closed in on the edge of feasibility, not on the target
+        raise unreachable(f"the enhanced-mode total jumps past {target_power_w:g} W at the edge of feasibility "
+                          f"(eta = {hi:.4g} lm/W)")
     return {"eta_lm_per_w": hi, "enhanced_total_power_w": t, "target_power_w": target_power_w, "iterations": it}

@@ -21,16 +21,21 @@ Rows do not depend on the engine or the number of workers: every run is a pure f
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
+import re
+import signal
+import sys
+import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
 from concurrent.futures import wait as _cf_wait
 from typing import Any
 
-from ..errors import InputError
+from ..errors import InputError, IsciIOError, Terminated
 
 __all__ = [
     "Engine",
@@ -39,6 +44,8 @@ __all__ = [
     "make_engine",
     "SINGLE_THREAD_ENV",
     "worker_environment",
+    "check_scheduler_address",
+    "CONNECT_TIMEOUT_S",
 ]
 
 #: Environment of every worker process: one BLAS / OpenMP thread each.
@@ -56,9 +63,60 @@ def worker_environment() -> dict[str, str | None]:
     return {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
 
 
-def _worker_init() -> None:
-    """Pool initializer: keep the single-thread settings for anything the worker starts."""
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Ask the kernel to SIGKILL this process when its parent dies (Linux ``prctl``).
+
+    A sweep killed with SIGKILL cannot stop its workers itself; without this they would
+    wait for work forever, holding the caller's output pipe. If the parent died before the
+    request took effect (the worker was reparented already), exit at once.
+    """
+    if not sys.platform.startswith("linux"):
+        return  # pragma: no cover - elsewhere only the SIGTERM handler of the parent applies
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - no prctl in this libc
+        return
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+
+def _worker_init(parent_pid: int | None = None) -> None:
+    """Pool initializer: keep the single-thread settings for anything the worker starts and,
+    given the parent's pid, die with the parent (:func:`_die_with_parent`)."""
     os.environ.update(SINGLE_THREAD_ENV)
+    if parent_pid is not None:
+        _die_with_parent(parent_pid)
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated(f"terminated by signal {signum}")
+
+
+class _TermHandler:
+    """While installed, SIGTERM raises :class:`~isci.errors.Terminated` in the main thread, so
+    the sweep's ``finally`` blocks run: finished rows are written and the workers are stopped.
+    Installed only in the main thread and only when SIGTERM has its default action (the CLI
+    installs its own handler for every command, which has the same effect)."""
+
+    def __init__(self) -> None:
+        self._old = None
+
+    def install(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+        if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+            self._old = signal.signal(signal.SIGTERM, _raise_terminated)
+
+    def restore(self) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGTERM, self._old)
+            self._old = None
 
 
 class Engine(ABC):
@@ -147,12 +205,19 @@ class Engine(ABC):
     def describe(self) -> dict:
         return {"engine": self.name, "workers": self.capacity()}
 
+    def abort(self) -> None:
+        """Stop at once: kill running calls (used when the sweep is interrupted or fails)."""
+        self.close()
+
     def __enter__(self) -> "Engine":
         self.start()
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc: object) -> None:
+        if exc_type is not None:
+            self.abort()
+        else:
+            self.close()
 
 
 class _ThreadEnv:
@@ -191,21 +256,43 @@ class LocalProcessEngine(Engine):
         super().__init__(workers)
         self._pool: ProcessPoolExecutor | None = None
         self._env = _ThreadEnv()
+        self._term = _TermHandler()
 
     def start(self) -> None:
         if self._pool is None:
             self._env.set()
+            self._term.install()
             self._pool = ProcessPoolExecutor(
                 max_workers=self.workers,
                 mp_context=multiprocessing.get_context("spawn"),
                 initializer=_worker_init,
+                initargs=(os.getpid(),),  # workers die with this process (SIGKILL included)
             )
 
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+        self._term.restore()
         self._env.restore()
+
+    def worker_pids(self) -> list[int]:
+        """Process ids of the pool's live worker processes."""
+        procs = getattr(self._pool, "_processes", None) or {}
+        return [p.pid for p in list(procs.values()) if p.is_alive()]
+
+    def abort(self) -> None:
+        """Kill the worker processes (their runs are lost; finished rows are already written)
+        and shut the pool down without waiting for running calls."""
+        if self._pool is not None:
+            procs = getattr(self._pool, "_processes", None) or {}  # CPython's pid -> Process map
+            for proc in list(procs.values()):
+                with contextlib.suppress(Exception):
+                    proc.kill()
+            for proc in list(procs.values()):
+                with contextlib.suppress(Exception):
+                    proc.join(timeout=5)
+        self.close()
 
     def submit(self, fn: Callable[[Any], Any], item: Any) -> Any:
         assert self._pool is not None, "engine not started"
@@ -227,15 +314,24 @@ class DaskEngine(Engine):
     workers : int or None
         Local cluster size (ignored with ``scheduler``); default: the number of CPUs.
     connect_timeout_s : float
-        How long to wait for the scheduler before giving up with ``InputError``.
+        How long to wait for the scheduler before giving up with :class:`~isci.errors.IsciIOError`
+        (exit status 5); default :data:`CONNECT_TIMEOUT_S`.
+
+    An address that is not of the form ``[protocol://]host:port`` is refused at once
+    (``InputError``, exit status 2).
     """
 
     name = "dask"
 
-    def __init__(self, scheduler: str | None = None, workers: int | None = None, connect_timeout_s: float = 20.0):
+    def __init__(self, scheduler: str | None = None, workers: int | None = None,
+                 connect_timeout_s: float | None = None):
         super().__init__(workers)
-        if scheduler is not None and not scheduler.strip():
-            raise InputError("--scheduler", scheduler, "must be an address such as tcp://host:8786")
+        if scheduler is not None:
+            check_scheduler_address(scheduler)
+        connect_timeout_s = CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s
+        if isinstance(connect_timeout_s, bool) or not (isinstance(connect_timeout_s, (int, float))
+                                                      and 0 < connect_timeout_s <= 3600):
+            raise InputError("--connect-timeout", connect_timeout_s, "must be a number of seconds in (0, 3600]")
         self.scheduler = scheduler
         self.connect_timeout_s = connect_timeout_s
         self._client = None
@@ -254,7 +350,11 @@ class DaskEngine(Engine):
             try:
                 self._client = Client(self.scheduler, timeout=f"{self.connect_timeout_s}s")
             except (OSError, TimeoutError) as err:
-                raise InputError("--scheduler", self.scheduler, f"cannot connect: {err}") from None
+                self._env.restore()
+                why = " ".join(str(err).split())[:200] or type(err).__name__
+                raise IsciIOError(self.scheduler, "cannot connect to scheduler",
+                                  f"no answer within {self.connect_timeout_s:g} s ({why}); "
+                                  "check the address or raise --connect-timeout") from None
             self._client.run(_worker_init)
         else:
             self._cluster = LocalCluster(
@@ -299,7 +399,23 @@ class DaskEngine(Engine):
         return d
 
 
-def make_engine(engine: str | None = None, workers: int | None = None, scheduler: str | None = None) -> Engine:
+#: Default bound on the wait for a Dask scheduler, s (``--connect-timeout``).
+CONNECT_TIMEOUT_S = 5.0
+
+_ADDRESS = re.compile(r"^(?:(tcp|tls|ucx|inproc|ws|wss)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+)(?::(\d{1,5}))?/?$")
+
+
+def check_scheduler_address(address: str) -> str:
+    """``address`` if it looks like a scheduler address (``[protocol://]host[:port]``), else a
+    one-line ``InputError`` naming ``--scheduler`` (no connection is attempted)."""
+    m = _ADDRESS.match(address.strip()) if isinstance(address, str) else None
+    if m is None or (m.group(1) != "inproc" and m.group(3) is not None and not 0 < int(m.group(3)) < 65536):
+        raise InputError("--scheduler", address, "must be an address such as tcp://host:8786")
+    return address
+
+
+def make_engine(engine: str | None = None, workers: int | None = None, scheduler: str | None = None,
+                connect_timeout_s: float | None = None) -> Engine:
     """Engine from CLI choices: ``--scheduler`` implies Dask; default is the process pool."""
     if engine not in (None, "process", "dask"):
         raise InputError("--engine", engine, "must be 'process' or 'dask'")
@@ -308,7 +424,7 @@ def make_engine(engine: str | None = None, workers: int | None = None, scheduler
             raise InputError("--scheduler", scheduler, "needs --engine dask (or no --engine)")
         if workers is not None:
             raise InputError("--workers", workers, "give --workers or --scheduler, not both")
-        return DaskEngine(scheduler=scheduler)
+        return DaskEngine(scheduler=scheduler, connect_timeout_s=connect_timeout_s)
     if engine == "dask":
         return DaskEngine(workers=workers)
     return LocalProcessEngine(workers=workers)

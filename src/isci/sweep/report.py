@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..io import save_figure, write_text
 from .pipeline import UNIT_SUFFIXES
 from .spec import SweepSpec
 from .storage import ID_COLUMNS, TIMING_PREFIX, read_rows, write_json_atomic
@@ -199,7 +200,7 @@ def sweep_report(directory: str | Path, out: str | Path | None = None, plots: bo
         figures = _plots(out / "figures", combo, num, cmask, cond, combos)
     report["figures"] = figures
     write_json_atomic(out / "report.json", report)
-    (out / "report.md").write_text(text)
+    write_text(out / "report.md", text)
     report["text"] = text
     return report
 
@@ -296,8 +297,7 @@ def _plots(fig_dir: Path, combo: np.ndarray, num: dict, cmask: dict, cond: dict,
         fig.suptitle(desc + (f" (layouts with {cond[col]})" if cond.get(col) else ""), fontsize=9)
         fig.tight_layout()
         name = f"{key}.png"
-        fig.savefig(fig_dir / name)
-        plt.close(fig)
+        _save(fig, fig_dir / name)
         written.append(f"figures/{name}")
     feas = [(c["combo_index"], c["feasible_pct"]) for c in combos if c["feasible_pct"]]
     if feas:
@@ -311,10 +311,19 @@ def _plots(fig_dir: Path, combo: np.ndarray, num: dict, cmask: dict, cond: dict,
         ax.set_ylim(0, 105)
         ax.legend(fontsize=6)
         fig.tight_layout()
-        fig.savefig(fig_dir / "feasibility.png")
-        plt.close(fig)
+        _save(fig, fig_dir / "feasibility.png")
         written.append("figures/feasibility.png")
     return written
+
+
+def _save(fig, path: Path) -> None:
+    """Write one figure atomically (no partial PNG on a full disk) and free it."""
+    import matplotlib.pyplot as plt
+
+    try:
+        save_figure(fig, path)
+    finally:
+        plt.close(fig)
 
 
 def load_report(path: str | Path) -> dict:

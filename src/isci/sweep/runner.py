@@ -8,8 +8,10 @@ same worker entry point (:func:`rerun`).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
+import re
 import sys
 import time
 from collections import Counter
@@ -21,13 +23,13 @@ from concurrent.futures.process import BrokenProcessPool
 
 import pyarrow.compute as pc
 
-from ..errors import InputError, IsciError
+from ..errors import InputError, IsciError, SolverError
 from . import storage
 from .engine import Engine, LocalProcessEngine
 from .pipeline import execute_run
-from .spec import SweepSpec
+from .spec import SPEC_FILE, SweepSpec
 
-__all__ = ["run_sweep", "rerun", "SweepSummary", "rows_equal", "WorkerLostError"]
+__all__ = ["run_sweep", "rerun", "SweepSummary", "rows_equal", "WorkerLostError", "AllRunsFailedError"]
 
 
 class WorkerLostError(IsciError):
@@ -54,6 +56,13 @@ class SweepSummary:
     engine: dict[str, Any] = field(default_factory=dict)
     chunks_written: int = 0
     code: dict[str, Any] = field(default_factory=dict)
+    error_reasons: list[list] = field(default_factory=list)  # [[example reason, runs]], most common first
+    quarantined: list[str] = field(default_factory=list)  # corrupt chunks renamed by this invocation
+
+    @property
+    def all_failed(self) -> bool:
+        """True when runs are stored and every one of them has ``status = "error"``."""
+        return self.runs_total > 0 and self.status_counts.get("error", 0) == self.runs_total
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -69,6 +78,9 @@ class SweepSummary:
         ]
         if feas:
             lines.append(f"feasible layouts: {feas}")
+        if self.error_reasons:
+            why, n = self.error_reasons[0]
+            lines.append(f"most common error ({n} of {self.status_counts.get('error', 0)} failed runs): {why}")
         return "\n".join(lines)
 
 
@@ -91,17 +103,51 @@ def code_version() -> dict[str, Any]:
     return out
 
 
-def _all_status(directory: Path) -> tuple[dict[str, int], dict[str, float]]:
+def _reason_key(reason: str) -> str:
+    """Reasons that differ only in numbers (seeds, sizes) count as the same reason."""
+    return re.sub(r"\d+(\.\d+)?(e[-+]?\d+)?", "#", reason)
+
+
+def _all_status(directory: Path) -> tuple[dict[str, int], dict[str, float], list[list]]:
+    """Status counts, feasible shares and the most common error reasons of the stored rows."""
     table = storage.read_rows(directory)
     if table.num_rows == 0:
-        return {}, {}
-    counts = Counter(table.column("status").to_pylist())
+        return {}, {}, []
+    status = table.column("status").to_pylist()
+    counts = Counter(status)
     feas: dict[str, float] = {}
     for c in table.column_names:  # share of all runs, failed runs counting as infeasible (as the report)
         if c.endswith("_feasible"):
             col = pc.fill_null(table.column(c), False)
             feas[c[: -len("_feasible")]] = 100.0 * float(pc.sum(pc.cast(col, "int64")).as_py() or 0) / table.num_rows
-    return dict(counts), feas
+    reasons = table.column("reason").to_pylist() if "reason" in table.column_names else [None] * len(status)
+    groups: dict[str, list] = {}
+    for st, why in zip(status, reasons):
+        if st == "error":
+            why = why or "(no reason recorded)"
+            groups.setdefault(_reason_key(why), [why, 0])[1] += 1
+    top = sorted(groups.values(), key=lambda g: -g[1])[:3]
+    return dict(counts), feas, [[why, n] for why, n in top]
+
+
+class AllRunsFailedError(SolverError):
+    """Every run of a sweep failed (``status = "error"``): exit status 4 with the most common
+    reason. The rows are stored (``isci sweep-report`` and ``--rerun`` work on them)."""
+
+
+def _cleanup_new_directory(d: Path, existed: bool, had_spec: bool, had_lock: bool) -> None:
+    """After a sweep that failed before storing any row, remove what it created
+    (``sweep.json``, ``.lock``, an empty ``chunks/``, the folder itself)."""
+    if storage.chunk_files(d):
+        return
+    with contextlib.suppress(OSError):
+        if not had_spec:
+            (d / SPEC_FILE).unlink(missing_ok=True)
+        if not had_lock:
+            (d / storage.LOCK_FILE).unlink(missing_ok=True)
+        if not existed:
+            (d / storage.CHUNK_DIR).rmdir() if (d / storage.CHUNK_DIR).is_dir() else None
+            d.rmdir()
 
 
 def run_sweep(
@@ -131,50 +177,66 @@ def run_sweep(
     -------
     SweepSummary
         Also written to ``DIR/summary.json``.
+
+    The engine is started (workers spawned, scheduler connected) before anything is written,
+    so an unreachable scheduler leaves no ``sweep.json`` or ``.lock`` behind; a sweep that
+    fails before storing its first row removes the files it created. Corrupt chunks are
+    quarantined (:func:`~isci.sweep.storage.quarantine_corrupt_chunks`) and their runs
+    computed again. Raises :class:`AllRunsFailedError` (exit 4) when every stored run failed.
     """
     d = Path(directory)
+    if d.exists() and not d.is_dir():
+        raise InputError("--out", str(d), "exists and is not a directory")
+    existed, had_spec, had_lock = d.is_dir(), (d / SPEC_FILE).is_file(), (d / storage.LOCK_FILE).exists()
     code = code_version()  # the code the workers will import
     engine = engine or LocalProcessEngine()
     writer = storage.ChunkWriter(d, chunk_rows=chunk_rows, flush_s=flush_s)
-    with storage.locked(d):
-        storage.prepare_directory(d, spec)
-        done = storage.stored_run_ids(d)
-        todo = [i for i in range(spec.n_runs) if i not in done]
-        t0 = time.perf_counter()
-        new = 0
-        if todo:
-            fn = functools.partial(execute_run, json.dumps(spec.to_json_dict()))
-            from tqdm import tqdm
+    try:
+        with engine, storage.locked(d):
+            storage.prepare_directory(d, spec)
+            quarantined = storage.quarantine_corrupt_chunks(d)
+            done = storage.stored_run_ids(d)
+            todo = [i for i in range(spec.n_runs) if i not in done]
+            t0 = time.perf_counter()
+            new = 0
+            if todo:
+                fn = functools.partial(execute_run, json.dumps(spec.to_json_dict()))
+                from tqdm import tqdm
 
-            with engine, tqdm(total=spec.n_runs, initial=len(done), unit="run", disable=not progress,
-                              file=sys.stderr, dynamic_ncols=True, smoothing=0.1) as bar:
-                try:
-                    for row in engine.imap_unordered(fn, todo):
-                        writer.add(row)
-                        new += 1
-                        bar.update(1)
-                except BrokenProcessPool as err:
-                    raise WorkerLostError(
-                        f"a worker process died ({err}); {len(done) + new} runs are stored in {d}, "
-                        "run the same command again to resume") from None
-                finally:
-                    writer.flush()  # keep what finished, also on Ctrl-C
-        wall = time.perf_counter() - t0
-        counts, feas = _all_status(d)
-        summary = SweepSummary(
-            directory=str(d),
-            runs_total=sum(counts.values()),
-            runs_stored_before=len(done),
-            runs_new=new,
-            status_counts=counts,
-            feasible_pct=feas,
-            wall_s=wall,
-            runs_per_s=(new / wall) if new and wall > 0 else None,
-            engine=engine.describe(),
-            chunks_written=writer.chunks_written,
-            code=code,
-        )
-        storage.write_json_atomic(d / "summary.json", summary.to_dict())
+                with tqdm(total=spec.n_runs, initial=len(done), unit="run", disable=not progress,
+                          file=sys.stderr, dynamic_ncols=True, smoothing=0.1) as bar:
+                    try:
+                        for row in engine.imap_unordered(fn, todo):
+                            writer.add(row)
+                            new += 1
+                            bar.update(1)
+                    except BrokenProcessPool as err:
+                        raise WorkerLostError(
+                            f"a worker process died ({err}); {len(done) + new} runs are stored in {d}, "
+                            "run the same command again to resume") from None
+                    finally:
+                        writer.flush()  # keep what finished, also on Ctrl-C / SIGTERM
+            wall = time.perf_counter() - t0
+            counts, feas, reasons = _all_status(d)
+            summary = SweepSummary(
+                directory=str(d),
+                runs_total=sum(counts.values()),
+                runs_stored_before=len(done),
+                runs_new=new,
+                status_counts=counts,
+                feasible_pct=feas,
+                wall_s=wall,
+                runs_per_s=(new / wall) if new and wall > 0 else None,
+                engine=engine.describe(),
+                chunks_written=writer.chunks_written,
+                code=code,
+                error_reasons=reasons,
+                quarantined=[str(q) for _, q, _ in quarantined],
+            )
+            storage.write_json_atomic(d / "summary.json", summary.to_dict())
+    except BaseException:
+        _cleanup_new_directory(d, existed, had_spec, had_lock)
+        raise
     return summary
 
 

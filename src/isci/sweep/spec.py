@@ -158,13 +158,18 @@ class SweepSpec:
         seed: int = 0,
         params: list[str] | None = None,
         pipeline: str = "paper",
+        overrides: dict[str, Any] | None = None,
     ) -> "SweepSpec":
         """Build and validate a spec from command-line style arguments.
 
-        Every parameter combination is validated against the scenario schema here, so an
-        unknown field or an invalid value fails before any run starts (``InputError``).
+        ``overrides`` (``{"dotted.field": value}``, from ``--set``) are applied to the base
+        scenario before it is stored. Every parameter combination is validated against the
+        scenario schema here, so an unknown field or an invalid value fails before any run
+        starts (``InputError``).
         """
         sc = load_scenario(scenario_path) if scenario_path else default_scenario()
+        if overrides:
+            sc = sc.with_overrides(overrides)
         parsed = [parse_param(p) for p in (params or [])]
         names = [n for n, _ in parsed]
         if len(set(names)) != len(names):
@@ -268,7 +273,7 @@ class SweepSpec:
             scenario=d["scenario"],
             layouts=int(d["layouts"]),
             seed=int(d["seed"]),
-            params=[(n, list(v)) for n, v in d["params"]],
+            params=[(str(n), list(v)) for n, v in d["params"]],
             pipeline=d["pipeline"],
             scenario_source=d.get("scenario_source"),
         )
@@ -283,10 +288,26 @@ class SweepSpec:
         if not f.is_file():
             raise InputError("DIR", str(directory), f"no {SPEC_FILE}: not a sweep directory")
         try:
-            d = json.loads(f.read_text())
-        except json.JSONDecodeError as err:
-            raise InputError(str(f), "...", f"malformed JSON: {err}") from None
-        return cls.from_json_dict(d)
+            d = json.loads(f.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise InputError(SPEC_FILE, str(f), f"malformed JSON: {' '.join(str(err).split())}") from None
+        except OSError as err:
+            raise InputError(SPEC_FILE, str(f), f"cannot be read: {err.strerror or err}") from None
+        if not isinstance(d, dict):
+            raise InputError(SPEC_FILE, str(f), f"malformed sweep spec: expected a JSON object, got {type(d).__name__}")
+        try:
+            spec = cls.from_json_dict(d)
+        except KeyError as err:
+            raise InputError(SPEC_FILE, str(f), f"malformed sweep spec: missing key {err}") from None
+        except (TypeError, ValueError, AttributeError) as err:
+            raise InputError(SPEC_FILE, str(f), f"malformed sweep spec: {' '.join(str(err).split())}") from None
+        if not isinstance(spec.scenario, dict) or not isinstance(spec.pipeline, str):
+            raise InputError(SPEC_FILE, str(f), "malformed sweep spec: 'scenario' must be an object, 'pipeline' a string")
+        try:
+            spec.validate()
+        except InputError as err:
+            raise InputError(SPEC_FILE, str(f), f"malformed sweep spec: {err}") from None
+        return spec
 
     def same_sweep(self, other: "SweepSpec") -> bool:
         """True when ``other`` describes the same runs (layouts may differ)."""

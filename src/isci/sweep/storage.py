@@ -7,10 +7,12 @@ Layout of a sweep directory::
     DIR/summary.json                   counts and throughput of the last invocation
     DIR/.lock                          held (flock) while a sweep writes to DIR
 
-Each chunk is written to ``chunks/.tmp-<uuid>``, flushed, ``fsync``-ed and renamed to its
-final name (``os.replace`` is atomic on POSIX), then the directory is ``fsync``-ed. A kill
-at any moment therefore leaves either a complete chunk or a temporary file, which is never
-read and is removed on the next start. The set of stored runs is the union of the
+Each chunk is written to ``chunks/.tmp-<name>.<random>``, flushed, ``fsync``-ed and renamed
+to its final name (``os.replace`` is atomic on POSIX; :func:`isci.io.atomic_write`), then
+the directory is ``fsync``-ed. A kill at any moment therefore leaves either a complete chunk
+or a temporary file, which is never read and is removed on the next start. A chunk damaged
+afterwards (a truncated copy, a bad disk) is renamed to ``<name>.corrupt`` by the next
+``isci sweep`` (one warning line) and its runs are computed again; readers skip it. The set of stored runs is the union of the
 ``run_id`` columns of the complete chunks; a restart computes only the others, so no run
 is lost and none is stored twice. Only the process holding ``DIR/.lock`` writes chunks.
 """
@@ -29,8 +31,8 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..errors import InputError
-from ..io import write_json
+from ..errors import InputError, IsciIOError
+from ..io import TMP_PREFIX, atomic_write, warn, write_json
 from .spec import SPEC_FILE, SweepSpec
 
 __all__ = [
@@ -41,6 +43,8 @@ __all__ = [
     "chunk_files",
     "prepare_directory",
     "locked",
+    "quarantine_corrupt_chunks",
+    "CORRUPT_SUFFIX",
     "write_json_atomic",
     "ID_COLUMNS",
     "TIMING_PREFIX",
@@ -82,22 +86,16 @@ def rows_to_table(rows: list[dict]) -> pa.Table:
 
 
 def write_chunk(directory: str | Path, rows: list[dict]) -> Path:
-    """Write ``rows`` as one Parquet chunk atomically; return its path."""
+    """Write ``rows`` as one Parquet chunk atomically (:func:`isci.io.atomic_write`); return its path."""
     if not rows:
         raise ValueError("no rows")
     cdir = Path(directory) / CHUNK_DIR
-    cdir.mkdir(parents=True, exist_ok=True)
     table = rows_to_table(rows)
     tag = uuid.uuid4().hex
     first = min(int(r["run_id"]) for r in rows)
-    tmp = cdir / f".tmp-{tag}"
     final = cdir / f"chunk-{first:09d}-{tag}.parquet"
-    with open(tmp, "wb") as f:
+    with atomic_write(final, "wb") as f:
         pq.write_table(table, f, compression="zstd")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, final)
-    _fsync_dir(cdir)
     return final
 
 
@@ -111,18 +109,77 @@ def chunk_files(directory: str | Path) -> list[Path]:
 
 def _remove_temporaries(directory: Path) -> int:
     n = 0
-    for p in list((directory / CHUNK_DIR).glob(".tmp-*")) + list(directory.glob(".tmp-*")):
+    for p in list((directory / CHUNK_DIR).glob(f"{TMP_PREFIX}*")) + list(directory.glob(f"{TMP_PREFIX}*")):
         p.unlink(missing_ok=True)
         n += 1
     return n
 
 
+#: Suffix given to a chunk that cannot be read (it stays in ``chunks/`` for inspection but is
+#: no longer a ``chunk-*.parquet``, so its runs count as not stored and are recomputed).
+CORRUPT_SUFFIX = ".corrupt"
+
+_warned: set[str] = set()
+
+
+def _chunk_problem(path: Path, columns: list[str] | None = None) -> tuple[pa.Table | None, str | None]:
+    """Read a chunk; ``(table, None)``, or ``(None, one-line reason)`` if it is not a readable
+    Parquet file holding a non-null integer ``run_id`` column."""
+    try:
+        table = pq.read_table(path, columns=columns)
+    except (pa.ArrowException, OSError, ValueError) as err:
+        return None, f"{type(err).__name__}: {' '.join(str(err).split())}"[:300]
+    if "run_id" not in table.column_names:
+        return None, "no run_id column"
+    col = table.column("run_id")
+    if not pa.types.is_integer(col.type) or col.null_count:
+        return None, "run_id column is not a non-null integer column"
+    return table, None
+
+
+def _read_chunk(path: Path, columns: list[str] | None = None) -> pa.Table | None:
+    """A chunk's table, or None (with one warning line per chunk) when it is corrupt; readers
+    (``sweep-report``, ``--rerun``) skip such a chunk, the next ``isci sweep`` quarantines it."""
+    table, problem = _chunk_problem(path, columns)
+    if problem is not None and str(path) not in _warned:
+        _warned.add(str(path))
+        warn(f"skipping corrupt chunk {path} ({problem}); run the sweep command again to quarantine it "
+             "and recompute its runs")
+    return table
+
+
+def quarantine_corrupt_chunks(directory: str | Path) -> list[tuple[Path, Path, str]]:
+    """Rename every unreadable chunk to ``<name>.corrupt`` and say so (one line each).
+
+    Each chunk is read in full (a truncated file, a damaged page, a missing ``run_id``). Called
+    by the sweep under its lock before it decides which runs to compute, so the runs of a
+    quarantined chunk are computed again. Returns ``[(chunk, new path, reason)]``.
+    """
+    out = []
+    for p in chunk_files(directory):
+        _, problem = _chunk_problem(p)
+        if problem is None:
+            continue
+        q = p.with_name(p.name + CORRUPT_SUFFIX)
+        try:
+            os.replace(p, q)
+        except OSError as err:
+            raise IsciIOError.from_os_error(err, p, "cannot quarantine corrupt chunk") from None
+        _warned.add(str(p))
+        warn(f"corrupt chunk {p} ({problem}) moved to {q.name}; its runs will be recomputed")
+        out.append((p, q, problem))
+    if out:
+        _fsync_dir(Path(directory) / CHUNK_DIR)
+    return out
+
+
 def stored_run_ids(directory: str | Path) -> set[int]:
-    """``run_id`` of every stored run (reads only that column of each chunk)."""
+    """``run_id`` of every stored run (reads only that column of each readable chunk)."""
     ids: set[int] = set()
     for p in chunk_files(directory):
-        col = pq.read_table(p, columns=["run_id"]).column("run_id").to_pylist()
-        ids.update(int(i) for i in col)
+        t = _read_chunk(p, columns=["run_id"])
+        if t is not None:
+            ids.update(int(i) for i in t.column("run_id").to_pylist())
     return ids
 
 
@@ -149,7 +206,9 @@ def read_rows(directory: str | Path, *, check_unique: bool = True) -> pa.Table:
     files = chunk_files(d)
     if not files:
         return pa.table({"run_id": pa.array([], pa.int64())})
-    tables = [pq.read_table(p) for p in files]
+    tables = [t for t in (_read_chunk(p) for p in files) if t is not None]
+    if not tables:
+        return pa.table({"run_id": pa.array([], pa.int64())})
     table = pa.concat_tables(tables, promote_options="permissive")
     table = table.sort_by("run_id")
     if check_unique:
