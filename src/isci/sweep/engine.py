@@ -182,6 +182,7 @@ class Engine(ABC):
                     failed = err
                     return
 
+        aborting = False
         try:
             fill()
             while pending:
@@ -198,9 +199,17 @@ class Engine(ABC):
                 fill()
             if failed is not None:
                 raise failed
+        except BaseException:
+            aborting = True
+            raise
         finally:
-            for fut in pending:
-                fut.cancel()
+            self.release(pending, aborting)
+
+    def release(self, futures: set, aborting: bool) -> None:
+        """Give up ``futures`` when the consumer stops early (default: cancel them);
+        ``aborting`` when an exception (an interrupt, a failure) stops the loop."""
+        for fut in futures:
+            fut.cancel()
 
     def describe(self) -> dict:
         return {"engine": self.name, "workers": self.capacity()}
@@ -275,6 +284,13 @@ class LocalProcessEngine(Engine):
             self._pool = None
         self._term.restore()
         self._env.restore()
+
+    def release(self, futures: set, aborting: bool) -> None:
+        # On an abort the engine kills its workers next (``abort``), which fails every pending
+        # future with BrokenProcessPool; cancelling them first races with the pool's manager
+        # thread (CPython 3.11 then reports InvalidStateError from that thread).
+        if not aborting:
+            super().release(futures, aborting)
 
     def worker_pids(self) -> list[int]:
         """Process ids of the pool's live worker processes."""

@@ -216,10 +216,13 @@ def stand_in_pipeline(sc: Scenario) -> dict[str, Any]:
     listed in ``ISCI_SWEEP_STANDIN_FREE`` (comma-separated) wait until ``<path>`` exists --
     used by the kill/resume test to stop a sweep part-way without relying on timing.
     ``ISCI_SWEEP_STANDIN_EXIT=<leds seed>`` makes the worker process of that run exit at once
-    (a dead worker, as after an out-of-memory kill).
+    (a dead worker, as after an out-of-memory kill). ``ISCI_SWEEP_STANDIN_FAIL=<text>`` makes
+    every run raise ``RuntimeError(text)`` (a sweep whose runs all fail).
     """
     if os.environ.get("ISCI_SWEEP_STANDIN_EXIT") == str(sc.leds.seed):
         os._exit(3)
+    if os.environ.get("ISCI_SWEEP_STANDIN_FAIL"):
+        raise RuntimeError(f"{os.environ['ISCI_SWEEP_STANDIN_FAIL']} (leds.seed={sc.leds.seed})")
     gate = os.environ.get("ISCI_SWEEP_STANDIN_GATE")
     if gate:
         free = {int(s) for s in os.environ.get("ISCI_SWEEP_STANDIN_FREE", "").split(",") if s.strip()}
