@@ -28,7 +28,7 @@ import sys
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
-__all__ = ["configure", "mode", "enabled", "bar", "wrap", "MODES"]
+__all__ = ["configure", "mode", "enabled", "bar", "start", "wrap", "MODES"]
 
 T = TypeVar("T")
 
@@ -103,6 +103,15 @@ class _Bar(_Silent):
         self._tqdm.close()
 
 
+def start(total: int | None = None, desc: str = "", unit: str = "it", *, callback: Callback | None = None,
+          show: bool | None = None, leave: bool = False) -> Any:
+    """A bar (or its silent stand-in) for code that cannot use a ``with`` block; the caller
+    calls ``.update(n)`` and finally ``.close()``. Arguments as :func:`bar`."""
+    if enabled() if show is None else show:
+        return _Bar(total, desc, unit, callback, leave)
+    return _Silent(total, desc, callback)
+
+
 @contextlib.contextmanager
 def bar(total: int | None = None, desc: str = "", unit: str = "it", *, callback: Callback | None = None,
         show: bool | None = None, leave: bool = False) -> Iterator[Any]:
@@ -121,7 +130,7 @@ def bar(total: int | None = None, desc: str = "", unit: str = "it", *, callback:
     leave : bool
         Keep the finished bar on the terminal.
     """
-    b = _Bar(total, desc, unit, callback, leave) if (enabled() if show is None else show) else _Silent(total, desc, callback)
+    b = start(total, desc, unit, callback=callback, show=show, leave=leave)
     try:
         yield b
     finally:

@@ -25,7 +25,7 @@ import threading
 
 from .. import progress
 from ..errors import InputError, IsciError, IsciIOError, Terminated
-from ._common import HelpFormatter, add_global_options, progress_mode
+from ._common import GLOBAL_OPTIONS, HelpFormatter, add_global_options, progress_mode
 
 COMMANDS = ["evaluate", "scenario", "locate", "reproduce", "fit_layout", "sweep"]
 
@@ -85,6 +85,50 @@ def build_parser() -> argparse.ArgumentParser:
             raise
         mod.register(sub)
     return parser
+
+
+def iter_parsers(parser: argparse.ArgumentParser | None = None, prefix: str = "isci"):
+    """``(command line prefix, parser)`` of every (sub-)command that runs something, depth first
+    (``"isci sweep"``, ``"isci scenario show"``, ...); ``parser`` default: :func:`build_parser`."""
+    parser = parser or build_parser()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                if any(isinstance(a, argparse._SubParsersAction) for a in sub._actions):
+                    yield from iter_parsers(sub, f"{prefix} {name}")
+                else:
+                    yield f"{prefix} {name}", sub
+
+
+def _option_cell(action: argparse.Action) -> str:
+    names = ", ".join(action.option_strings) or (action.metavar or action.dest).upper()
+    if action.option_strings and action.nargs != 0:
+        mv = action.metavar or ("{" + ",".join(map(str, action.choices)) + "}" if action.choices else action.dest.upper())
+        names += " " + (" ".join(mv) if isinstance(mv, tuple) else mv)
+    return f"`{names}`"
+
+
+def options_table(parser: argparse.ArgumentParser | None = None) -> str:
+    """Markdown table of every command and every option with its help (defaults included) --
+    the README's command table, generated from the parsers themselves."""
+    rows = ["| command | option | meaning (default) |", "|---|---|---|"]
+    for prog, sub in iter_parsers(parser):
+        fmt = sub._get_formatter()
+        first = True
+        for action in sub._actions:
+            if isinstance(action, argparse._HelpAction) or action.help == argparse.SUPPRESS:
+                continue
+            if action.option_strings and action.option_strings[0] in GLOBAL_OPTIONS:
+                continue  # listed once, under `isci`
+            text = fmt._expand_help(action) if action.help else ""
+            rows.append(f"| {'`' + prog + '`' if first else ''} | {_option_cell(action)} | {' '.join(text.split())} |")
+            first = False
+    top = parser or build_parser()
+    fmt = top._get_formatter()
+    for action in top._actions:
+        if action.option_strings and (action.option_strings[0] in GLOBAL_OPTIONS or action.dest == "version"):
+            rows.append(f"| `isci` (any command) | {_option_cell(action)} | {' '.join(fmt._expand_help(action).split())} |")
+    return "\n".join(rows)
 
 
 def _on_sigterm(signum, frame) -> None:

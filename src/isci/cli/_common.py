@@ -73,9 +73,8 @@ def add_scenario_argument(parser) -> None:
 
 def add_set_option(parser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="set",
-                        help="override one scenario field (dotted name, e.g. receiver.grid_spacing_m=0.1); "
-                             "VALUE is a TOML value (number, true/false, [list], \"string\"), else taken as a "
-                             "string; repeatable; applied after the scenario file is read")
+                        help="override a scenario field after the file is read, e.g. receiver.grid_spacing_m=0.1 "
+                             "(NAME dotted; VALUE a TOML value, else a string); repeatable")
 
 
 def parse_set(text: str) -> tuple[str, Any]:

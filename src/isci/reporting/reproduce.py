@@ -18,6 +18,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from .. import progress
 from .report import evaluate_report, paper_table
 from ..scenario import Scenario, load_scenario
 from ..control.simulation import simulate, timeline_json
@@ -63,10 +64,13 @@ def reproduce(scenario: Scenario | str | Path | None = None, out_dir: str | Path
         The report (see module docstring); ``timing_s`` has the wall time of each stage.
     """
     t0 = time.perf_counter()
+    bar = progress.start(3 if figures and out_dir is not None else 2, "reproduce", "stage")  # silent unless enabled
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     system = System(sc)
+    bar.update(1)
     t1 = time.perf_counter()
     report, modes, sim = run_pipeline(system)
+    bar.update(1)
     t2 = time.perf_counter()
     report["paper_comparison"] = paper_table(report)
     report["figures"] = []
@@ -79,6 +83,8 @@ def reproduce(scenario: Scenario | str | Path | None = None, out_dir: str | Path
             powers = {"baseline": system.baseline_powers(), "uniformity": modes["uniformity"].powers_w,
                       "enhanced": modes["enhanced"].powers_w}
             report["figures"] = [p.name for p in all_figures(system, powers, sim.timeline, out)]
+            bar.update(1)
+    bar.close()
     t3 = time.perf_counter()
     report["timing_s"] = {"system": t1 - t0, "modes_sensing_simulation": t2 - t1, "figures": t3 - t2}
     if out_dir is not None:

@@ -37,6 +37,7 @@ from collections import OrderedDict
 
 import numpy as np
 
+from .. import progress
 from ..physics.lambertian import concentrator_gain
 from ..physics.noise import NoiseParams, shot_variance, thermal_variance
 from .body import (BodyPatches, footprint_x_intervals, lattice_body_gain, patch_sum_gain,
@@ -332,9 +333,12 @@ class SensingModel:
         """
         xy = np.asarray(xy, float).reshape(-1, 2)
         out = np.empty((len(xy), self.M, self.N))
+        bar = progress.start(len(xy), "change tensor", "position", show=None if len(xy) > 4 * self.block else False)
         for k0 in range(0, len(xy), self.block):
             blk = xy[k0:k0 + self.block]
             out[k0:k0 + len(blk)] = self.body_gain(blk) - self.removed_gain(blk)
+            bar.update(len(blk))
+        bar.close()
         return out
 
     def _build_table(self) -> np.ndarray:
@@ -348,10 +352,13 @@ class SensingModel:
         self.table_method = "lattice" if body is not None else "direct"
         out = np.empty((len(xy), self.M, self.N))
         step = 4 * self.block
+        bar = progress.start(len(xy), "fingerprint table", "candidate", show=None if len(xy) > step else False)
         for k0 in range(0, len(xy), step):
             blk = xy[k0:k0 + step]
             rem = self.removed_gain(blk)
             out[k0:k0 + len(blk)] = (body[k0:k0 + len(blk)] if body is not None else self.body_gain(blk)) - rem
+            bar.update(len(blk))
+        bar.close()
         return out
 
     # ------------------------------------------------------------------ tables at a power vector
