@@ -196,3 +196,20 @@ def test_progress_bar_is_silent_unless_enabled(capsys):
     assert "stage" in capsys.readouterr().err
     with pytest.raises(ValueError):
         progress.configure("sometimes")
+
+
+def test_isci_warnings_are_one_line(capsys, monkeypatch):
+    import warnings
+
+    from isci.cli import evaluate
+
+    class SomeIsciWarning(UserWarning):
+        __module__ = "isci.scenario"
+
+    def warns(args):
+        warnings.warn(SomeIsciWarning("the file omits [trajectory];\n the defaults apply"))
+        return 0
+
+    monkeypatch.setattr(evaluate, "run", warns)
+    code, _, err = run(capsys, "evaluate")
+    assert code == 0 and err == "isci: warning: the file omits [trajectory]; the defaults apply\n"

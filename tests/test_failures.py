@@ -106,6 +106,7 @@ def test_io_error_names_the_path_and_exits_5():
     (["fit-layout", "--count", "0", "--calibrate-eta", "--json", "{f}/x.json"], "--json"),
     (["sweep", "--layouts", "2", "--pipeline", "stand-in", "--out", "{f}/s"], "--out"),
     (["sweep", "--layouts", "2", "--pipeline", "stand-in", "--out", "{f}"], "--out"),
+    (["sweep-report", "{t}", "--out", "{f}/rep"], "--out"),
 ])
 def test_file_where_a_folder_is_expected_exits_2_before_work(argv, field, tmp_path, capsys):
     afile = tmp_path / "afile"

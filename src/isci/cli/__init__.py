@@ -22,6 +22,7 @@ import os
 import signal
 import sys
 import threading
+import warnings
 
 from .. import progress
 from ..errors import InputError, IsciError, IsciIOError, Terminated
@@ -131,6 +132,15 @@ def options_table(parser: argparse.ArgumentParser | None = None) -> str:
     return "\n".join(rows)
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """``isci: warning: <message>`` for isci's own warnings (e.g. a partial scenario file);
+    others as Python shows them."""
+    if getattr(category, "__module__", "").split(".")[0] == "isci":
+        print(f"isci: warning: {' '.join(str(message).split())}", file=sys.stderr)
+    else:
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
 def _on_sigterm(signum, frame) -> None:
     raise Terminated(f"terminated by signal {signum}")
 
@@ -163,7 +173,9 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help(sys.stderr)
             return 2
         progress.configure(progress_mode(args))
-        return int(args.handler(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning  # isci's warnings as one line each; restored on exit
+            return int(args.handler(args) or 0)
     except IsciError as err:
         _print_error(f"error: {err}", debug)
         return err.exit_code

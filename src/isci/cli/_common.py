@@ -144,8 +144,17 @@ def float_arg(name: str, minimum: float, strict: bool = False):
 def scenario_from_args(args, path_attr: str = "scenario") -> Scenario:
     """The scenario of a command: its file (default: the embedded paper scenario) with the
     ``--set`` overrides applied and validated."""
-    sc = load_scenario(getattr(args, path_attr, None))
-    overrides = overrides_from_args(args)
+    return load_with_overrides(getattr(args, path_attr, None), overrides_from_args(args))
+
+
+def load_with_overrides(path: str | os.PathLike | None, overrides: dict[str, Any]) -> Scenario:
+    """``load_scenario(path, overrides)`` where the library takes overrides (issue 9: applied
+    before validation, ``base`` resolved first), else ``load_scenario(path).with_overrides()``."""
+    import inspect
+
+    if overrides and len(inspect.signature(load_scenario).parameters) >= 2:
+        return load_scenario(path, overrides)
+    sc = load_scenario(path)
     return sc.with_overrides(overrides) if overrides else sc
 
 

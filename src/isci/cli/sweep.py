@@ -138,7 +138,7 @@ def _rerun(directory: str, run_id: int, rerun, args) -> int:
 def _report(args: argparse.Namespace) -> int:
     from ..sweep.report import sweep_report
 
-    out = Path(args.out) if args.out else Path(args.dir) / "report"
+    out = check_output_dir(Path(args.out) if args.out else Path(args.dir) / "report", "--out")
     rep = sweep_report(args.dir, out, plots=not args.no_plots)
     print(rep["text"])
     return 0

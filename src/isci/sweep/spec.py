@@ -14,6 +14,7 @@ spec and skips the stored runs.
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 from dataclasses import dataclass, field
@@ -167,9 +168,12 @@ class SweepSpec:
         scenario schema here, so an unknown field or an invalid value fails before any run
         starts (``InputError``).
         """
-        sc = load_scenario(scenario_path) if scenario_path else default_scenario()
-        if overrides:
-            sc = sc.with_overrides(overrides)
+        if overrides and len(inspect.signature(load_scenario).parameters) >= 2:
+            sc = load_scenario(scenario_path, overrides)  # the library applies them before validating
+        else:
+            sc = load_scenario(scenario_path) if scenario_path else default_scenario()
+            if overrides:
+                sc = sc.with_overrides(overrides)
         parsed = [parse_param(p) for p in (params or [])]
         names = [n for n, _ in parsed]
         if len(set(names)) != len(names):
