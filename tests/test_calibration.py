@@ -25,5 +25,7 @@ def test_calibration_is_monotone_and_reports_unreachable_targets(paper):
     a = calibrate_efficacy(paper, 280.0)
     b = calibrate_efficacy(paper, 320.0)
     assert a["eta_lm_per_w"] > b["eta_lm_per_w"]  # less power needs more lux per watt
-    with pytest.raises(InputError, match="not reachable"):
+    with pytest.raises(InputError, match=r"target unreachable.*\[80, 640\] W"):
         calibrate_efficacy(paper, 1.0)  # below 8 x p_min = 80 W
+    with pytest.raises(InputError, match="target unreachable"):
+        calibrate_efficacy(paper, 81.0)  # inside [80, 640] W but never met: the range found is given

@@ -63,7 +63,15 @@ class _Parser(argparse.ArgumentParser):
         return super().add_subparsers(**kwargs)
 
     def error(self, message: str) -> None:  # pragma: no cover - exercised via CLI tests
-        raise InputError(self.prog, " ".join(_ARGV), message)
+        raise UsageError(self.prog, " ".join(_ARGV), message)
+
+
+class UsageError(InputError):
+    """Bad command-line arguments (exit status 2): ``isci sweep: argument --engine: invalid choice ...``."""
+
+    def __init__(self, prog: str, argv: str, message: str):
+        super().__init__(prog, argv, message)
+        self.args = (f"{prog}: {message} (see {prog} --help)",)
 
 
 _ARGV: list[str] = []

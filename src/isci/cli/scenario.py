@@ -9,7 +9,7 @@ from ._common import add_set_option, overrides_from_args, scenario_from_args
 
 def register(sub) -> None:
     p = sub.add_parser("scenario", help="show the embedded scenario or validate a scenario file")
-    s = p.add_subparsers(dest="scenario_command", required=True)
+    s = p.add_subparsers(dest="scenario_command", required=True, metavar="{show,validate}")
     show = s.add_parser("show", help="print a scenario (default: the embedded paper scenario) as TOML")
     show.add_argument("file", nargs="?", default=None, help="scenario TOML file (default: the embedded paper scenario)")
     show.add_argument("--resolved", action="store_true", help="print the validated values, defaults filled in")
