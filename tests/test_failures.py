@@ -460,13 +460,15 @@ def _cmdline(pid: int) -> str:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
-def test_killing_the_sweep_leaves_no_process_behind(tmp_path, sig):
+@pytest.mark.parametrize("sig, engine", [(signal.SIGKILL, "process"), (signal.SIGTERM, "process"),
+                                         (signal.SIGKILL, "dask")], ids=["SIGKILL", "SIGTERM", "SIGKILL-dask"])
+def test_killing_the_sweep_leaves_no_process_behind(tmp_path, sig, engine):
     out = tmp_path / "s"
     env = dict(os.environ, PYTHONPATH=SRC, ISCI_SWEEP_STANDIN_GATE=str(tmp_path / "never"), ISCI_SWEEP_STANDIN_FREE="")
     env.pop("ISCI_SWEEP_STANDIN_FAIL", None)
     proc = subprocess.Popen([sys.executable, "-m", "isci", "sweep", "--layouts", "6", "--pipeline", "stand-in",
-                             "--param", "leds.wall_margin_m=0.25", "--workers", "2", "--no-progress", "--out", str(out)],
+                             "--engine", engine, "--param", "leds.wall_margin_m=0.25", "--workers", "2", "--no-progress",
+                             "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     desc: dict[int, str] = {}
     try:
