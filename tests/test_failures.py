@@ -519,3 +519,20 @@ def test_fit_layout_unreachable_calibration_target(capsys):
     line = one_line(err, "--calibrate-eta", "target unreachable")
     assert "[80, 640] W" in line  # 8 LEDs x p_min_w 10 W .. 8 x p_max_w 80 W
     assert "inconsisten" not in line and "minimum-violation" not in line
+
+
+@pytest.mark.parametrize("content", [b"", b"PAR1", b"not parquet at all" * 10], ids=["empty", "magic-only", "garbage"])
+def test_unreadable_chunks_are_quarantined_not_read(tmp_path, content, capsys):
+    from isci.sweep.storage import quarantine_corrupt_chunks, stored_run_ids, write_chunk
+
+    good = write_chunk(tmp_path, [{"run_id": 0, "status": "ok"}, {"run_id": 1, "status": "ok"}])
+    bad = tmp_path / "chunks" / "chunk-000000002-feedface.parquet"
+    bad.write_bytes(content)
+    assert stored_run_ids(tmp_path) == {0, 1}  # a reader skips it, with one warning line
+    one_line(capsys.readouterr().err, "warning", bad.name)
+    moved = quarantine_corrupt_chunks(tmp_path)
+    assert [(a.name, b.name) for a, b, _ in moved] == [(bad.name, bad.name + ".corrupt")]
+    assert chunk_files(tmp_path) == [good] and read_rows(tmp_path).num_rows == 2
+    # a chunk without a usable run_id column is no chunk either
+    pq.write_table(__import__("pyarrow").table({"status": ["ok"]}), bad)
+    assert [a.name for a, _, _ in quarantine_corrupt_chunks(tmp_path)] == [bad.name]

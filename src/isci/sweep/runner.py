@@ -146,7 +146,8 @@ def _cleanup_new_directory(d: Path, existed: bool, had_spec: bool, had_lock: boo
         if not had_lock:
             (d / storage.LOCK_FILE).unlink(missing_ok=True)
         if not existed:
-            (d / storage.CHUNK_DIR).rmdir() if (d / storage.CHUNK_DIR).is_dir() else None
+            if (d / storage.CHUNK_DIR).is_dir():
+                (d / storage.CHUNK_DIR).rmdir()  # only if empty
             d.rmdir()
 
 

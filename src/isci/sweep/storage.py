@@ -127,7 +127,11 @@ def _chunk_problem(path: Path, columns: list[str] | None = None) -> tuple[pa.Tab
     Parquet file holding a non-null integer ``run_id`` column."""
     try:
         table = pq.read_table(path, columns=columns)
-    except (pa.ArrowException, OSError, ValueError) as err:
+    except OSError as err:
+        if err.errno is not None:  # the system refused (EACCES, EIO): an I/O failure, not a bad file
+            raise IsciIOError.from_os_error(err, path, "cannot read") from None
+        return None, f"{type(err).__name__}: {' '.join(str(err).split())}"[:300]
+    except (pa.ArrowException, ValueError) as err:
         return None, f"{type(err).__name__}: {' '.join(str(err).split())}"[:300]
     if "run_id" not in table.column_names:
         return None, "no run_id column"
