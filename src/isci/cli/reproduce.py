@@ -58,7 +58,10 @@ def run(args) -> int:
     # like `isci evaluate`: an infeasible mode is exit status 3, after every output is written
     bad = [(name, m) for name, m in report.get("modes", {}).items() if m.get("status") not in (None, "optimal")]
     for name, m in bad:
-        print(f"isci: infeasible: mode {name} is {m['status']}"
+        diag = m.get("diagnosis") or {}
+        fam = ", ".join(diag.get("failing_families") or []) or "unknown"
+        why = " ".join(str(diag.get("message") or m["status"]).split())
+        print(f"isci: infeasible: mode {name} {m['status']} [{fam}]: {why}"
               f"{'; its fallback powers were used' if m.get('fallback') else ''} (outputs written to {out})",
               file=sys.stderr)
     return 3 if bad else 0
