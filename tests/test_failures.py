@@ -239,6 +239,21 @@ def test_outputs_get_the_mode_of_an_ordinary_file(tmp_path, umask, mode):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_command_outputs_are_readable_by_others(tmp_path, capsys):
+    # issue 9: every JSON output was 0600 (mkstemp's mode survived the rename)
+    old = os.umask(0o022)
+    try:
+        out = tmp_path / "ev.json"
+        code, _, _ = run(capsys, "evaluate", *COARSE, "--json", out)
+        s = tmp_path / "s"
+        assert run(capsys, *STAND_IN, "--layouts", "2", "--out", s)[0] == 0
+    finally:
+        os.umask(old)
+    assert code in (0, 3)
+    files = [out, s / "sweep.json", s / "summary.json", *chunk_files(s)]
+    assert {f.name: f.stat().st_mode & 0o777 for f in files} == {f.name: 0o644 for f in files}
+
+
 def test_atomic_write_failure_leaves_the_old_file_and_no_temporary(tmp_path):
     f = tmp_path / "r.txt"
     f.write_text("old")
