@@ -40,12 +40,13 @@ def test_version_from_package_metadata(capsys):
     assert out.strip() == f"isci {expected}"
 
 
-def test_plain_isci_prints_usage_and_exits_2(capsys):
+def test_plain_isci_prints_the_help_and_exits_0(capsys):
+    # not an error (every exit-2 message is one line, docs/cli.md): the usage and the commands
     code, out, err = run(capsys)
-    assert code == 2 and out == ""
-    assert err.startswith("usage: isci") and "evaluate" in err and "sweep-report" in err and "Traceback" not in err
+    assert code == 0 and err == ""
+    assert out.startswith("usage: isci") and "evaluate" in out and "sweep-report" in out and "Exit status" in out
     r = subprocess.run([sys.executable, "-m", "isci"], capture_output=True, text=True)
-    assert r.returncode == 2 and r.stderr.startswith("usage: isci")
+    assert r.returncode == 0 and r.stdout.startswith("usage: isci") and r.stderr == ""
 
 
 def test_help_exits_0(capsys):

@@ -177,9 +177,9 @@ def main(argv: list[str] | None = None) -> int:
             args = parser.parse_args(argv)
         except SystemExit as ex:  # --help, --version
             return int(ex.code or 0) if not isinstance(ex.code, str) else 2
-        if getattr(args, "handler", None) is None:  # plain `isci` (or only global options): usage, status 2
-            parser.print_help(sys.stderr)
-            return 2
+        if getattr(args, "handler", None) is None:  # plain `isci` (or only global options): the help, status 0
+            parser.print_help(sys.stdout)
+            return 0
         progress.configure(progress_mode(args))
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning  # isci's warnings as one line each; restored on exit
