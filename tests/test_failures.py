@@ -83,6 +83,14 @@ def test_exit_status_table_and_debug(capsys, monkeypatch):
     code, _, err = run(capsys, "--debug", "evaluate")  # a global option before the command works too
     assert code == 5 and "Traceback" in err
 
+    def no_memory(args):
+        raise MemoryError
+
+    monkeypatch.setattr(evaluate, "run", no_memory)
+    code, _, err = run(capsys, "evaluate")
+    assert code == 5
+    one_line(err, "out of memory")
+
     def interrupted(args):
         raise KeyboardInterrupt
 

@@ -188,12 +188,14 @@ def run_sweep(
     d = Path(directory)
     if d.exists() and not d.is_dir():
         raise InputError("--out", str(d), "exists and is not a directory")
-    existed, had_spec, had_lock = d.is_dir(), (d / SPEC_FILE).is_file(), (d / storage.LOCK_FILE).exists()
+    existed, had_lock = d.is_dir(), (d / storage.LOCK_FILE).exists()
     code = code_version()  # the code the workers will import
     engine = engine or LocalProcessEngine()
     writer = storage.ChunkWriter(d, chunk_rows=chunk_rows, flush_s=flush_s)
-    try:
-        with engine, storage.locked(d):
+    with engine, storage.locked(d):
+        # only the holder of the lock may remove what this invocation created (never another sweep's files)
+        had_spec = (d / SPEC_FILE).is_file()
+        try:
             storage.prepare_directory(d, spec)
             quarantined = storage.quarantine_corrupt_chunks(d)
             done = storage.stored_run_ids(d)
@@ -235,9 +237,9 @@ def run_sweep(
                 quarantined=[str(q) for _, q, _ in quarantined],
             )
             storage.write_json_atomic(d / "summary.json", summary.to_dict())
-    except BaseException:
-        _cleanup_new_directory(d, existed, had_spec, had_lock)
-        raise
+        except BaseException:
+            _cleanup_new_directory(d, existed, had_spec, had_lock)
+            raise
     return summary
 
 
