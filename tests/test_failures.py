@@ -484,7 +484,8 @@ def _cmdline(pid: int) -> str:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("sig, engine", [(signal.SIGKILL, "process"), (signal.SIGTERM, "process"),
-                                         (signal.SIGKILL, "dask")], ids=["SIGKILL", "SIGTERM", "SIGKILL-dask"])
+                                         (signal.SIGKILL, "dask"), (signal.SIGTERM, "dask")],
+                         ids=["SIGKILL", "SIGTERM", "SIGKILL-dask", "SIGTERM-dask"])
 def test_killing_the_sweep_leaves_no_process_behind(tmp_path, sig, engine):
     out = tmp_path / "s"
     env = dict(os.environ, PYTHONPATH=SRC, ISCI_SWEEP_STANDIN_GATE=str(tmp_path / "never"), ISCI_SWEEP_STANDIN_FREE="")

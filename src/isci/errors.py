@@ -123,3 +123,36 @@ class Terminated(KeyboardInterrupt):
     Ctrl-C cleans up after SIGTERM too."""
 
     exit_code = 143
+
+
+_deferring = 0
+_pending_signal: int | None = None
+
+
+def raise_terminated(signum: int, frame: Any = None) -> None:
+    """SIGTERM handler: raise :class:`Terminated` -- or, inside :func:`termination_deferred`,
+    remember the signal and raise when the deferred section ends."""
+    global _pending_signal
+    if _deferring:
+        _pending_signal = signum
+        return
+    raise Terminated(f"terminated by signal {signum}")
+
+
+class termination_deferred:
+    """``with termination_deferred(): ...``: a SIGTERM arriving inside the block is raised as
+    :class:`Terminated` when the block ends (used around steps that must not be cut half-way,
+    such as starting a Dask cluster). Only effective where :func:`raise_terminated` is the handler."""
+
+    def __enter__(self) -> "termination_deferred":
+        global _deferring
+        _deferring += 1
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        global _deferring, _pending_signal
+        _deferring -= 1
+        if not _deferring and _pending_signal is not None:
+            signum, _pending_signal = _pending_signal, None
+            if exc[0] is None:
+                raise Terminated(f"terminated by signal {signum}")

@@ -25,7 +25,7 @@ import threading
 import warnings
 
 from .. import progress
-from ..errors import InputError, IsciError, IsciIOError, Terminated
+from ..errors import InputError, IsciError, IsciIOError, Terminated, raise_terminated
 from ._common import GLOBAL_OPTIONS, HelpFormatter, add_global_options, progress_mode
 
 COMMANDS = ["evaluate", "scenario", "locate", "reproduce", "fit_layout", "sweep"]
@@ -149,10 +149,6 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
         sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
 
 
-def _on_sigterm(signum, frame) -> None:
-    raise Terminated(f"terminated by signal {signum}")
-
-
 def _print_error(message: str, debug: bool) -> None:
     if debug:
         import traceback
@@ -169,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     debug = "--debug" in argv[: argv.index("--")] if "--" in argv else "--debug" in argv
     old_term = None
     if threading.current_thread() is threading.main_thread():
-        old_term = signal.signal(signal.SIGTERM, _on_sigterm)  # clean up (flush, stop workers), exit 143
+        old_term = signal.signal(signal.SIGTERM, raise_terminated)  # clean up (flush, stop workers), exit 143
     old_progress = progress.mode()
     try:
         parser = build_parser()

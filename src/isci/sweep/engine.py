@@ -35,7 +35,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
 from concurrent.futures import wait as _cf_wait
 from typing import Any
 
-from ..errors import InputError, IsciIOError, Terminated
+from ..errors import InputError, IsciIOError, raise_terminated, termination_deferred
 
 __all__ = [
     "Engine",
@@ -94,8 +94,7 @@ def _worker_init(parent_pid: int | None = None) -> None:
         _die_with_parent(parent_pid)
 
 
-def _raise_terminated(signum, frame) -> None:
-    raise Terminated(f"terminated by signal {signum}")
+_raise_terminated = raise_terminated
 
 
 class _TermHandler:
@@ -361,12 +360,20 @@ class DaskEngine(Engine):
 
         # the nanny writes its pre-spawn environment into os.environ; restored on close
         self._env.set()
+        try:
+            # a SIGTERM while Dask starts its cluster would leave it half-built (and Dask's exit hook
+            # then prints a traceback): take it once the cluster is up, and close it cleanly
+            with termination_deferred():
+                self._start_dask(Client, LocalCluster)
+        except BaseException:
+            self.close()
+            raise
 
+    def _start_dask(self, Client, LocalCluster) -> None:
         if self.scheduler is not None:
             try:
                 self._client = Client(self.scheduler, timeout=f"{self.connect_timeout_s}s")
             except (OSError, TimeoutError) as err:
-                self._env.restore()
                 why = " ".join(str(err).split())[:200] or type(err).__name__
                 raise IsciIOError(self.scheduler, "cannot connect to scheduler",
                                   f"no answer within {self.connect_timeout_s:g} s ({why}); "
