@@ -136,7 +136,8 @@ def options_table(parser: argparse.ArgumentParser | None = None) -> str:
     fmt = top._get_formatter()
     for action in top._actions:
         if action.option_strings and (action.option_strings[0] in GLOBAL_OPTIONS or action.dest == "version"):
-            rows.append(f"| `isci` (any command) | {_option_cell(action)} | {' '.join(fmt._expand_help(action).split())} |")
+            where = "`isci`" if action.dest == "version" else "`isci`, every command"
+            rows.append(f"| {where} | {_option_cell(action)} | {' '.join(fmt._expand_help(action).split())} |")
     return "\n".join(rows)
 
 

@@ -48,13 +48,13 @@ def register(subparsers) -> None:
     add_set_option(p)
     p.add_argument("--layouts", type=int_arg("--layouts", 1), metavar="N",
                    help="required (except with --rerun): random LED layouts per parameter combination, >= 1")
-    p.add_argument("--seed", type=int_arg("--seed", 0), default=0, help="sweep seed, root of all per-run seeds (default 0)")
+    p.add_argument("--seed", type=int_arg("--seed", 0), default=0, metavar="S", help="sweep seed, root of all per-run seeds (default 0)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...",
                    help="scenario field (dotted name) and its values; repeat for a grid")
     p.add_argument("--engine", choices=["process", "dask"], default=None,
                    help="process pool (default) or Dask distributed")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=int_arg("--workers", 1), default=None,
+    g.add_argument("--workers", type=int_arg("--workers", 1), default=None, metavar="W",
                    help="local worker processes (default: CPU count); with --engine dask: LocalCluster size")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="Dask scheduler address, e.g. tcp://host:8786 (implies --engine dask; default: none, "
