@@ -39,13 +39,17 @@ def _plt():
     return plt
 
 
-def _save(fig, path) -> Path:
-    """Lay out, write the PNG and free the figure."""
-    fig.tight_layout()
-    p = Path(path)
-    fig.savefig(p, dpi=_DPI)
-    _plt().close(fig)
-    return p
+def _save(fig, path, layout: bool = True) -> Path:
+    """Lay out, write the PNG atomically (``isci.io.save_figure``: temp file in the same folder,
+    fsync, rename; never a partial PNG) and free the figure, also when the write fails."""
+    from ..io import save_figure
+
+    try:
+        if layout:
+            fig.tight_layout()
+        return save_figure(fig, path, dpi=_DPI)
+    finally:
+        _plt().close(fig)
 
 
 def _mic_effects():
