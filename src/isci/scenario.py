@@ -183,6 +183,9 @@ class Sensing(_Strict):
     reference_samples: int = _f(
         1000, "-", "samples averaged for the empty-room reference P(t0)", ge=1
     )
+    max_occupants: int = _f(
+        4, "-", "largest number of occupants the multi-occupant estimator considers (issue 11)", ge=1, le=16
+    )
 
 
 class User(_Strict):
@@ -239,6 +242,68 @@ class Trajectory(_Strict):
     csv_path: str | None = _f(None, "-", "t,x,y file for kind='csv' (empty x,y: nobody in the room)")
 
 
+# ---- [occupants] (issue 11)
+class Occupants(_Strict):
+    """Several occupants: walkers, sitting posture, tracker, multi-occupant control and metrics."""
+
+    walkers: int = _f(3, "-", "number of walkers of the generated multi-occupant trajectory", ge=1, le=16)
+    kind: Literal["rwp", "csv"] = _f("rwp", "-", "'rwp' random-waypoint walkers or a 'csv' of t,id,x,y rows")
+    csv_path: str | None = _f(None, "-", "t,id,x,y[,posture] file for kind='csv' (one row per person present)")
+    seeds: list[int] | None = _f(None, "-", "per-walker seeds (default: streams 'walker<k>' of the scenario seed)")
+    duration_s: float = _f(600.0, "s", "length of the multi-occupant trajectory", gt=0, le=86400)
+    dt_s: float = _f(0.5, "s", "time step of the multi-occupant simulation", gt=0, le=60)
+    enter_window_s: float = _f(60.0, "s", "walkers enter through the door at uniform times in [0, this]", ge=0)
+    stay_min_s: float = _f(240.0, "s", "least time a walker stays before leaving through the door", ge=0)
+    speed_m_s: float = _f(0.6, "m/s", "walking speed", gt=0, le=3)
+    pause_max_s: float = _f(10.0, "s", "largest pause at a waypoint (uniform in [0, this])", ge=0, le=3600)
+    sit_probability: float = _f(0.5, "-", "probability that a waypoint is a desk where the walker sits", ge=0, le=1)
+    sit_min_s: float = _f(30.0, "s", "least sitting dwell at a desk", ge=0, le=86400)
+    sit_max_s: float = _f(120.0, "s", "largest sitting dwell at a desk", ge=0, le=86400)
+    desks_m: list[tuple[float, float]] | None = _f(
+        None, "m", "desk positions (x, y) where walkers sit (default: 4 desks around the activity area)")
+    sit_width_m: float = _f(0.45, "m", "seated body extent along x (lower and wider than standing)", gt=0, le=2)
+    sit_depth_m: float = _f(0.60, "m", "seated body extent along y (knees, chair)", gt=0, le=2)
+    sit_height_m: float = _f(1.30, "m", "seated body height (head above the floor)", gt=0, le=2.5)
+    control: Literal["union", "personal"] = _f(
+        "union", "-", "multi-occupant mode: 'union' of the paper's region constraints or 'personal' zones")
+    region_margin_m: float = _f(
+        0.15, "m", "union mode: an estimate this close to a region edge calls for both regions' bounds", ge=0, le=2)
+    zone_radius_m: float = _f(0.5, "m", "personal zone: radius of the task disc around each occupant", gt=0, le=5)
+    zone_band_m: float = _f(0.5, "m", "personal zone: width of the surround band (EN 12464-1: >= 0.5 m)", ge=0,
+                            le=5)
+    zone_task_lx: float = _f(500.0, "lx", "personal zone: task illuminance (EN 12464-1 office)", gt=0, le=5000)
+    zone_surround_lx: float = _f(300.0, "lx", "personal zone: surround level, one EN 12464-1 step below the task",
+                                 ge=0, le=5000)
+    zone_background_lx: float = _f(100.0, "lx", "personal zone: background (EN 12464-1: 1/3 of the surround)",
+                                   ge=0, le=5000)
+    zone_max_lx: float = _f(1500.0, "lx", "personal zone: upper illuminance bound in the task disc", gt=0,
+                            le=10000)
+    zone_vlc: bool = _f(True, "-", "personal zone: occupants use VLC (the SNR threshold holds in the task disc)")
+    gate_m: float = _f(1.0, "m", "tracker: largest distance of an estimate from a track's prediction", gt=0, le=10)
+    confirm_hits: int = _f(2, "-", "tracker: consecutive hits that confirm a new track", ge=1, le=100)
+    delete_misses: int = _f(3, "-", "tracker: consecutive misses that delete a track", ge=1, le=1000)
+    gospa_c_m: float = _f(1.0, "m", "GOSPA cut-off distance c", gt=0, le=100)
+    gospa_p: float = _f(2.0, "-", "GOSPA order p (alpha = 2)", ge=1, le=10)
+
+    @model_validator(mode="after")
+    def _occupant_checks(self) -> "Occupants":
+        if self.sit_min_s > self.sit_max_s:
+            raise InputError("occupants.sit_min_s", self.sit_min_s, f"must be <= occupants.sit_max_s = {self.sit_max_s}")
+        if not self.zone_background_lx <= self.zone_surround_lx <= self.zone_task_lx:
+            raise InputError("occupants.zone_surround_lx", self.zone_surround_lx,
+                             "must satisfy zone_background_lx <= zone_surround_lx <= zone_task_lx")
+        if self.zone_task_lx > self.zone_max_lx:
+            raise InputError("occupants.zone_task_lx", self.zone_task_lx, f"must be <= zone_max_lx = {self.zone_max_lx}")
+        if self.seeds is not None:
+            if len(self.seeds) != self.walkers:
+                raise InputError("occupants.seeds", self.seeds, f"must list one seed per walker ({self.walkers})")
+            if any(s < 0 for s in self.seeds):
+                raise InputError("occupants.seeds", self.seeds, "seeds must be >= 0")
+        if self.kind == "csv" and not self.csv_path:
+            raise InputError("occupants.csv_path", self.csv_path, "kind='csv' needs a csv_path")
+        return self
+
+
 class Scenario(_Strict):
     """One complete ISCI scenario. Build with :func:`load_scenario` or :func:`default_scenario`."""
 
@@ -253,6 +318,7 @@ class Scenario(_Strict):
     user: User = Field(default_factory=User)
     modes: Modes = Field(default_factory=Modes)
     trajectory: Trajectory = Field(default_factory=Trajectory)
+    occupants: Occupants = Field(default_factory=Occupants)
 
     # ------------------------------------------------------------------ validation
     @model_validator(mode="after")
@@ -321,7 +387,30 @@ class Scenario(_Strict):
             raise InputError("trajectory.door_offset_m", t.door_offset_m, f"must lie on its wall, in [0, {side}] m")
         if t.kind == "csv" and not t.csv_path:
             raise InputError("trajectory.csv_path", t.csv_path, "kind='csv' needs a csv_path")
+        self._occupant_cross_checks()
         return self
+
+    def _occupant_cross_checks(self) -> None:
+        """[occupants] against the room (issue 11): walkers and desks must fit."""
+        o, r, u = self.occupants, self.room, self.user
+        if o.sit_height_m >= r.height_m:
+            raise InputError("occupants.sit_height_m", o.sit_height_m, f"must be below the ceiling ({r.height_m} m)")
+        # bodies need their footprint (with a 0.5 m aisle each) on the floor: a generous packing bound
+        need = max(self.sensing.max_occupants, o.walkers) * (max(u.width_m, o.sit_width_m) + 0.5) * (
+            max(u.depth_m, o.sit_depth_m) + 0.5)
+        if need > r.length_m * r.width_m:
+            raise InputError("occupants.walkers", o.walkers,
+                             f"{max(self.sensing.max_occupants, o.walkers)} people (footprint + 0.5 m aisle each, "
+                             f"{need:.1f} m^2) do not fit in the room ({r.length_m * r.width_m:.1f} m^2)")
+        margin = 0.5 * max(u.width_m, u.depth_m, o.sit_width_m, o.sit_depth_m)
+        if 2 * margin >= min(r.length_m, r.width_m):
+            raise InputError("occupants.sit_width_m", o.sit_width_m, "a body does not fit between the walls")
+        if o.desks_m is not None:
+            for k, (x, y) in enumerate(o.desks_m):
+                if not (math.isfinite(x) and math.isfinite(y)) or not (
+                        margin <= x <= r.length_m - margin and margin <= y <= r.width_m - margin):
+                    raise InputError(f"occupants.desks_m[{k}]", (x, y),
+                                     f"a desk must leave a seated body inside the room (>= {margin} m from a wall)")
 
     def _check_inside(self, field: str, pts: list[tuple[float, float]], what: str = "position") -> None:
         L, W = self.room.length_m, self.room.width_m

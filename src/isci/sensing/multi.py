@@ -1,0 +1,678 @@
+"""Several occupants: the exact joint forward model and the multi-occupant estimator.
+
+Joint forward model (first-order NLOS, paper Eqs. 4-8 generalised to n bodies)
+-----------------------------------------------------------------------------
+Bodies ``b = 1..n`` are axis-aligned cuboids (standing: ``user.*``; sitting:
+``occupants.sit_*``, lower and wider) with footprints centred on ``x_b``. The signed
+change of the received power per emitted watt at PD j from LED i is
+
+    D_ij(X) = sum_b sum_{u in U_b} h_iuj v_iu v_uj  -  sum_k h_ikj cov_ijk(X)
+
+* the first sum is Eq. 5 over every patch u of every body, where ``v_iu`` (``v_uj``) is 1
+  when the segment from the patch centre to LED i (PD j) does not pass through another
+  body (bodies block each other's reflection paths; a patch inside another body is hidden);
+* the second sum is the floor gain (Eq. 4) of the paths removed by *any* body: ``cov_ijk``
+  is the fraction of element k's x-extent, on its row's centre line, inside the union of
+  the shadows of all bodies seen from LED i and from PD j (the single-body rule of
+  :mod:`isci.sensing.table`, with a union of 2n intervals per row instead of 2). A floor
+  element that one body shadows from the LED and another from the PD is removed once.
+
+The sum of single-body changes ``sum_b D(x_b)`` double-counts floor elements in two
+shadows and ignores mutual blocking. :func:`sum_vs_joint` measures the difference.
+
+Estimator (``MultiLocalizer``)
+------------------------------
+Measured features ``m`` (B, F) are the paper's ``|.|`` of the signed change (aggregate: F =
+N; per-LED pilots: F = M N). For a set of candidates S the prediction is
+``|sum_{k in S} s_k|`` with ``s_k`` the signed feature row of the table at candidate k (the
+sum model), and the loss ``L(S) = |m - |sum_S s_k||^2``.
+
+1. n = 0: the presence test of :class:`isci.sensing.localize.Localizer`,
+   ``T_0 = sum_f (m_f / sigma0_f)^2 > chi2.isf(alpha, F)``.
+2. greedy successive cancellation: add the candidate that most lowers L with the
+   occupants found so far held fixed, searched over a coarse sub-grid of the candidates
+   (every ``stride``-th element along x and y, ~0.2 m);
+3. joint refinement: coordinate descent, each occupant in turn over the (2w+1)^2 fine
+   candidates around it with the others fixed, until no move lowers L;
+4. model order: the same chi-square test on the residual, ``T_n = sum_f (m_f -
+   pred_f)^2 / (sigma0_f^2 + r^2 pred_f^2) <= chi2.isf(alpha, F)``, where ``r`` is the
+   relative model mismatch (grid snapping, the sum model) calibrated on simulated
+   exact-model fixes (:meth:`MultiLocalizer.calibrate`). With ``pred = 0`` this is exactly
+   the presence test. The smallest order passing is chosen (else the best), up to
+   ``sensing.max_occupants``.
+
+Memory: the loss of a block of 32 fixes over the coarse candidates is 32 x K_c x F float64
+(32 x 625 x 64 x 8 B = 10 MB at 0.05 m elements, per-LED).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import chdtri
+
+from ..errors import InputError
+from .body import BodyPatches, shadow_x_core
+from .measure import noisy_change, signed_change
+
+__all__ = ["BodySpec", "body_specs", "JointModel", "MultiLocalizer", "MultiResult", "sum_vs_joint",
+           "segments_hit_boxes", "sample_separated", "gospa", "multi_localization_study", "mismatch_of"]
+
+
+# ---------------------------------------------------------------------------- bodies
+@dataclass(frozen=True)
+class BodySpec:
+    """Cuboid sizes of one posture, m."""
+
+    width_m: float
+    depth_m: float
+    height_m: float
+
+
+def body_specs(sc) -> dict[str, BodySpec]:
+    """``{"standing": user sizes, "sitting": occupants.sit_* sizes}`` of a scenario."""
+    u, o = sc.user, sc.occupants
+    return {"standing": BodySpec(u.width_m, u.depth_m, u.height_m),
+            "sitting": BodySpec(o.sit_width_m, o.sit_depth_m, o.sit_height_m)}
+
+
+def segments_hit_boxes(p0, p1, boxes) -> np.ndarray:
+    """Whether segments ``p0 -> p1`` pass through axis-aligned boxes (slab test).
+
+    Parameters
+    ----------
+    p0 : (..., 3), p1 : (..., 3) segment ends, m (broadcast together).
+    boxes : (n, 6) ``x0, x1, y0, y1, z0, z1``, m.
+
+    Returns
+    -------
+    (..., n) bool: the segment meets the box interior over a positive length.
+    """
+    p0 = np.asarray(p0, float)[..., None, :]
+    d = np.asarray(p1, float)[..., None, :] - p0
+    bx = np.asarray(boxes, float)
+    lo = bx[:, 0::2]
+    hi = bx[:, 1::2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / d
+        t1 = (lo - p0) * inv
+        t2 = (hi - p0) * inv
+    tmin = np.where(np.isnan(t1), -np.inf, np.minimum(t1, t2))
+    tmax = np.where(np.isnan(t1), np.inf, np.maximum(t1, t2))
+    # a zero direction component: inside the slab -> (-inf, inf), outside -> empty
+    par = d == 0
+    inside = (p0 > lo) & (p0 < hi)
+    tmin = np.where(par, np.where(inside, -np.inf, np.inf), tmin)
+    tmax = np.where(par, np.where(inside, np.inf, -np.inf), tmax)
+    a = np.maximum(tmin.max(axis=-1), 0.0)
+    b = np.minimum(tmax.min(axis=-1), 1.0)
+    return b > a + 1e-12
+
+
+class JointModel:
+    """Exact joint forward model of several bodies on a :class:`isci.sensing.SensingModel`.
+
+    Parameters
+    ----------
+    model : SensingModel
+        Supplies the floor grid, its prefix sums, the LED/PD positions, noise and features.
+    """
+
+    def __init__(self, model):
+        self.model = model
+        sc = model.scenario
+        self.specs = body_specs(sc)
+        u = sc.user
+        self._patches = {name: BodyPatches(s.width_m, s.depth_m, s.height_m, u.patch_m)
+                         for name, s in self.specs.items()}
+
+    # -------------------------------------------------------------- geometry
+    def _boxes(self, xy, postures):
+        out = np.empty((len(xy), 6))
+        for b, (p, name) in enumerate(zip(xy, postures)):
+            s = self.specs[name]
+            out[b] = (p[0] - s.width_m / 2, p[0] + s.width_m / 2, p[1] - s.depth_m / 2, p[1] + s.depth_m / 2,
+                      0.0, s.height_m)
+        return out
+
+    @staticmethod
+    def _postures(n, postures):
+        if postures is None:
+            return ["standing"] * n
+        postures = list(postures)
+        if len(postures) != n:
+            raise ValueError("one posture per body")
+        return postures
+
+    # -------------------------------------------------------------- body patches with mutual blocking
+    def body_gain(self, xy, postures=None) -> np.ndarray:
+        """Patch gain (Eq. 5) of all bodies with mutual blocking, (M, N), W per W."""
+        m = self.model
+        sc = m.scenario
+        s, u = sc.sensing, sc.user
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        postures = self._postures(len(xy), postures)
+        boxes = self._boxes(xy, postures)
+        S = np.vstack([m.led_xyz, m.pd_xyz])  # (S, 3)
+        M = m.M
+        cos2 = math.cos(m.fov_rad) ** 2
+        out = np.zeros((M, m.N))
+        for b in range(len(xy)):
+            pt = self._patches[postures[b]]
+            q = pt.positions(xy[b])[0]  # (P, 3)
+            v = S[None, :, :] - q[:, None, :]  # (P, S, 3)
+            d2 = np.einsum("psk,psk->ps", v, v)
+            dot = np.maximum(np.einsum("pk,psk->ps", pt.normal, v), 0.0)
+            vz = v[..., 2]
+            f = dot * vz / (d2 * d2)
+            if m.m != 1.0:
+                f[:, :M] *= np.power(vz[:, :M] / np.sqrt(d2[:, :M]), m.m - 1.0)
+            fov_ok = (vz[:, M:] > 0) & (vz[:, M:] ** 2 >= (cos2 - 1e-12) * d2[:, M:])
+            fb = np.where(fov_ok, f[:, M:], 0.0) * (s.filter_gain * m.g)
+            ca = u.reflectivity * (m.m + 1.0) * s.area_m2 / (2.0 * math.pi**2) * pt.area
+            fa = f[:, :M] * ca[:, None]
+            others = np.delete(boxes, b, axis=0)
+            if len(others):
+                hit = segments_hit_boxes(q[:, None, :], S[None, :, :], others).any(axis=-1)  # (P, S)
+                fa = np.where(hit[:, :M], 0.0, fa)
+                fb = np.where(hit[:, M:], 0.0, fb)
+            out += fa.T @ fb
+        return out
+
+    # -------------------------------------------------------------- floor removed by the union of shadows
+    def _intervals(self, xy, postures, src):
+        """Fractional column intervals (n, S, R) of every body's shadow (or footprint) per row."""
+        m = self.model
+        g = m.grid
+        n = len(xy)
+        ul = np.empty((n, len(src), g.ny))
+        ur = np.empty_like(ul)
+        for b in range(n):
+            sp = self.specs[postures[b]]
+            x, y = xy[b]
+            if m.occlusion == "footprint":
+                inside = np.abs(g.ys - y) <= sp.depth_m / 2
+                xl = np.where(inside, x - sp.width_m / 2, np.inf)[None, :].repeat(len(src), 0)
+                xr = np.where(inside, x + sp.width_m / 2, -np.inf)[None, :].repeat(len(src), 0)
+            else:
+                xl, xr = shadow_x_core(x - sp.width_m / 2, x + sp.width_m / 2, y - sp.depth_m / 2,
+                                       y + sp.depth_m / 2, src[:, 0:1], src[:, 1:2],
+                                       (sp.height_m / src[:, 2])[:, None], g.ys[None, :])
+            ul[b], ur[b] = m._ucols(xl, xr)
+        return ul, ur
+
+    def removed_gain(self, xy, postures=None) -> np.ndarray:
+        """Floor gain removed by the union of all bodies' shadows, (M, N), W per W (>= 0).
+
+        Per (LED i, PD j, row): the union of the 2n intervals (n LED-i shadows, n PD-j
+        shadows) is the disjoint union of the pieces ``[max(ul_k, R_k), max(ur_k, R_k)]``
+        of the intervals sorted by ``ul``, ``R_k`` the largest right end before k; each
+        piece's weight is a difference of the interpolated row prefix sums.
+        Memory: M N R 2n float64 (8 x 8 x 100 x 8 x 8 B = 0.4 MB for 4 bodies at 0.05 m).
+        """
+        m = self.model
+        g = m.grid
+        ny, nx = g.shape
+        M, N = m.M, m.N
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        postures = self._postures(len(xy), postures)
+        ulL, urL = self._intervals(xy, postures, m.led_xyz)  # (n, M, R)
+        ulP, urP = self._intervals(xy, postures, m.pd_xyz)  # (n, N, R)
+        n = len(xy)
+        shape = (M, N, ny, n)
+        ul = np.concatenate([np.broadcast_to(ulL.transpose(1, 2, 0)[:, None], shape),
+                             np.broadcast_to(ulP.transpose(1, 2, 0)[None], shape)], axis=-1)
+        ur = np.concatenate([np.broadcast_to(urL.transpose(1, 2, 0)[:, None], shape),
+                             np.broadcast_to(urP.transpose(1, 2, 0)[None], shape)], axis=-1)
+        order = np.argsort(ul, axis=-1, kind="stable")
+        ul = np.take_along_axis(ul, order, -1)
+        ur = np.take_along_axis(ur, order, -1)
+        prev = np.concatenate([np.full(shape[:-1] + (1,), 0.0), np.maximum.accumulate(ur, axis=-1)[..., :-1]],
+                              axis=-1)
+        a = np.maximum(ul, prev)
+        b = np.maximum(ur, prev)
+        base = ((np.arange(M)[:, None, None] * N + np.arange(N)[None, :, None]) * ny
+                + np.arange(ny)[None, None, :]) * (nx + 1)
+        base = np.broadcast_to(base[..., None], a.shape)
+        vals = m._F(m._W_pair, base, b) - m._F(m._W_pair, base, a)
+        return vals.sum(axis=(2, 3))
+
+    def change_tensor(self, xy, postures=None) -> np.ndarray:
+        """Exact joint signed change D(X) = body gains (mutual blocking) - union-removed floor, (M, N).
+
+        One standing body: :meth:`SensingModel.change_tensor` itself (the single-user numbers).
+        No body: zeros.
+        """
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        postures = self._postures(len(xy), postures)
+        if len(xy) == 0:
+            return np.zeros((self.model.M, self.model.N))
+        if len(xy) == 1 and postures[0] == "standing":
+            return self.model.change_tensor(xy)[0]
+        return self.body_gain(xy, postures) - self.removed_gain(xy, postures)
+
+    def sum_tensor(self, xy, postures=None) -> np.ndarray:
+        """Sum of the single-body changes ``sum_b D(x_b)`` (the estimator's model), (M, N)."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        postures = self._postures(len(xy), postures)
+        out = np.zeros((self.model.M, self.model.N))
+        for p, name in zip(xy, postures):
+            out += self.change_tensor(p[None, :], [name])
+        return out
+
+    def measure(self, xy, powers_w, rng, postures=None) -> np.ndarray:
+        """One noisy measurement (F,) W of the bodies at ``xy`` (n, 2) (n = 0: empty room).
+
+        Same noise as :func:`isci.sensing.measure.measure_batch` (receiver shot + thermal
+        at the received power, reference error, relative noise, then ``|.|``).
+        """
+        D = self.change_tensor(xy, postures)[None]
+        return noisy_change(self.model, signed_change(self.model, D, powers_w), powers_w, rng)[0]
+
+
+def sum_vs_joint(joint: JointModel, xy, powers_w, postures=None) -> dict:
+    """How far the sum of single-body changes is from the exact joint model, at powers p.
+
+    Returns ``{"rel_l2": |f_sum - f_joint| / |f_joint|, "max_abs_w": max feature difference W}``
+    over the noise-free features.
+    """
+    m = joint.model
+    fj = m.features_of(joint.change_tensor(xy, postures)[None], powers_w)[0]
+    fs = m.features_of(joint.sum_tensor(xy, postures)[None], powers_w)[0]
+    den = float(np.linalg.norm(fj))
+    return {"rel_l2": float(np.linalg.norm(fs - fj) / den) if den > 0 else 0.0,
+            "max_abs_w": float(np.max(np.abs(fs - fj)))}
+
+
+# ---------------------------------------------------------------------------- estimator
+@dataclass
+class MultiResult:
+    """Result of :meth:`MultiLocalizer.locate` for B measurements.
+
+    Attributes
+    ----------
+    count : (B,) int
+        Estimated number of occupants.
+    xy : (B, max_occupants, 2) float
+        Positions, m; NaN beyond ``count``.
+    index : (B, max_occupants) int
+        Candidate indices, -1 beyond ``count``.
+    statistic : (B, max_occupants + 1) float
+        Model-order statistic ``T_n`` for n = 0..max_occupants (NaN where not evaluated).
+    """
+
+    count: np.ndarray
+    xy: np.ndarray
+    index: np.ndarray
+    statistic: np.ndarray
+
+    def positions(self, b: int) -> np.ndarray:
+        """(count_b, 2) estimated positions of fix b, m."""
+        return self.xy[b, : int(self.count[b])]
+
+
+class MultiLocalizer:
+    """Count and locate several occupants at one power vector (see module docstring).
+
+    Parameters
+    ----------
+    model : SensingModel
+    powers_w : (M,) LED powers, W.
+    max_occupants : int, optional
+        Largest count considered (default ``sensing.max_occupants``).
+    mismatch : float, optional
+        Relative model-mismatch std ``r`` (default: :meth:`calibrate`, cached on the model).
+    window : int
+        Half-width w of the refinement window, elements.
+    coarse_m : float
+        Pitch of the greedy search's sub-grid, m (rounded to a multiple of the element).
+    """
+
+    def __init__(self, model, powers_w, max_occupants: int | None = None, mismatch: float | None = None,
+                 window: int = 2, coarse_m: float = 0.2):
+        sc = model.scenario
+        n_max = sc.sensing.max_occupants if max_occupants is None else max_occupants
+        if isinstance(n_max, bool) or not isinstance(n_max, (int, np.integer)) or n_max < 1:
+            raise InputError("sensing.max_occupants", n_max, "must be an integer >= 1")
+        self.model = model
+        self.n_max = int(n_max)
+        self.p = model._p(powers_w)
+        self.S = signed_change(model, model.D, self.p)  # (K, F) signed, W
+        self.sigma0 = model.null_sigma(self.p)
+        self.var0 = self.sigma0**2
+        self.F = self.S.shape[1]
+        self.alpha = sc.sensing.false_alarm_rate
+        self.threshold = float(chdtri(self.F, self.alpha))
+        g = model.grid
+        self.nx, self.ny = g.nx, g.ny
+        self.window = int(window)
+        st = max(1, int(round(coarse_m / g.side_m)))
+        self.stride = st
+        # bodies keep their half sizes from the walls: candidates closer than that are excluded
+        u = sc.user
+        cxy = model.candidates_xy
+        L, W = sc.room.length_m, sc.room.width_m
+        hw, hd = 0.5 * u.width_m - 1e-9, 0.5 * u.depth_m - 1e-9
+        self.valid = ((cxy[:, 0] >= min(hw, L / 2)) & (cxy[:, 0] <= L - min(hw, L / 2))
+                      & (cxy[:, 1] >= min(hd, W / 2)) & (cxy[:, 1] <= W - min(hd, W / 2)))
+        if not self.valid.any():
+            self.valid[:] = True
+        cx = np.arange(st // 2, g.nx, st)
+        cy = np.arange(st // 2, g.ny, st)
+        coarse = (cy[:, None] * g.nx + cx[None, :]).ravel()
+        self.coarse = coarse[self.valid[coarse]]
+        self.Sc = self.S[self.coarse]
+        # very coarse grid (~0.4 m) for the joint pair search of the fallback
+        st2 = 2 * st
+        vx = np.arange(st2 // 2, g.nx, st2)
+        vy = np.arange(st2 // 2, g.ny, st2)
+        vc = (vy[:, None] * g.nx + vx[None, :]).ravel()
+        self.vcoarse = vc[self.valid[vc]]
+        self._inf_invalid = np.where(self.valid, 0.0, np.inf)
+        self.candidates_xy = model.candidates_xy
+        w = self.window
+        du, dv = np.meshgrid(np.arange(-w, w + 1), np.arange(-w, w + 1))
+        self._du, self._dv = du.ravel(), dv.ravel()
+        if mismatch is None:
+            mismatch = mismatch_of(model)
+        self.r = float(mismatch)
+
+    # -------------------------------------------------------------- pieces
+    def _stat(self, m, pred_signed):
+        pa = np.abs(pred_signed)
+        return np.sum((m - pa) ** 2 / (self.var0 + (self.r * np.maximum(pa, m)) ** 2), axis=-1)
+
+    def _window(self, idx):
+        """Fine candidates around each index (..., W2), clipped to the grid."""
+        iy, ix = np.divmod(idx, self.nx)
+        jx = np.clip(ix[..., None] + self._du, 0, self.nx - 1)
+        jy = np.clip(iy[..., None] + self._dv, 0, self.ny - 1)
+        return jy * self.nx + jx
+
+    def _refine(self, m, idx, n, sweeps: int = 4):
+        """Coordinate descent of the n occupants of each fix over the fine windows; idx (B, n)."""
+        S = self.S
+        B = len(m)
+        rows = np.arange(B)
+        for _ in range(sweeps):
+            moved = False
+            for q in range(n):
+                P_other = S[idx].sum(axis=1) - S[idx[:, q]]  # (B, F)
+                win = self._window(idx[:, q])  # (B, W2)
+                pred = np.abs(P_other[:, None, :] + S[win])  # (B, W2, F)
+                L = np.sum((m[:, None, :] - pred) ** 2, axis=2) + self._inf_invalid[win]
+                L[:, len(self._du) // 2] = np.sum((m - np.abs(P_other + S[idx[:, q]])) ** 2, axis=1)  # stay
+                best = win[rows, np.argmin(L, axis=1)]
+                if np.any(best != idx[:, q]):
+                    moved = True
+                idx[:, q] = best
+            if not moved:
+                break
+        return idx
+
+    def _loss(self, m, idx):
+        return np.sum((m - np.abs(self.S[idx].sum(axis=1))) ** 2, axis=1)
+
+    def _search(self, m, idx, q, cand):
+        """Occupant q of each fix re-searched over the candidates ``cand`` with the others fixed."""
+        P = self.S[idx].sum(axis=1) - self.S[idx[:, q]]
+        L = np.sum((m[:, None, :] - np.abs(P[:, None, :] + self.S[cand][None])) ** 2, axis=2)
+        return cand[np.argmin(L, axis=1)]
+
+    def _fit_order(self, m, prev, n):
+        """Greedy add one occupant to ``prev`` (A, n-1), refine, re-search each once; pair fallback.
+
+        Returns the (A, n) candidate indices and the order statistic T_n (A,).
+        """
+        A = len(m)
+        idx = np.zeros((A, n), int)
+        idx[:, : n - 1] = prev
+        P = self.S[prev].sum(axis=1) if n > 1 else np.zeros((A, self.F))
+        L = np.sum((m[:, None, :] - np.abs(P[:, None, :] + self.Sc[None])) ** 2, axis=2)  # (A, Kc)
+        idx[:, n - 1] = self.coarse[np.argmin(L, axis=1)]
+        idx = self._refine(m, idx, n)
+        if n > 1:  # successive re-search: each occupant again over the coarse grid, the others fixed
+            for q in range(n):
+                cand = idx.copy()
+                cand[:, q] = self._search(m, idx, q, self.coarse)
+                cand = self._refine(m, cand, n)
+                better = self._loss(m, cand) < self._loss(m, idx)
+                idx[better] = cand[better]
+        T = self._stat(m, self.S[idx].sum(axis=1))
+        bad = np.flatnonzero(T > self.threshold)
+        if n > 1 and bad.size:  # fallback: joint search of every pair on the ~0.4 m grid
+            mb, ib = m[bad], idx[bad].copy()
+            vc = self.vcoarse
+            nv = len(vc)
+            pa, pb = np.triu_indices(nv, 1)
+            for q1 in range(n):
+                for q2 in range(q1 + 1, n):
+                    keep = [q for q in range(n) if q not in (q1, q2)]
+                    P = self.S[ib[:, keep]].sum(axis=1) if keep else np.zeros((len(bad), self.F))
+                    best_l = np.full(len(bad), np.inf)
+                    best_ab = np.zeros((len(bad), 2), int)
+                    Sv = self.S[vc]
+                    for c0 in range(0, len(pa), 4096):
+                        a_, b_ = pa[c0:c0 + 4096], pb[c0:c0 + 4096]
+                        pred = np.abs(P[:, None, :] + (Sv[a_] + Sv[b_])[None])
+                        Lp = np.sum((mb[:, None, :] - pred) ** 2, axis=2)
+                        k = np.argmin(Lp, axis=1)
+                        lk = Lp[np.arange(len(bad)), k]
+                        upd = lk < best_l
+                        best_l[upd] = lk[upd]
+                        best_ab[upd] = np.column_stack([vc[a_[k]], vc[b_[k]]])[upd]
+                    cand = ib.copy()
+                    cand[:, q1], cand[:, q2] = best_ab[:, 0], best_ab[:, 1]
+                    cand = self._refine(mb, cand, n)
+                    better = self._loss(mb, cand) < self._loss(mb, ib)
+                    ib[better] = cand[better]
+            idx[bad] = ib
+            T[bad] = self._stat(mb, self.S[ib].sum(axis=1))
+        return idx, T
+
+    def locate(self, meas, block: int = 32) -> MultiResult:
+        """Count and positions for measurements (F,) or (B, F), W."""
+        m_all = np.atleast_2d(np.asarray(meas, float))
+        if m_all.ndim != 2 or m_all.shape[1] != self.F:
+            raise ValueError(f"measurement must have {self.F} features, got shape {np.shape(meas)}")
+        B = len(m_all)
+        nm = self.n_max
+        count = np.zeros(B, int)
+        index = np.full((B, nm), -1)
+        stat = np.full((B, nm + 1), np.nan)
+        for b0 in range(0, B, block):
+            m = m_all[b0:b0 + block]
+            nb = len(m)
+            T0 = np.sum(m * m / self.var0, axis=1)
+            stat[b0:b0 + nb, 0] = T0
+            active = np.flatnonzero(T0 > self.threshold)
+            best_T = T0.copy()
+            best_n = np.zeros(nb, int)
+            best_idx = np.full((nb, nm), -1)
+            idx = np.zeros((nb, 0), int)
+            decided = np.zeros(nb, bool)
+            decided[T0 <= self.threshold] = True
+            idx_full = np.zeros((nb, nm), int)
+            for n in range(1, nm + 1):
+                if active.size == 0:
+                    break
+                ma = m[active]
+                sub, T = self._fit_order(ma, idx_full[active, : n - 1], n)
+                idx_full[active, :n] = sub
+                stat[b0 + active, n] = T
+                better = T < best_T[active]
+                upd = active[better]
+                best_T[upd] = T[better]
+                best_n[upd] = n
+                best_idx[upd, :n] = sub[better]
+                best_idx[upd, n:] = -1
+                ok = T <= self.threshold
+                acc = active[ok]
+                best_n[acc] = n
+                best_idx[acc, :n] = sub[ok]
+                best_idx[acc, n:] = -1
+                decided[acc] = True
+                active = active[~ok]
+            count[b0:b0 + nb] = best_n
+            index[b0:b0 + nb] = best_idx
+        xy = np.full((B, nm, 2), np.nan)
+        has = index >= 0
+        xy[has] = self.candidates_xy[index[has]]
+        return MultiResult(count=count, xy=xy, index=index, statistic=stat)
+
+
+def _rng_cal(model):
+    return model.scenario.rng("occupants-calibration")
+
+
+def mismatch_of(model, samples: int = 200, quantile: float = 0.99) -> float:
+    """Relative model mismatch ``r`` of the estimator on ``model`` (cached on the model).
+
+    Simulates ``samples`` fixes of one standing occupant and ``samples // 2`` of two occupants
+    >= 1 m apart with the *exact* joint model and receiver noise at the baseline powers, fits
+    each with its true count (greedy + refinement, ``r = 0``), and solves per fix for the r at
+    which ``T_n`` equals the chi-square threshold; returns the ``quantile`` of those r. So a
+    correct count is accepted in about ``quantile`` of the fixes, while the missing occupant
+    of an under-fitted order leaves a residual of order 1 in relative terms.
+    """
+    hit = getattr(model, "_multi_mismatch", None)
+    if hit is not None:
+        return hit
+    rng = _rng_cal(model)
+    system = model.system
+    p = system.baseline_powers()
+    loc = MultiLocalizer(model, p, max_occupants=2, mismatch=0.0)
+    joint = JointModel(model)
+    needs = []
+    for n, cnt in ((1, samples), (2, samples // 2)):
+        meas = np.empty((cnt, loc.F))
+        for k in range(cnt):
+            xy = sample_separated(system, n, 1.0, rng)
+            meas[k] = joint.measure(xy, p, rng)
+        # fit with the true order
+        idx = np.zeros((cnt, 0), int)
+        for q in range(1, n + 1):
+            idx, _ = loc._fit_order(meas, idx, q)
+        pa = np.maximum(np.abs(loc.S[idx].sum(axis=1)), meas)
+        res2 = (meas - np.abs(loc.S[idx].sum(axis=1))) ** 2
+        lo, hi = np.zeros(cnt), np.full(cnt, 10.0)
+        for _ in range(60):  # bisection: T(r) decreases with r
+            mid = 0.5 * (lo + hi)
+            T = np.sum(res2 / (loc.var0 + (mid[:, None] * pa) ** 2), axis=1)
+            big = T > loc.threshold
+            lo = np.where(big, mid, lo)
+            hi = np.where(big, hi, mid)
+        needs.append(hi)
+    model._multi_mismatch_needs = needs
+    r = float(np.quantile(np.concatenate(needs), quantile))
+    model._multi_mismatch = r
+    return r
+
+
+# ---------------------------------------------------------------------------- placements and GOSPA
+def sample_separated(system, n: int, min_sep_m: float, rng, margin_m: float | None = None,
+                     tries: int = 10_000) -> np.ndarray:
+    """``n`` uniform random positions (n, 2) m in the room, pairwise >= ``min_sep_m`` apart.
+
+    Sequential rejection sampling; positions keep half the larger body side from the walls.
+    Raises InputError when ``tries`` draws in a row fail (the people cannot fit).
+    """
+    sc = system.scenario
+    m = 0.5 * max(sc.user.width_m, sc.user.depth_m) if margin_m is None else margin_m
+    lo = np.array([m, m])
+    hi = np.array([sc.room.length_m - m, sc.room.width_m - m])
+    out = np.empty((0, 2))
+    fails = 0
+    while len(out) < n:
+        q = lo + rng.random(2) * (hi - lo)
+        if len(out) == 0 or np.min(np.hypot(*(out - q).T)) >= min_sep_m:
+            out = np.vstack([out, q])
+            fails = 0
+        else:
+            fails += 1
+            if fails >= tries:
+                raise InputError("--min-separation-m", min_sep_m,
+                                 f"{n} people at least this far apart do not fit in the room")
+    return out
+
+
+def gospa(truth, est, c: float = 1.0, p: float = 2.0, alpha: float = 2.0):
+    """GOSPA distance (Rahmathullah, Garcia-Fernandez, Svensson 2017), m.
+
+    ``d = ( min_assign sum_matched min(d, c)^p + c^p / alpha (n_missed + n_false) )^(1/p)``
+    for alpha = 2 (the assignment part uses the Hungarian algorithm). Returns
+    ``(d, matched_errors (k,) m, n_missed, n_false)``; matched pairs farther than c count
+    as one miss and one false target.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    X = np.asarray(truth, float).reshape(-1, 2)
+    Y = np.asarray(est, float).reshape(-1, 2)
+    if len(X) == 0 or len(Y) == 0:
+        return (c**p / alpha * (len(X) + len(Y))) ** (1.0 / p), np.zeros(0), len(X), len(Y)
+    Dm = np.hypot(X[:, None, 0] - Y[None, :, 0], X[:, None, 1] - Y[None, :, 1])
+    cost = np.minimum(Dm, c) ** p
+    r, k = linear_sum_assignment(cost)
+    d = Dm[r, k]
+    good = d < c
+    n_match = int(good.sum())
+    total = float(np.sum(d[good] ** p)) + c**p / alpha * ((len(X) - n_match) + (len(Y) - n_match))
+    return total ** (1.0 / p), d[good], len(X) - n_match, len(Y) - n_match
+
+
+def multi_localization_study(system, occupants: int, positions: int = 1000, seed: int | None = None,
+                             min_separation_m: float = 1.0, model=None, powers_w=None,
+                             gospa_c_m: float = 1.0, gospa_p: float = 2.0) -> dict:
+    """Place ``occupants`` standing people at ``positions`` random placements and count/locate them.
+
+    Measurements use the exact joint model (:class:`JointModel`) at the baseline powers;
+    estimates the :class:`MultiLocalizer`. Returns the JSON ``localization`` fields of
+    :func:`isci.sensing.localization_study` plus ``occupants``, ``min_separation_m``,
+    ``max_occupants``, ``count_accuracy_pct``, ``count_confusion`` {true: {estimated: share}},
+    ``error_m`` over matched people, ``gospa_m`` {mean, p95, c_m, p, alpha}, ``mismatch``.
+    """
+    from .study import error_stats
+    from .table import SensingModel
+
+    if isinstance(positions, bool) or not isinstance(positions, (int, np.integer)) or positions < 1:
+        raise InputError("positions", positions, "must be an integer >= 1")
+    n_max = system.scenario.sensing.max_occupants
+    if isinstance(occupants, bool) or not isinstance(occupants, (int, np.integer)) or not 1 <= occupants <= n_max:
+        raise InputError("--occupants", occupants, f"must be an integer in [1, sensing.max_occupants = {n_max}]")
+    if not (math.isfinite(min_separation_m) and min_separation_m >= 0):
+        raise InputError("--min-separation-m", min_separation_m, "must be a finite number >= 0")
+    model = model or SensingModel(system)
+    rng = np.random.default_rng(seed) if seed is not None else system.scenario.rng("locate")
+    p = system.baseline_powers() if powers_w is None else np.asarray(powers_w, float)
+    joint = JointModel(model)
+    truths = [sample_separated(system, occupants, min_separation_m, rng) for _ in range(positions)]
+    meas = np.stack([joint.measure(x, p, rng) for x in truths])
+    loc = MultiLocalizer(model, p)
+    res = loc.locate(meas)
+    errs, gos = [], []
+    for b, x in enumerate(truths):
+        d, e, _, _ = gospa(x, res.positions(b), gospa_c_m, gospa_p)
+        gos.append(d)
+        errs.append(e)
+    err = np.concatenate(errs) if errs else np.zeros(0)
+    conf: dict = {}
+    vals, cnts = np.unique(res.count, return_counts=True)
+    conf[str(occupants)] = {str(int(v)): float(c / positions) for v, c in zip(vals, cnts)}
+    g = np.asarray(gos)
+    return {
+        "positions": int(positions),
+        "candidates": int(model.K),
+        "floor_element_m": float(model.grid.side_m),
+        "error_m": error_stats(err),
+        "detected_pct": float(100.0 * np.mean(res.count > 0)),
+        "occupants": int(occupants),
+        "min_separation_m": float(min_separation_m),
+        "max_occupants": int(loc.n_max),
+        "count_accuracy_pct": float(100.0 * np.mean(res.count == occupants)),
+        "count_confusion": conf,
+        "gospa_m": {"mean": float(g.mean()), "p95": float(np.percentile(g, 95)), "c_m": float(gospa_c_m),
+                    "p": float(gospa_p), "alpha": 2.0},
+        "mismatch": float(loc.r),
+    }
