@@ -21,6 +21,11 @@ def register(sub) -> None:
     p.add_argument("--only-receiving", action="store_true",
                    help="draw positions only inside the receiving plane I (MEC n room)")
     p.add_argument("--json", metavar="FILE", help="write {'scenario', 'localization'} as JSON")
+    # issue 11: several occupants (isci.sensing.multi)
+    p.add_argument("--occupants", type=int_arg("--occupants", 1), default=None, metavar="N",
+                   help="place N standing people per placement and count/locate them (1..sensing.max_occupants)")
+    p.add_argument("--min-separation-m", type=float, default=1.0, metavar="D",
+                   help="with --occupants: least distance between two people, m (default 1.0)")
     p.set_defaults(handler=run)
 
 
@@ -41,8 +46,18 @@ def run(args) -> int:
     out = check_output_path(args.json) if args.json else None
     sc = scenario_from_args(args)
     system = System(sc)
-    loc = localization_study(system, positions=args.positions, seed=args.seed, only_receiving=args.only_receiving)
-    print(render(loc, sc))
+    if args.occupants is not None:
+        from ..sensing.multi import multi_localization_study, render_multi
+
+        loc = multi_localization_study(system, args.occupants, positions=args.positions, seed=args.seed,
+                                       min_separation_m=args.min_separation_m, gospa_c_m=sc.occupants.gospa_c_m,
+                                       gospa_p=sc.occupants.gospa_p)
+        print(render(loc, sc))
+        print(render_multi(loc))
+    else:
+        loc = localization_study(system, positions=args.positions, seed=args.seed,
+                                 only_receiving=args.only_receiving)
+        print(render(loc, sc))
     if out is not None:
         write_json(out, {"scenario": system.resolved_scenario(), "localization": loc})
     return 0

@@ -345,6 +345,7 @@ class MultiLocalizer:
         self.F = self.S.shape[1]
         self.alpha = sc.sensing.false_alarm_rate
         self.threshold = float(chdtri(self.F, self.alpha))
+        self.cap = float(chdtri(1, self.alpha))  # one feature adds at most its own 1-dof alpha quantile
         g = model.grid
         self.nx, self.ny = g.nx, g.ny
         self.window = int(window)
@@ -382,7 +383,8 @@ class MultiLocalizer:
     # -------------------------------------------------------------- pieces
     def _stat(self, m, pred_signed):
         pa = np.abs(pred_signed)
-        return np.sum((m - pa) ** 2 / (self.var0 + (self.r * np.maximum(pa, m)) ** 2), axis=-1)
+        z2 = (m - pa) ** 2 / (self.var0 + (self.r * pa) ** 2)
+        return np.sum(np.minimum(z2, self.cap), axis=-1)
 
     def _window(self, idx):
         """Fine candidates around each index (..., W2), clipped to the grid."""
@@ -555,12 +557,12 @@ def mismatch_of(model, samples: int = 200, quantile: float = 0.99) -> float:
         idx = np.zeros((cnt, 0), int)
         for q in range(1, n + 1):
             idx, _ = loc._fit_order(meas, idx, q)
-        pa = np.maximum(np.abs(loc.S[idx].sum(axis=1)), meas)
-        res2 = (meas - np.abs(loc.S[idx].sum(axis=1))) ** 2
+        pa = np.abs(loc.S[idx].sum(axis=1))
+        res2 = (meas - pa) ** 2
         lo, hi = np.zeros(cnt), np.full(cnt, 10.0)
         for _ in range(60):  # bisection: T(r) decreases with r
             mid = 0.5 * (lo + hi)
-            T = np.sum(res2 / (loc.var0 + (mid[:, None] * pa) ** 2), axis=1)
+            T = np.sum(np.minimum(res2 / (loc.var0 + (mid[:, None] * pa) ** 2), loc.cap), axis=1)
             big = T > loc.threshold
             lo = np.where(big, mid, lo)
             hi = np.where(big, hi, mid)
@@ -646,6 +648,8 @@ def multi_localization_study(system, occupants: int, positions: int = 1000, seed
     model = model or SensingModel(system)
     rng = np.random.default_rng(seed) if seed is not None else system.scenario.rng("locate")
     p = system.baseline_powers() if powers_w is None else np.asarray(powers_w, float)
+    if occupants == 1:
+        return _single_as_multi(system, model, positions, rng, p, gospa_c_m, gospa_p)
     joint = JointModel(model)
     truths = [sample_separated(system, occupants, min_separation_m, rng) for _ in range(positions)]
     meas = np.stack([joint.measure(x, p, rng) for x in truths])
@@ -675,4 +679,53 @@ def multi_localization_study(system, occupants: int, positions: int = 1000, seed
         "gospa_m": {"mean": float(g.mean()), "p95": float(np.percentile(g, 95)), "c_m": float(gospa_c_m),
                     "p": float(gospa_p), "alpha": 2.0},
         "mismatch": float(loc.r),
+        "estimator": "greedy successive cancellation + joint refinement + chi-square model order",
     }
+
+
+def _single_as_multi(system, model, positions, rng, p, c, pp) -> dict:
+    """One occupant: today's single-user study (same draws, same numbers) with the multi fields.
+
+    The positions, measurements and estimates are those of
+    :func:`isci.sensing.localization_study` (uniform positions, :class:`Localizer`); the count
+    is 1 when presence is detected, else 0.
+    """
+    from .study import error_stats, sample_positions
+
+    xy = sample_positions(system, int(positions), rng, False)
+    meas = model.measure_batch(xy, p, rng)
+    res = model.localizer(p).locate(meas)
+    det = res.detected
+    err = np.linalg.norm(res.xy[det] - xy[det], axis=1)
+    g = np.array([gospa(xy[b], res.xy[b][None] if det[b] else np.zeros((0, 2)), c, pp)[0]
+                  for b in range(len(xy))])
+    matched = err[err < c]
+    return {
+        "positions": int(positions),
+        "candidates": int(model.K),
+        "floor_element_m": float(model.grid.side_m),
+        "error_m": error_stats(err),
+        "detected_pct": float(100.0 * det.mean()),
+        "occupants": 1,
+        "min_separation_m": 0.0,
+        "max_occupants": 1,
+        "count_accuracy_pct": float(100.0 * det.mean()),
+        "count_confusion": {"1": {k: v for k, v in (("0", float(1.0 - det.mean())), ("1", float(det.mean())))
+                                  if v > 0}},
+        "matched_error_m": error_stats(matched),
+        "gospa_m": {"mean": float(g.mean()), "p95": float(np.percentile(g, 95)), "c_m": float(c), "p": float(pp),
+                    "alpha": 2.0},
+        "mismatch": None,
+        "estimator": "single-user Localizer (paper Eqs. 9-10)",
+    }
+
+
+def render_multi(loc: dict) -> str:
+    """Text lines of the multi-occupant fields of a ``localization`` section."""
+    g = loc["gospa_m"]
+    conf = "; ".join(f"true {t}: " + ", ".join(f"{e} -> {100 * v:.1f} %" for e, v in sorted(row.items()))
+                     for t, row in loc["count_confusion"].items())
+    return (f"occupants {loc['occupants']} (min separation {loc['min_separation_m']:.2f} m, max "
+            f"{loc['max_occupants']}): count correct {loc['count_accuracy_pct']:.2f} %; {conf}\n"
+            f"GOSPA [m] (c = {g['c_m']} m, p = {g['p']}, alpha = {g['alpha']}): mean {g['mean']:.4f}, "
+            f"p95 {g['p95']:.4f}")
