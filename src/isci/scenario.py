@@ -278,7 +278,7 @@ class Occupants(_Strict):
                                    ge=0, le=5000)
     zone_max_lx: float = _f(1500.0, "lx", "personal zone: upper illuminance bound in the task disc", gt=0,
                             le=10000)
-    zone_vlc: bool = _f(True, "-", "personal zone: occupants use VLC (the SNR threshold holds in the task disc)")
+    zone_vlc: bool = _f(False, "-", "personal zone: occupants use VLC (the SNR threshold holds in the task disc)")
     gate_m: float = _f(1.0, "m", "tracker: largest distance of an estimate from a track's prediction", gt=0, le=10)
     confirm_hits: int = _f(2, "-", "tracker: consecutive hits that confirm a new track", ge=1, le=100)
     delete_misses: int = _f(3, "-", "tracker: consecutive misses that delete a track", ge=1, le=1000)

@@ -307,6 +307,7 @@ class MultiResult:
     xy: np.ndarray
     index: np.ndarray
     statistic: np.ndarray
+    sitting: np.ndarray | None = None
 
     def positions(self, b: int) -> np.ndarray:
         """(count_b, 2) estimated positions of fix b, m."""
@@ -331,7 +332,7 @@ class MultiLocalizer:
     """
 
     def __init__(self, model, powers_w, max_occupants: int | None = None, mismatch: float | None = None,
-                 window: int = 2, coarse_m: float = 0.2):
+                 window: int = 2, coarse_m: float = 0.2, sitting: bool = False):
         sc = model.scenario
         n_max = sc.sensing.max_occupants if max_occupants is None else max_occupants
         if isinstance(n_max, bool) or not isinstance(n_max, (int, np.integer)) or n_max < 1:
@@ -339,7 +340,10 @@ class MultiLocalizer:
         self.model = model
         self.n_max = int(n_max)
         self.p = model._p(powers_w)
-        self.S = signed_change(model, model.D, self.p)  # (K, F) signed, W
+        tables = [model.D] + ([sitting_table(model)] if sitting else [])
+        self.postures = ["standing", "sitting"][: len(tables)]
+        self.K = model.K
+        self.S = np.vstack([signed_change(model, Dt, self.p) for Dt in tables])  # (P K, F) signed, W
         self.sigma0 = model.null_sigma(self.p)
         self.var0 = self.sigma0**2
         self.F = self.S.shape[1]
@@ -360,19 +364,23 @@ class MultiLocalizer:
                       & (cxy[:, 1] >= min(hd, W / 2)) & (cxy[:, 1] <= W - min(hd, W / 2)))
         if not self.valid.any():
             self.valid[:] = True
+        nP = len(self.postures)
         cx = np.arange(st // 2, g.nx, st)
         cy = np.arange(st // 2, g.ny, st)
         coarse = (cy[:, None] * g.nx + cx[None, :]).ravel()
-        self.coarse = coarse[self.valid[coarse]]
+        coarse = coarse[self.valid[coarse]]
+        self.coarse = np.concatenate([coarse + b * self.K for b in range(nP)])
         self.Sc = self.S[self.coarse]
         # very coarse grid (~0.4 m) for the joint pair search of the fallback
         st2 = 2 * st
         vx = np.arange(st2 // 2, g.nx, st2)
         vy = np.arange(st2 // 2, g.ny, st2)
         vc = (vy[:, None] * g.nx + vx[None, :]).ravel()
-        self.vcoarse = vc[self.valid[vc]]
+        vc = vc[self.valid[vc]]
+        self.vcoarse = np.concatenate([vc + b * self.K for b in range(nP)])
+        self.valid = np.tile(self.valid, nP)
         self._inf_invalid = np.where(self.valid, 0.0, np.inf)
-        self.candidates_xy = model.candidates_xy
+        self.candidates_xy = np.tile(model.candidates_xy, (nP, 1))
         w = self.window
         du, dv = np.meshgrid(np.arange(-w, w + 1), np.arange(-w, w + 1))
         self._du, self._dv = du.ravel(), dv.ravel()
@@ -388,10 +396,11 @@ class MultiLocalizer:
 
     def _window(self, idx):
         """Fine candidates around each index (..., W2), clipped to the grid."""
-        iy, ix = np.divmod(idx, self.nx)
+        blk, loc = np.divmod(idx, self.K)  # posture block, candidate within it
+        iy, ix = np.divmod(loc, self.nx)
         jx = np.clip(ix[..., None] + self._du, 0, self.nx - 1)
         jy = np.clip(iy[..., None] + self._dv, 0, self.ny - 1)
-        return jy * self.nx + jx
+        return jy * self.nx + jx + blk[..., None] * self.K
 
     def _refine(self, m, idx, n, sweeps: int = 4):
         """Coordinate descent of the n occupants of each fix over the fine windows; idx (B, n)."""
@@ -522,7 +531,28 @@ class MultiLocalizer:
         xy = np.full((B, nm, 2), np.nan)
         has = index >= 0
         xy[has] = self.candidates_xy[index[has]]
-        return MultiResult(count=count, xy=xy, index=index, statistic=stat)
+        return MultiResult(count=count, xy=xy, index=index, statistic=stat,
+                           sitting=np.where(has, index >= self.K, False))
+
+
+def sitting_table(model) -> np.ndarray:
+    """Change tensor D (K, M, N) of one *seated* body at every candidate (cached on the model).
+
+    Built by a :class:`SensingModel` of the same system with the user's sizes replaced by
+    ``occupants.sit_*`` (same floor grid, patches, occlusion rule).
+    """
+    hit = getattr(model, "_sitting_D", None)
+    if hit is None:
+        from ..system import System
+        from .table import SensingModel
+
+        sc = model.scenario
+        o = sc.occupants
+        sc2 = sc.with_overrides({"user.width_m": o.sit_width_m, "user.depth_m": o.sit_depth_m,
+                                 "user.height_m": o.sit_height_m})
+        hit = SensingModel(System(sc2)).D
+        model._sitting_D = hit
+    return hit
 
 
 def _rng_cal(model):
