@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ._common import add_scenario_argument, check_output_path, fmt, scenario_from_args, write_json
+from ._common import add_scenario_argument, check_output_path, fmt, int_arg, scenario_from_args, write_json
 
 
 def register(sub) -> None:
@@ -13,6 +13,9 @@ def register(sub) -> None:
     p.add_argument("--out", metavar="DIR", default="out", help="folder for report.json and the PNGs (default: out)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures (faster)")
     p.add_argument("--json", metavar="FILE", help="also write the report JSON to FILE")
+    # issue 11: several occupants (isci.reporting.occupants)
+    p.add_argument("--occupants", type=int_arg("--occupants", 1), default=None, metavar="N",
+                   help="also run N walkers ([occupants]) under every multi-occupant controller")
     p.set_defaults(handler=run)
 
 
@@ -54,8 +57,22 @@ def run(args) -> int:
         raise InputError("--out", args.out, "must be a folder")
     check_output_path(out / "report.json", "--out")
     sc = scenario_from_args(args)
+    if args.occupants is not None and args.occupants > 16:
+        from ..errors import InputError
+
+        raise InputError("--occupants", args.occupants, "must be an integer in [1, 16]")
     report = reproduce(sc, out_dir=out, figures=not args.no_figures)
+    if args.occupants is not None:
+        from ..reporting.occupants import occupants_report, render_occupants
+        from ..system import System
+
+        report["occupants"] = occupants_report(System(sc), args.occupants, out_dir=out,
+                                               figures=not args.no_figures)
+        report["figures"] = list(report.get("figures", [])) + report["occupants"]["figures"]
+        write_json(out / "report.json", report)
     print(render(report))
+    if args.occupants is not None:
+        print(render_occupants(report["occupants"]))
     print(f"wrote {out / 'report.json'}")
     for name, m in report.get("modes", {}).items():
         if m.get("status") not in (None, "optimal"):

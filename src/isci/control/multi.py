@@ -1,4 +1,4 @@
-"""Several occupants (issue 11): walkers, multi-target tracker, multi-occupant closed loop.
+r"""Several occupants (issue 11): walkers, multi-target tracker, multi-occupant closed loop.
 
 Trajectories (``[occupants]``)
 ------------------------------

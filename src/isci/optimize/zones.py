@@ -1,4 +1,4 @@
-"""Lighting problems for several occupants (issue 11): the union of region constraints, personal zones.
+r"""Lighting problems for several occupants (issue 11): the union of region constraints, personal zones.
 
 Union of region constraints (the paper's rule generalised)
 ----------------------------------------------------------

@@ -1,0 +1,109 @@
+"""Several occupants (issue 11): walkers, CSV, tracker, union / personal-zone problems, closed loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from isci.control.multi import Tracker, generate_walkers, load_csv_occupants, simulate_occupants
+from isci.errors import InputError
+from isci.optimize.constraint_generation import max_violation
+from isci.optimize.zones import personal_zone_problem, union_modes, union_problem
+from isci.scenario import default_scenario
+from isci.system import System
+
+
+@pytest.fixture(scope="module")
+def system():
+    return System(default_scenario())
+
+
+def test_csv_duplicate_id_is_input_error(tmp_path, system):
+    f = tmp_path / "occ.csv"
+    f.write_text("t_s,id,x_m,y_m\n0,a,1,1\n0,b,2,2\n0.5,a,1.1,1\n0.5,a,3,3\n")
+    with pytest.raises(InputError, match="duplicated id"):
+        load_csv_occupants(f, system.scenario.room)
+    f.write_text("t_s,id,x_m,y_m,posture\n0,a,1,1,sitting\n0,b,2,2\n0.5,a,1.1,1\n")
+    tr = load_csv_occupants(f, system.scenario.room)
+    assert tr.xy.shape == (2, 2, 2) and tr.sitting[0, 0] and not tr.present[1, 1]
+    f.write_text("t_s,id,x_m,y_m\n0,a,9,1\n")
+    with pytest.raises(InputError):
+        load_csv_occupants(f, system.scenario.room)
+
+
+def test_cli_walkers_that_do_not_fit(tmp_path, capsys):
+    from isci.cli import main
+
+    sc = default_scenario().to_dict()
+    sc.setdefault("occupants", {}).update({"walkers": 16, "sit_width_m": 1.0, "sit_depth_m": 1.0})
+    import tomli_w
+
+    f = tmp_path / "small.toml"
+    f.write_text(tomli_w.dumps(sc))
+    assert main(["locate", str(f), "--positions", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "occupants.walkers" in err[0]
+
+
+def test_walker_seeds_are_independent(system):
+    a = generate_walkers(System(system.scenario.with_overrides({"occupants.seeds": [1, 2, 3]})))
+    b = generate_walkers(System(system.scenario.with_overrides({"occupants.seeds": [1, 9, 3]})))
+    assert np.array_equal(a.xy[:, 0], b.xy[:, 0], equal_nan=True)
+    assert np.array_equal(a.xy[:, 2], b.xy[:, 2], equal_nan=True)
+    assert not np.array_equal(a.xy[:, 1], b.xy[:, 1], equal_nan=True)
+    # every walker enters and leaves at the door and stays inside the room
+    L, W = system.scenario.room.length_m, system.scenario.room.width_m
+    p = a.xy[a.present]
+    assert (p[:, 0] >= 0).all() and (p[:, 0] <= L).all() and (p[:, 1] >= 0).all() and (p[:, 1] <= W).all()
+
+
+def test_tracker_keeps_identity_through_a_crossing():
+    tr = Tracker(gate_m=0.5, confirm_hits=2, delete_misses=3)
+    t = np.arange(40) * 0.5
+    a = np.column_stack([0.5 + 0.1 * t, np.full_like(t, 2.5)])  # left -> right
+    b = np.column_stack([2.5 + 0 * t, 0.5 + 0.1 * t])  # bottom -> top, crossing at (2.5, 2.5)
+    ids = []
+    for k in range(len(t)):
+        i, pos = tr.update(np.vstack([a[k], b[k]]), 0.5)
+        if len(i) == 2:
+            order = np.argsort(np.hypot(*(pos - a[k]).T))
+            ids.append(tuple(i[order]))
+    assert len(set(ids)) == 1  # the same track follows the same walker before and after the crossing
+
+
+def test_union_problems(system):
+    res = union_modes(system)
+    assert all(r.status == "optimal" for r in res.values())
+    both = union_problem(system, True, True)
+    assert max_violation(both, res[(True, True)].powers_w) <= 1e-6
+    # the 'both' solution also satisfies the enhanced rows over W
+    enh = union_problem(system, False, True)
+    assert max_violation(enh, res[(True, True)].powers_w) <= 1e-6
+
+
+def test_personal_zone_rows(system):
+    o = system.scenario.occupants
+    prob = personal_zone_problem(system, [(1.0, 1.0), (4.0, 4.0)])
+    n_rows = sum(b.A.shape[0] for b in prob.blocks if b.name == "illuminance")
+    assert n_rows == len(system.xy)  # task + band + background tile the plane once
+    task = prob.blocks[0]
+    d = np.min(np.hypot(task.xy[:, None, 0] - np.array([1.0, 4.0]), task.xy[:, None, 1] - np.array([1.0, 4.0])),
+               axis=1)
+    assert (d <= o.zone_radius_m).all() and task.lo == o.zone_task_lx
+
+
+def test_short_closed_loop_runs(system):
+    from isci.sensing import SensingModel
+
+    sc = system.scenario.with_overrides({"sensing.features": "per-led", "occupants.duration_s": 20.0,
+                                         "occupants.enter_window_s": 0.0, "occupants.walkers": 2,
+                                         "occupants.sit_probability": 0.0})
+    sy = System(sc)
+    model = SensingModel(sy)
+    tr = generate_walkers(sy)
+    run = simulate_occupants(sy, tr, "union", model)
+    s = run.summary
+    assert s["steps"] == len(tr) and 0 <= s["illuminance_compliance_pct"] <= 100
+    assert set(s["gospa_m"]) >= {"mean", "p95", "c_m", "p", "alpha"}
+    fixed = simulate_occupants(sy, tr, "fixed", model)
+    assert fixed.summary["energy_j"] == pytest.approx(fixed.summary["fixed_energy_j"])
