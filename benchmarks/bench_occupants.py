@@ -4,8 +4,10 @@
   cancellation, joint refinement, model order up to 4) on a batch of 400 noisy per-LED
   measurements (paper room, 0.05 m elements) of 1, 2, 3 and 4 standing people (100 each,
   >= 1 m apart, exact joint model). Target >= 1,000 fixes/s.
-* ``controller_step_4_occupants_median_ms``: one closed-loop step with 4 people in the room
-  in the union mode: locate + tracker update + the lookup of the union powers. Target <= 2 ms.
+* ``controller_step_4_occupants_median_ms``: one closed-loop step with 4 people walking in the
+  room (0.3 m per step) in the union mode: locate from the previous fix
+  (:meth:`MultiLocalizer.locate_from`) + tracker update + the lookup of the union powers,
+  median over 55 steps after 5 warm-up steps. Target <= 2 ms.
   ``..._personal_median_ms``: the same in the personal-zone mode (an LP per new configuration).
 Wall-clock medians (``time.perf_counter``).
 """
@@ -42,25 +44,37 @@ def run() -> dict:
     counts = loc.locate(meas).count
     res["count_correct_pct_by_n"] = {str(n): float(100 * np.mean(counts[(n - 1) * 100:n * 100] == n))
                                      for n in (1, 2, 3, 4)}
-    # controller step, 4 occupants
+    # controller step, 4 occupants walking (0.3 m per 0.5 s step, reflected at the walls)
     union = union_modes(system)
     zones = PersonalZones(system)
-    four = [i for i, x in enumerate(truths) if len(x) == 4][:50]
+    L, W = sc.room.length_m, sc.room.width_m
+    pos = sample_separated(system, 4, 1.0, rng)
+    vel = rng.normal(size=(4, 2))
+    vel *= 0.3 / np.linalg.norm(vel, axis=1, keepdims=True)
+    seq = []
+    for _ in range(60):
+        pos = pos + vel
+        for ax, hi in ((0, L - 0.2), (1, W - 0.2)):
+            out = (pos[:, ax] < 0.2) | (pos[:, ax] > hi)
+            vel[out, ax] *= -1
+            pos[:, ax] = np.clip(pos[:, ax], 0.2, hi)
+        seq.append(joint.measure(pos, p, rng))
     for name in ("union", "personal"):
         tracker = Tracker()
         steps = []
-        for i in four:
-            m = meas[i]
+        state = {"prev": np.zeros(0, int)}
+        for m in seq:
 
             def step():
-                r = loc.locate(m)
-                _, pos = tracker.update(r.positions(0), 0.5)
+                r = loc.locate_from(m, state["prev"]) if state["prev"].size else loc.locate(m)
+                state["prev"] = r.index[0, : r.count[0]]
+                _, est = tracker.update(r.positions(0), 0.5)
                 if name == "union":
-                    return union[_region_needs(system, pos, 0.15)].powers_w
-                return zones.powers(pos).powers_w
+                    return union[_region_needs(system, est, 0.15)].powers_w
+                return zones.powers(est).powers_w
 
             steps += timings(step, 1)
-        res[f"controller_step_4_occupants_{name}_median_ms"] = 1e3 * statistics.median(steps)
+        res[f"controller_step_4_occupants_{name}_median_ms"] = 1e3 * statistics.median(steps[5:])
     res["controller_step_4_occupants_median_ms"] = res["controller_step_4_occupants_union_median_ms"]
     import os
 

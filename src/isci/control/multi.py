@@ -25,7 +25,8 @@ Closed loop
 -----------
 Per step: the joint change tensor of the true bodies (exact, cached per configuration)
 is measured under the powers in force; the :class:`isci.sensing.multi.MultiLocalizer`
-counts and locates; the tracker updates; the controller sets the powers from the
+counts and locates, starting from the previous fix (:meth:`MultiLocalizer.locate_from`,
+the short history); the tracker updates; the controller sets the powers from the
 confirmed tracks: ``union`` (the union of the region constraints,
 :mod:`isci.optimize.zones`) or ``personal`` (personal zones). For comparison the same
 trajectory is also run with the paper's single-user controller
@@ -361,6 +362,7 @@ def simulate_occupants(system, traj: MultiTrajectory, control: str, model, D=Non
     tracker = Tracker(o.gate_m, o.confirm_hits, o.delete_misses)
     locs: dict = {}
     sitting = bool(traj.sitting.any())  # seated fingerprints join the dictionary when anyone sits
+    prev_idx = np.zeros(0, int)  # short history: the previous fix seeds the next one
 
     def localizer(p):
         key = p.tobytes()
@@ -399,7 +401,9 @@ def simulate_occupants(system, traj: MultiTrajectory, control: str, model, D=Non
             ids = np.zeros(len(est), int)
             pos = est
         else:
-            res = localizer(p_cur).locate(meas)
+            loc = localizer(p_cur)
+            res = loc.locate_from(meas, prev_idx) if prev_idx.size else loc.locate(meas)
+            prev_idx = res.index[0, : res.count[0]]
             ids, pos = tracker.update(res.positions(0), traj.dt_s)
             if control == "union":
                 r = union[_region_needs(system, pos, o.region_margin_m)]

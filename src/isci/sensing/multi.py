@@ -57,6 +57,11 @@ from ..errors import InputError
 from .body import BodyPatches, shadow_x_core
 from .measure import noisy_change, signed_change
 
+#: an added occupant must lower the loss below KAPPA times the loss without it
+KAPPA = 0.6
+#: quantile of the calibration fixes whose residual the mismatch r explains
+MISMATCH_QUANTILE = 0.9
+
 __all__ = ["BodySpec", "body_specs", "JointModel", "MultiLocalizer", "MultiResult", "sum_vs_joint",
            "segments_hit_boxes", "sample_separated", "gospa", "multi_localization_study", "mismatch_of"]
 
@@ -384,9 +389,13 @@ class MultiLocalizer:
         w = self.window
         du, dv = np.meshgrid(np.arange(-w, w + 1), np.arange(-w, w + 1))
         self._du, self._dv = du.ravel(), dv.ravel()
+        self._nbr = self._neighbours()  # P K x (2w+1)^2 indices: 20,000 x 25 x 8 B = 4 MB with sitting
         if mismatch is None:
             mismatch = mismatch_of(model)
         self.r = float(mismatch)
+        self.pair_fallback = True
+        self._pair_base = None
+        self.kappa = KAPPA
 
     # -------------------------------------------------------------- pieces
     def _stat(self, m, pred_signed):
@@ -395,30 +404,39 @@ class MultiLocalizer:
         return np.sum(np.minimum(z2, self.cap), axis=-1)
 
     def _window(self, idx):
-        """Fine candidates around each index (..., W2), clipped to the grid."""
-        blk, loc = np.divmod(idx, self.K)  # posture block, candidate within it
+        """Fine candidates around each index (..., W2), clipped to the grid (a table lookup)."""
+        return self._nbr[idx]
+
+    def _neighbours(self):
+        """(P K, W2) int32 table of the window of every candidate (within its posture block)."""
+        k = np.arange(len(self.S))
+        blk, loc = np.divmod(k, self.K)
         iy, ix = np.divmod(loc, self.nx)
-        jx = np.clip(ix[..., None] + self._du, 0, self.nx - 1)
-        jy = np.clip(iy[..., None] + self._dv, 0, self.ny - 1)
-        return jy * self.nx + jx + blk[..., None] * self.K
+        jx = np.clip(ix[:, None] + self._du, 0, self.nx - 1)
+        jy = np.clip(iy[:, None] + self._dv, 0, self.ny - 1)
+        return (jy * self.nx + jx + blk[:, None] * self.K).astype(np.intp)
 
     def _refine(self, m, idx, n, sweeps: int = 4):
         """Coordinate descent of the n occupants of each fix over the fine windows; idx (B, n)."""
         S = self.S
         B = len(m)
         rows = np.arange(B)
+        c = len(self._du) // 2
+        tot = S[idx].sum(axis=1)  # (B, F) running sum of the n occupants
         for _ in range(sweeps):
             moved = False
             for q in range(n):
-                P_other = S[idx].sum(axis=1) - S[idx[:, q]]  # (B, F)
-                win = self._window(idx[:, q])  # (B, W2)
-                pred = np.abs(P_other[:, None, :] + S[win])  # (B, W2, F)
-                L = np.sum((m[:, None, :] - pred) ** 2, axis=2) + self._inf_invalid[win]
-                L[:, len(self._du) // 2] = np.sum((m - np.abs(P_other + S[idx[:, q]])) ** 2, axis=1)  # stay
+                P_other = tot - S[idx[:, q]]  # (B, F)
+                win = self._nbr[idx[:, q]]  # (B, W2)
+                d = m[:, None, :] - np.abs(P_other[:, None, :] + S[win])  # (B, W2, F)
+                L = np.einsum("bwf,bwf->bw", d, d) + self._inf_invalid[win]
+                L[:, c] = np.einsum("bf,bf->b", d[:, c], d[:, c])  # staying is always allowed
                 best = win[rows, np.argmin(L, axis=1)]
-                if np.any(best != idx[:, q]):
+                chg = best != idx[:, q]
+                if chg.any():
                     moved = True
-                idx[:, q] = best
+                    tot = P_other + S[best]
+                    idx[:, q] = best
             if not moved:
                 break
         return idx
@@ -453,38 +471,64 @@ class MultiLocalizer:
                 idx[better] = cand[better]
         T = self._stat(m, self.S[idx].sum(axis=1))
         bad = np.flatnonzero(T > self.threshold)
-        if n > 1 and bad.size:  # fallback: joint search of every pair on the ~0.4 m grid
-            mb, ib = m[bad], idx[bad].copy()
-            vc = self.vcoarse
-            nv = len(vc)
-            pa, pb = np.triu_indices(nv, 1)
-            for q1 in range(n):
-                for q2 in range(q1 + 1, n):
-                    keep = [q for q in range(n) if q not in (q1, q2)]
-                    P = self.S[ib[:, keep]].sum(axis=1) if keep else np.zeros((len(bad), self.F))
-                    best_l = np.full(len(bad), np.inf)
-                    best_ab = np.zeros((len(bad), 2), int)
-                    Sv = self.S[vc]
-                    for c0 in range(0, len(pa), 4096):
-                        a_, b_ = pa[c0:c0 + 4096], pb[c0:c0 + 4096]
-                        pred = np.abs(P[:, None, :] + (Sv[a_] + Sv[b_])[None])
-                        Lp = np.sum((mb[:, None, :] - pred) ** 2, axis=2)
-                        k = np.argmin(Lp, axis=1)
-                        lk = Lp[np.arange(len(bad)), k]
-                        upd = lk < best_l
-                        best_l[upd] = lk[upd]
-                        best_ab[upd] = np.column_stack([vc[a_[k]], vc[b_[k]]])[upd]
-                    cand = ib.copy()
-                    cand[:, q1], cand[:, q2] = best_ab[:, 0], best_ab[:, 1]
-                    cand = self._refine(mb, cand, n)
-                    better = self._loss(mb, cand) < self._loss(mb, ib)
-                    ib[better] = cand[better]
-            idx[bad] = ib
-            T[bad] = self._stat(mb, self.S[ib].sum(axis=1))
+        if n > 1 and bad.size and self.pair_fallback:
+            idx[bad] = self._pair_moves(m[bad], idx[bad].copy(), n)
+            T[bad] = self._stat(m[bad], self.S[idx[bad]].sum(axis=1))
         return idx, T
 
+    def _pair_moves(self, m, idx, n, top: int = 8):
+        """Fallback: move every pair of occupants jointly over the ~0.4 m grid.
+
+        With the signs sigma of the current prediction the loss of a pair (a, b) is
+        linearised, ``|sigma m - P - s_a - s_b|^2`` = ``|r|^2 - 2 r.s_a - 2 r.s_b + |s_a|^2 +
+        |s_b|^2 + 2 s_a.s_b`` (P the other occupants' sum), i.e. one (A, V) product and the
+        V x V Gram matrix for all V^2 pairs; the ``top`` best pairs are then scored with the
+        exact ``|.|`` loss, refined, and kept when they lower the loss.
+        """
+        A = len(m)
+        vc = self.vcoarse
+        if self._pair_base is None:  # once per localiser: (V, V) = 144 x 144 at 0.4 m
+            Sv = self.S[vc]  # (V, F)
+            nv2 = np.einsum("vf,vf->v", Sv, Sv)
+            base = nv2[:, None] + nv2[None, :] + 2.0 * (Sv @ Sv.T)
+            np.fill_diagonal(base, np.inf)
+            self._pair_base = (Sv, base)
+        Sv, base = self._pair_base
+        V = len(vc)
+        rows = np.arange(A)
+        for q1 in range(n):
+            for q2 in range(q1 + 1, n):
+                keep = [q for q in range(n) if q not in (q1, q2)]
+                P = self.S[idx[:, keep]].sum(axis=1) if keep else np.zeros((A, self.F))
+                sig = np.sign(P + self.S[idx[:, q1]] + self.S[idx[:, q2]])
+                sig[sig == 0] = 1.0
+                r = sig * m - P
+                rs = r @ Sv.T  # (A, V)
+                score = base[None] - 2.0 * (rs[:, :, None] + rs[:, None, :])  # (A, V, V)
+                bb = np.argmin(score, axis=2)  # best partner b of every a
+                sa = np.take_along_axis(score, bb[:, :, None], 2)[:, :, 0]  # (A, V)
+                ia = np.argpartition(sa, min(top, V - 1), axis=1)[:, :top]  # (A, top) best a
+                ib = np.take_along_axis(bb, ia, 1)
+                pred = np.abs(P[:, None, :] + Sv[ia] + Sv[ib])  # (A, top, F)
+                L = np.sum((m[:, None, :] - pred) ** 2, axis=2)
+                j = np.argmin(L, axis=1)
+                cand = idx.copy()
+                cand[:, q1] = vc[ia[rows, j]]
+                cand[:, q2] = vc[ib[rows, j]]
+                cand = self._refine(m, cand, n)
+                better = self._loss(m, cand) < self._loss(m, idx)
+                idx[better] = cand[better]
+        return idx
+
     def locate(self, meas, block: int = 32) -> MultiResult:
-        """Count and positions for measurements (F,) or (B, F), W."""
+        """Count and positions for measurements (F,) or (B, F), W.
+
+        Order rule per fix: n = 0 unless the presence test fires; then for n = 1, 2, ...: accept
+        n when ``T_n <= chi2.isf(alpha, F)`` (explained within noise and mismatch), or when the
+        fit with one more occupant does not lower the loss below ``kappa L_n`` (an added
+        occupant must explain at least ``1 - kappa`` of the residual energy); at most
+        ``max_occupants``.
+        """
         m_all = np.atleast_2d(np.asarray(meas, float))
         if m_all.ndim != 2 or m_all.shape[1] != self.F:
             raise ValueError(f"measurement must have {self.F} features, got shape {np.shape(meas)}")
@@ -493,46 +537,97 @@ class MultiLocalizer:
         count = np.zeros(B, int)
         index = np.full((B, nm), -1)
         stat = np.full((B, nm + 1), np.nan)
+        kappa = self.kappa
         for b0 in range(0, B, block):
             m = m_all[b0:b0 + block]
             nb = len(m)
             T0 = np.sum(m * m / self.var0, axis=1)
             stat[b0:b0 + nb, 0] = T0
-            active = np.flatnonzero(T0 > self.threshold)
-            best_T = T0.copy()
-            best_n = np.zeros(nb, int)
-            best_idx = np.full((nb, nm), -1)
-            idx = np.zeros((nb, 0), int)
-            decided = np.zeros(nb, bool)
-            decided[T0 <= self.threshold] = True
-            idx_full = np.zeros((nb, nm), int)
+            active = np.flatnonzero(T0 > self.threshold)  # undecided fixes
+            fits = np.zeros((nb, nm), int)
+            loss_prev = np.full(nb, np.inf)
+            n_out = np.zeros(nb, int)
             for n in range(1, nm + 1):
                 if active.size == 0:
                     break
                 ma = m[active]
-                sub, T = self._fit_order(ma, idx_full[active, : n - 1], n)
-                idx_full[active, :n] = sub
+                sub, T = self._fit_order(ma, fits[active, : n - 1], n)
                 stat[b0 + active, n] = T
-                better = T < best_T[active]
-                upd = active[better]
-                best_T[upd] = T[better]
-                best_n[upd] = n
-                best_idx[upd, :n] = sub[better]
-                best_idx[upd, n:] = -1
+                L = self._loss(ma, sub)
+                if n > 1:  # did the n-th occupant help?  If not, keep n - 1
+                    no_gain = L >= kappa * loss_prev[active]
+                    n_out[active[no_gain]] = n - 1
+                    keep = ~no_gain
+                    active, sub, T, L = active[keep], sub[keep], T[keep], L[keep]
+                fits[active, :n] = sub
+                loss_prev[active] = L
                 ok = T <= self.threshold
-                acc = active[ok]
-                best_n[acc] = n
-                best_idx[acc, :n] = sub[ok]
-                best_idx[acc, n:] = -1
-                decided[acc] = True
+                n_out[active[ok]] = n
                 active = active[~ok]
-            count[b0:b0 + nb] = best_n
-            index[b0:b0 + nb] = best_idx
+                if n == nm:
+                    n_out[active] = nm
+            count[b0:b0 + nb] = n_out
+            for q in range(nm):
+                sel = n_out > q
+                index[b0:b0 + nb][sel, q] = fits[sel, q]
         xy = np.full((B, nm, 2), np.nan)
         has = index >= 0
         xy[has] = self.candidates_xy[index[has]]
         return MultiResult(count=count, xy=xy, index=index, statistic=stat,
                            sitting=np.where(has, index >= self.K, False))
+
+    def locate_from(self, meas, prior_idx) -> MultiResult:
+        """One measurement (F,) with a short history: start from the previous fix's candidates.
+
+        ``prior_idx`` (n,) are the candidate indices of the previous estimate. The n occupants
+        are refined from there (the order rule of :meth:`locate` with n - 1, n, n + 1 as the
+        only orders considered); when none of them passes the chi-square test and the
+        prior has no occupant left, or the refined fit is not explained, the cold
+        :meth:`locate` runs instead.
+        """
+        m = np.asarray(meas, float).reshape(1, -1)
+        prior = np.asarray(prior_idx, int).reshape(1, -1)
+        n = prior.shape[1]
+        nm = self.n_max
+        T0 = float(np.sum(m * m / self.var0))
+        if T0 <= self.threshold or n == 0 or n > nm:
+            return self.locate(m)
+        cur = self._refine(m, prior.copy(), n, sweeps=3)
+        Ln = self._loss(m, cur)[0]
+        Tn = self._stat(m, self.S[cur].sum(axis=1))[0]
+        # n - 1: drop each occupant in turn
+        best_drop, L_drop, T_drop = None, np.inf, np.inf
+        if n > 1:  # the occupant whose removal costs least (unrefined screen), then refined
+            tot = self.S[cur[0]].sum(axis=0)
+            d = m - np.abs(tot[None, :] - self.S[cur[0]])  # (n, F)
+            q = int(np.argmin(np.einsum("qf,qf->q", d, d)))
+            best_drop = self._refine(m, np.delete(cur, q, axis=1), n - 1, sweeps=2)
+            L_drop = self._loss(m, best_drop)[0]
+            T_drop = self._stat(m, self.S[best_drop].sum(axis=1))[0]
+        if n > 1 and (T_drop <= self.threshold or Ln >= self.kappa * L_drop):
+            chosen = best_drop
+        elif Tn <= self.threshold:
+            chosen = cur
+        elif n < nm:
+            up, Tu = self._fit_order(m, cur, n + 1)
+            Lu = self._loss(m, up)[0]
+            if Lu < self.kappa * Ln and Tu[0] <= self.threshold:
+                chosen = up
+            elif Lu < self.kappa * Ln:
+                return self.locate(m)
+            else:
+                chosen = cur
+        else:
+            chosen = cur
+        k = chosen.shape[1]
+        index = np.full((1, nm), -1)
+        index[0, :k] = chosen[0]
+        xy = np.full((1, nm, 2), np.nan)
+        xy[0, :k] = self.candidates_xy[chosen[0]]
+        stat = np.full((1, nm + 1), np.nan)
+        stat[0, 0] = T0
+        return MultiResult(count=np.array([k]), xy=xy, index=index, statistic=stat,
+                           sitting=np.where(index >= 0, index >= self.K, False))
 
 
 def sitting_table(model) -> np.ndarray:
@@ -559,7 +654,7 @@ def _rng_cal(model):
     return model.scenario.rng("occupants-calibration")
 
 
-def mismatch_of(model, samples: int = 200, quantile: float = 0.99) -> float:
+def mismatch_of(model, samples: int = 200, quantile: float = MISMATCH_QUANTILE) -> float:
     """Relative model mismatch ``r`` of the estimator on ``model`` (cached on the model).
 
     Simulates ``samples`` fixes of one standing occupant and ``samples // 2`` of two occupants
