@@ -394,6 +394,7 @@ class MultiLocalizer:
             mismatch = mismatch_of(model)
         self.r = float(mismatch)
         self.pair_fallback = True
+        self._coarse_abs = None
         self._pair_base = None
         self.kappa = KAPPA
 
@@ -444,11 +445,34 @@ class MultiLocalizer:
     def _loss(self, m, idx):
         return np.sum((m - np.abs(self.S[idx].sum(axis=1))) ** 2, axis=1)
 
-    def _search(self, m, idx, q, cand):
-        """Occupant q of each fix re-searched over the candidates ``cand`` with the others fixed."""
+    def _search(self, m, idx, q):
+        """Occupant q of each fix re-searched over the coarse candidates with the others fixed."""
         P = self.S[idx].sum(axis=1) - self.S[idx[:, q]]
-        L = np.sum((m[:, None, :] - np.abs(P[:, None, :] + self.S[cand][None])) ** 2, axis=2)
-        return cand[np.argmin(L, axis=1)]
+        return self._best_coarse(m, P)
+
+    def _best_coarse(self, m, P, top: int = 16):
+        """Coarse candidate k minimising ``|m - |P + s_k||^2`` for each fix (A,).
+
+        Screened by a linear model of the loss, then scored exactly on the ``top`` best.
+        Where ``|P_f|`` exceeds the largest coarse ``|s_kf|`` the sign of the sum is that of
+        P, ``|P + s| = |P| + sign(P) s``; elsewhere the screen uses ``|P| + |s|``. Both are
+        linear in the table, so the screen is two (A, F) x (F, K_c) products:
+        ``L ~ |r|^2 - 2 r.s~_k + |s_k|^2`` with ``r = m - |P|``.
+        """
+        Sc = self.Sc
+        if self._coarse_abs is None:
+            self._coarse_abs = (np.abs(Sc), np.einsum("kf,kf->k", Sc, Sc), np.abs(Sc).max(axis=0))
+        Sa, n2, smax = self._coarse_abs
+        r = m - np.abs(P)
+        dom = np.abs(P) > smax[None, :]
+        w1 = np.where(dom, r * np.sign(P), 0.0)
+        w2 = np.where(dom, 0.0, r)
+        score = n2[None, :] - 2.0 * (w1 @ Sc.T + w2 @ Sa.T)  # (A, Kc)
+        t = min(top, Sc.shape[0] - 1)
+        kk = np.argpartition(score, t, axis=1)[:, :t]  # (A, t)
+        d = m[:, None, :] - np.abs(P[:, None, :] + Sc[kk])
+        L = np.einsum("atf,atf->at", d, d)
+        return self.coarse[np.take_along_axis(kk, np.argmin(L, axis=1)[:, None], 1)[:, 0]]
 
     def _fit_order(self, m, prev, n):
         """Greedy add one occupant to ``prev`` (A, n-1), refine, re-search each once; pair fallback.
@@ -459,13 +483,12 @@ class MultiLocalizer:
         idx = np.zeros((A, n), int)
         idx[:, : n - 1] = prev
         P = self.S[prev].sum(axis=1) if n > 1 else np.zeros((A, self.F))
-        L = np.sum((m[:, None, :] - np.abs(P[:, None, :] + self.Sc[None])) ** 2, axis=2)  # (A, Kc)
-        idx[:, n - 1] = self.coarse[np.argmin(L, axis=1)]
+        idx[:, n - 1] = self._best_coarse(m, P)
         idx = self._refine(m, idx, n)
         if n > 1:  # successive re-search: each occupant again over the coarse grid, the others fixed
             for q in range(n):
                 cand = idx.copy()
-                cand[:, q] = self._search(m, idx, q, self.coarse)
+                cand[:, q] = self._search(m, idx, q)
                 cand = self._refine(m, cand, n)
                 better = self._loss(m, cand) < self._loss(m, idx)
                 idx[better] = cand[better]
