@@ -60,7 +60,7 @@ from .measure import noisy_change, signed_change
 #: an added occupant must lower the loss below KAPPA times the loss without it
 KAPPA = 0.6
 #: quantile of the calibration fixes whose residual the mismatch r explains
-MISMATCH_QUANTILE = 0.9
+MISMATCH_QUANTILE = 0.8
 
 __all__ = ["BodySpec", "body_specs", "JointModel", "MultiLocalizer", "MultiResult", "sum_vs_joint",
            "segments_hit_boxes", "sample_separated", "gospa", "multi_localization_study", "mismatch_of"]
