@@ -9,7 +9,9 @@
   (:meth:`MultiLocalizer.locate_from`) + tracker update + the lookup of the union powers,
   median over 55 steps after 5 warm-up steps. Target <= 2 ms.
   ``..._personal_median_ms``: the same in the personal-zone mode (an LP per new configuration).
-Wall-clock medians (``time.perf_counter``).
+Wall-clock medians (``time.perf_counter``) and process CPU time (``time.process_time``, which
+counts every thread: run with ``OMP_NUM_THREADS=1`` for a one-core figure) beside them: on the
+shared 2-core machine the wall time is inflated by the load average (recorded).
 """
 
 from __future__ import annotations
@@ -17,8 +19,19 @@ from __future__ import annotations
 from _timing import timings
 
 import statistics
+import time
 
 import numpy as np
+
+
+def cpu_timings(fn, repeats: int) -> list[float]:
+    """Process CPU seconds of ``repeats`` calls of ``fn()`` (``time.process_time``; all threads)."""
+    out = []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        fn()
+        out.append(time.process_time() - c0)
+    return out
 
 
 def run() -> dict:
@@ -41,6 +54,10 @@ def run() -> dict:
     t = timings(lambda: loc.locate(meas), 3)
     res = {"target_fixes_per_s": 1000, "target_step_ms": 2.0, "batch": len(meas)}
     res["fixes_per_s_up_to_4"] = len(meas) / statistics.median(t)
+    res["fixes_per_cpu_s_up_to_4"] = len(meas) / statistics.median(cpu_timings(lambda: loc.locate(meas), 3))
+    for n in (1, 2, 3, 4):
+        sub = meas[(n - 1) * 100:n * 100]
+        res[f"fixes_per_cpu_s_{n}_occupants"] = len(sub) / statistics.median(cpu_timings(lambda: loc.locate(sub), 3))
     counts = loc.locate(meas).count
     res["count_correct_pct_by_n"] = {str(n): float(100 * np.mean(counts[(n - 1) * 100:n * 100] == n))
                                      for n in (1, 2, 3, 4)}
@@ -63,6 +80,7 @@ def run() -> dict:
         tracker = Tracker()
         steps = []
         state = {"prev": np.zeros(0, int)}
+        cpu = [time.process_time()]
         for m in seq:
 
             def step():
@@ -74,7 +92,9 @@ def run() -> dict:
                 return zones.powers(est).powers_w
 
             steps += timings(step, 1)
+            cpu.append(time.process_time())
         res[f"controller_step_4_occupants_{name}_median_ms"] = 1e3 * statistics.median(steps[5:])
+        res[f"controller_step_4_occupants_{name}_cpu_median_ms"] = 1e3 * statistics.median(np.diff(cpu)[5:])
     res["controller_step_4_occupants_median_ms"] = res["controller_step_4_occupants_union_median_ms"]
     import os
 
