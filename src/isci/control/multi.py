@@ -6,8 +6,8 @@ Trajectories (``[occupants]``)
 or the scenario stream ``"walker<k>"``). Walker k enters through the door
 (:func:`isci.control.trajectory.door_point`) at a time uniform in ``[0, enter_window_s]``,
 walks at ``speed_m_s`` to random waypoints (half the body's larger side from the walls);
-with probability ``sit_probability`` a waypoint is a desk (``desks_m``, default four desks
-around the activity area) where the walker sits for a time uniform in ``[sit_min_s,
+with probability ``sit_probability`` a waypoint is its desk (walker k: desk ``k mod
+len(desks_m)``; default four desks on a ring of 0.85 MIC radii in the activity area) where it sits for a time uniform in ``[sit_min_s,
 sit_max_s]`` (seated body: ``sit_*`` sizes), otherwise it pauses standing for up to
 ``pause_max_s``. After ``stay_min_s`` it walks back to the door and leaves. Bodies may pass
 through one another (no collision avoidance; the joint model handles overlapping bodies).
@@ -26,7 +26,7 @@ Closed loop
 Per step: the joint change tensor of the true bodies (exact, cached per configuration)
 is measured under the powers in force; the :class:`isci.sensing.multi.MultiLocalizer`
 counts and locates, starting from the previous fix (:meth:`MultiLocalizer.locate_from`,
-the short history); the tracker updates; the controller sets the powers from the
+the short history; every 5th step cold); the tracker updates; the controller sets the powers from the
 confirmed tracks: ``union`` (the union of the region constraints,
 :mod:`isci.optimize.zones`) or ``personal`` (personal zones). For comparison the same
 trajectory is also run with the paper's single-user controller
@@ -83,10 +83,10 @@ def _desks(sc, system) -> np.ndarray:
     if o.desks_m:
         return np.asarray(o.desks_m, float)
     c = np.asarray(system.regions.mic.center, float)
-    r = float(system.regions.mic.radius) * 0.6
+    r = float(system.regions.mic.radius) * 0.85  # four desks on a ring inside W, ~1.2 r apart
     L, W = sc.room.length_m, sc.room.width_m
     m = 0.5 * max(o.sit_width_m, o.sit_depth_m) + 0.05
-    d = c + r * np.array([[1, 0], [-1, 0], [0, 1], [0, -1]], float)
+    d = c + r * np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], float)
     return np.clip(d, [m, m], [L - m, W - m])
 
 
@@ -118,7 +118,7 @@ def generate_walkers(system, walkers: int | None = None) -> MultiTrajectory:
         leave_at = now + o.stay_min_s
         while now < leave_at and now < o.duration_s:
             if rng.random() < o.sit_probability:
-                wp = desks[rng.integers(len(desks))]
+                wp = desks[k % len(desks)]  # each walker has its own desk
                 dwell = float(rng.uniform(o.sit_min_s, o.sit_max_s))
                 seated = True
             else:
@@ -255,6 +255,10 @@ class Tracker:
 
 
 # ---------------------------------------------------------------------------- closed loop
+#: every _RECHECK-th step the estimator starts cold (no history), so a wrong configuration
+#: that still explains the measurement cannot persist for more than _RECHECK steps
+_RECHECK = 5
+
 def _region_needs(system, xy, margin: float):
     """(someone in I \\ W, someone in W) for estimates (n, 2), widening each edge by ``margin``."""
     reg = system.regions
@@ -402,7 +406,8 @@ def simulate_occupants(system, traj: MultiTrajectory, control: str, model, D=Non
             pos = est
         else:
             loc = localizer(p_cur)
-            res = loc.locate_from(meas, prev_idx) if prev_idx.size else loc.locate(meas)
+            cold = prev_idx.size == 0 or k % _RECHECK == 0
+            res = loc.locate(meas) if cold else loc.locate_from(meas, prev_idx)
             prev_idx = res.index[0, : res.count[0]]
             ids, pos = tracker.update(res.positions(0), traj.dt_s)
             if control == "union":
