@@ -107,3 +107,22 @@ def test_short_closed_loop_runs(system):
     assert set(s["gospa_m"]) >= {"mean", "p95", "c_m", "p", "alpha"}
     fixed = simulate_occupants(sy, tr, "fixed", model)
     assert fixed.summary["energy_j"] == pytest.approx(fixed.summary["fixed_energy_j"])
+
+
+def test_cli_reproduce_occupants(tmp_path):
+    import json
+
+    from isci.cli import main
+
+    sc = default_scenario().with_overrides({"occupants.duration_s": 15.0, "occupants.enter_window_s": 0.0,
+                                            "occupants.sit_probability": 0.0})
+    f = tmp_path / "s.toml"
+    sc.to_toml(f)
+    out = tmp_path / "out"
+    assert main(["reproduce", str(f), "--occupants", "2", "--no-figures", "--out", str(out)]) == 0
+    rep = json.loads((out / "report.json").read_text())
+    occ = rep["occupants"]
+    assert occ["walkers"] == 2 and set(occ["runs"]) == {"union", "personal", "single", "fixed"}
+    for r in occ["runs"].values():
+        assert r["energy_j"] > 0 and "illuminance_compliance_pct" in r
+    assert "trajectory" in rep  # the paper reproduction is still there

@@ -389,7 +389,11 @@ class MultiLocalizer:
         w = self.window
         du, dv = np.meshgrid(np.arange(-w, w + 1), np.arange(-w, w + 1))
         self._du, self._dv = du.ravel(), dv.ravel()
-        self._nbr = self._neighbours()  # P K x (2w+1)^2 indices: 20,000 x 25 x 8 B = 4 MB with sitting
+        key = (self.window, len(self.S))
+        cache = model.__dict__.setdefault("_multi_nbr", {})
+        if key not in cache:  # depends only on the grid: shared by the localisers of every power vector
+            cache[key] = self._neighbours()  # P K x (2w+1)^2 indices: 20,000 x 25 x 8 B = 4 MB with sitting
+        self._nbr = cache[key]
         if mismatch is None:
             mismatch = mismatch_of(model)
         self.r = float(mismatch)
