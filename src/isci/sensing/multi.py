@@ -348,7 +348,9 @@ class MultiLocalizer:
         tables = [model.D] + ([sitting_table(model)] if sitting else [])
         self.postures = ["standing", "sitting"][: len(tables)]
         self.K = model.K
-        self.S = np.vstack([signed_change(model, Dt, self.p) for Dt in tables])  # (P K, F) signed, W
+        # float32: the losses compare fingerprints of ~1e-7..1e-5 W; 7 digits are plenty, and the
+        # gathers of the refinement move half the bytes
+        self.S = np.vstack([signed_change(model, Dt, self.p) for Dt in tables]).astype(np.float32)  # (P K, F) W
         self.sigma0 = model.null_sigma(self.p)
         self.var0 = self.sigma0**2
         self.F = self.S.shape[1]
@@ -559,6 +561,8 @@ class MultiLocalizer:
         m_all = np.atleast_2d(np.asarray(meas, float))
         if m_all.ndim != 2 or m_all.shape[1] != self.F:
             raise ValueError(f"measurement must have {self.F} features, got shape {np.shape(meas)}")
+        T0_all = np.sum(m_all * m_all / self.var0, axis=1)  # presence test in float64, as the single path
+        m_all = m_all.astype(np.float32)
         B = len(m_all)
         nm = self.n_max
         count = np.zeros(B, int)
@@ -568,7 +572,7 @@ class MultiLocalizer:
         for b0 in range(0, B, block):
             m = m_all[b0:b0 + block]
             nb = len(m)
-            T0 = np.sum(m * m / self.var0, axis=1)
+            T0 = T0_all[b0:b0 + nb]
             stat[b0:b0 + nb, 0] = T0
             active = np.flatnonzero(T0 > self.threshold)  # undecided fixes
             fits = np.zeros((nb, nm), int)
