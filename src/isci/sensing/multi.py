@@ -28,21 +28,23 @@ N; per-LED pilots: F = M N). For a set of candidates S the prediction is
 sum model), and the loss ``L(S) = |m - |sum_S s_k||^2``.
 
 1. n = 0: the presence test of :class:`isci.sensing.localize.Localizer`,
-   ``T_0 = sum_f (m_f / sigma0_f)^2 > chi2.isf(alpha, F)``.
-2. greedy successive cancellation: add the candidate that most lowers L with the
-   occupants found so far held fixed, searched over a coarse sub-grid of the candidates
-   (every ``stride``-th element along x and y, ~0.2 m);
+   ``T_0 = sum_f (m_f / sigma0_f)^2 > chi2.isf(alpha, F)`` (float64, as the single path).
+2. greedy successive cancellation: add the coarse candidate (every ``stride``-th element,
+   ~0.2 m) that most lowers L with the occupants found so far held fixed; screened by a
+   linear model of L (two matrix products), the best 16 scored exactly.
 3. joint refinement: coordinate descent, each occupant in turn over the (2w+1)^2 fine
-   candidates around it with the others fixed, until no move lowers L;
-4. model order: the same chi-square test on the residual, ``T_n = sum_f (m_f -
-   pred_f)^2 / (sigma0_f^2 + r^2 pred_f^2) <= chi2.isf(alpha, F)``, where ``r`` is the
-   relative model mismatch (grid snapping, the sum model) calibrated on simulated
-   exact-model fixes (:meth:`MultiLocalizer.calibrate`). With ``pred = 0`` this is exactly
-   the presence test. The smallest order passing is chosen (else the best), up to
-   ``sensing.max_occupants``.
+   candidates around it with the others fixed, until nothing moves; each occupant
+   re-searched over the coarse grid once; if still unexplained, every pair moved jointly
+   over a ~0.4 m grid (linearised pair losses, the best 8 scored exactly).
+4. model order: accept n when ``T_n = sum_f min((m_f - p_f)^2 / (sigma0_f^2 + r^2 p_f^2),
+   chi2.isf(alpha, 1)) <= chi2.isf(alpha, F)`` (the presence statistic with the relative
+   model mismatch r, calibrated on simulated exact-model fixes by :func:`mismatch_of`,
+   added to each feature's variance), or when one more occupant does not lower the loss
+   below ``KAPPA L_n``; at most ``sensing.max_occupants``.
 
-Memory: the loss of a block of 32 fixes over the coarse candidates is 32 x K_c x F float64
-(32 x 625 x 64 x 8 B = 10 MB at 0.05 m elements, per-LED).
+The search uses float32 copies of the fingerprints. Memory: the screen of a block of 32
+fixes over the coarse candidates is 32 x K_c float32 (K_c ~ 560 at 0.05 m); the exact
+scores 32 x 16 x F; the pair screen 32 x V x V (V ~ 140) per pair.
 """
 
 from __future__ import annotations
@@ -691,9 +693,9 @@ def mismatch_of(model, samples: int = 200, quantile: float = MISMATCH_QUANTILE) 
     Simulates ``samples`` fixes of one standing occupant and ``samples // 2`` of two occupants
     >= 1 m apart with the *exact* joint model and receiver noise at the baseline powers, fits
     each with its true count (greedy + refinement, ``r = 0``), and solves per fix for the r at
-    which ``T_n`` equals the chi-square threshold; returns the ``quantile`` of those r. So a
-    correct count is accepted in about ``quantile`` of the fixes, while the missing occupant
-    of an under-fitted order leaves a residual of order 1 in relative terms.
+    which ``T_n`` equals the chi-square threshold; returns the ``quantile`` (0.8) of those r.
+    The chi-square test then accepts a correct fit in about that share of fixes; the others
+    are decided by the nested-loss rule (``KAPPA``).
     """
     hit = getattr(model, "_multi_mismatch", None)
     if hit is not None:
