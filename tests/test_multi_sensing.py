@@ -178,7 +178,7 @@ def test_two_people_seeded_small_set():
     sc = default_scenario().with_overrides({"sensing.features": "per-led", "sensing.floor_element_m": 0.05})
     system = System(sc)
     loc = multi_localization_study(system, 2, positions=60, seed=3, min_separation_m=1.0)
-    assert loc["count_accuracy_pct"] >= 90.0
+    assert loc["count_accuracy_pct"] >= 95.0  # must-hold 1 threshold (here 58 of 60)
     assert loc["error_m"]["mean"] <= 0.10
     assert set(loc["count_confusion"]) == {"2"}
     assert math.isclose(sum(loc["count_confusion"]["2"].values()), 1.0)
