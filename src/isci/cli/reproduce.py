@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from ._common import add_scenario_argument, check_output_dir, check_output_path, fmt, scenario_from_args, write_json
+from ._common import (add_scenario_argument, check_output_dir, check_output_path, fmt, int_arg, scenario_from_args,
+                      write_json)
 
 
 def register(sub) -> None:
@@ -15,6 +16,9 @@ def register(sub) -> None:
     p.add_argument("--json", metavar="FILE", help="also write the report JSON to FILE")
     p.epilog = ("Exit status 3 when a lighting mode is infeasible (its fallback powers are used and every "
                 "output is still written), as `isci evaluate`.")
+    # issue 11: several occupants (isci.reporting.occupants)
+    p.add_argument("--occupants", type=int_arg("--occupants", 1), default=None, metavar="N",
+                   help="also run N walkers ([occupants]) under every multi-occupant controller")
     p.set_defaults(handler=run)
 
 
@@ -50,8 +54,22 @@ def run(args) -> int:
     out = check_output_dir(args.out, "--out")
     check_output_path(out / "report.json", "--out")
     sc = scenario_from_args(args)
+    if args.occupants is not None and args.occupants > 16:
+        from ..errors import InputError
+
+        raise InputError("--occupants", args.occupants, "must be an integer in [1, 16]")
     report = reproduce(sc, out_dir=out, figures=not args.no_figures)
+    if args.occupants is not None:
+        from ..reporting.occupants import occupants_report, render_occupants
+        from ..system import System
+
+        report["occupants"] = occupants_report(System(sc), args.occupants, out_dir=out,
+                                               figures=not args.no_figures)
+        report["figures"] = list(report.get("figures", [])) + report["occupants"]["figures"]
+        write_json(out / "report.json", report)
     print(render(report))
+    if args.occupants is not None:
+        print(render_occupants(report["occupants"]))
     print(f"wrote {out / 'report.json'}")
     if js is not None:
         write_json(js, report)
