@@ -47,23 +47,23 @@ def run(args) -> int:
     out = check_output_path(args.json) if args.json else None
     sc = scenario_from_args(args)
     system = System(sc)
+    p = system.baseline_powers()
     if args.occupants is not None:
         from ..sensing.multi import multi_localization_study, render_multi
 
         loc = multi_localization_study(system, args.occupants, positions=args.positions, seed=args.seed,
                                        min_separation_m=args.min_separation_m, gospa_c_m=sc.occupants.gospa_c_m,
-                                       gospa_p=sc.occupants.gospa_p)
+                                       gospa_p=sc.occupants.gospa_p, powers_w=p)
         print(render(loc, sc))
         print(render_multi(loc))
     else:
-        p = system.baseline_powers()
         loc = localization_study(system, positions=args.positions, seed=args.seed, only_receiving=args.only_receiving,
                                  powers_w=p)
-        loc["measured_under"] = {"powers": "baseline", "rule": "every LED at leds.p_fixed_w",
-                                 "powers_w": [float(x) for x in p], "total_power_w": float(p.sum())}
         print(render(loc, sc))
-        print(f"measured under the baseline powers: every LED at leds.p_fixed_w = {sc.leds.p_fixed_w:g} W "
-              f"(total {float(p.sum()):.2f} W)")
+    loc["measured_under"] = {"powers": "baseline", "rule": "every LED at leds.p_fixed_w",
+                             "powers_w": [float(x) for x in p], "total_power_w": float(p.sum())}
+    print(f"measured under the baseline powers: every LED at leds.p_fixed_w = {sc.leds.p_fixed_w:g} W "
+          f"(total {float(p.sum()):.2f} W)")
     if out is not None:
         write_json(out, {"scenario": system.resolved_scenario(), "localization": loc})
     return 0
