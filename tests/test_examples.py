@@ -17,7 +17,7 @@ import pytest
 from isci.cli import main
 from isci.scenario import load_scenario
 
-EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.toml"))
+EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").rglob("*.toml"))
 
 COARSE = {"receiver.grid_spacing_m": 0.1, "sensing.floor_element_m": 0.25, "trajectory.wander_s": 6.0,
           "trajectory.dwell_s": 4.0, "trajectory.wander_back_s": 4.0, "trajectory.empty_before_s": 0.5,
