@@ -244,6 +244,112 @@ class Trajectory(_Strict):
     csv_path: str | None = _f(None, "-", "t,x,y file for kind='csv' (empty x,y: nobody in the room)")
 
 
+# ---- [office] (issue 13)
+class Office(_Strict):
+    """An open-plan floor for the working-day study (``isci day``, docs/building.md).
+
+    Luminaires and sensing PDs are the ``[leds]`` / ``[sensing]`` of the scenario (a ceiling
+    grid in ``examples/office.toml``); this section adds what a floor has beyond a room:
+    desks (rectangles on the floor, ``[x0, y0, x1, y1]`` in m, one person each), a meeting
+    area, a door, the occupancy schedule and the parameters of the four strategies compared.
+    Every distribution parameter is a *choice* unless its doc names a source.
+    """
+
+    desks_m: list[tuple[float, float, float, float]] = _f(
+        [], "m", "desk rectangles [x0, y0, x1, y1] on the floor (one occupant each)")
+    meeting_area_m: tuple[float, float, float, float] = _f(
+        (0.0, 0.0, 1.0, 1.0), "m", "meeting-area rectangle [x0, y0, x1, y1]; attendees sit inside it")
+    door_m: tuple[float, float] = _f((0.0, 0.0), "m", "door position (x, y), on a wall")
+    occupants: int = _f(30, "-", "people in the schedule (at most one per desk)", ge=0, le=10000)
+    duration_s: float = _f(36000.0, "s", "length of the simulated working day (10 h)", gt=0, le=86400)
+    step_s: float = _f(1.0, "s", "time step of the schedule and the controllers", gt=0, le=60)
+    walk_speed_m_s: float = _f(1.2, "m/s", "walking speed (choice: typical indoor pedestrian speed)",
+                               gt=0, le=3)
+    arrival_mean_s: float = _f(3600.0, "s", "mean arrival time after the day starts (choice)", ge=0, le=86400)
+    arrival_sd_s: float = _f(1800.0, "s", "std of the arrival time, normal (choice)", ge=0, le=86400)
+    stay_mean_s: float = _f(30600.0, "s", "mean time from arrival to departure, normal (choice: 8.5 h)",
+                            gt=0, le=86400)
+    stay_sd_s: float = _f(1800.0, "s", "std of the stay, normal (choice)", ge=0, le=86400)
+    lunch_mean_s: float = _f(16200.0, "s", "mean lunch start after the day starts, normal (choice: 4.5 h)",
+                             ge=0, le=86400)
+    lunch_sd_s: float = _f(1200.0, "s", "std of the lunch start (choice)", ge=0, le=86400)
+    lunch_min_s: float = _f(1800.0, "s", "shortest lunch, uniform (choice)", ge=0, le=86400)
+    lunch_max_s: float = _f(3600.0, "s", "longest lunch, uniform (choice)", ge=0, le=86400)
+    lunch_away_prob: float = _f(0.8, "-", "probability of lunch off the floor (else at the desk; choice)",
+                                ge=0, le=1)
+    break_rate_per_h: float = _f(1.0, "1/h", "short breaks off the floor, Poisson rate (choice)", ge=0, le=60)
+    break_mean_s: float = _f(300.0, "s", "mean break length, exponential (choice)", gt=0, le=86400)
+    meetings: int = _f(6, "-", "meetings in the day, start uniform in the stay window (choice)", ge=0, le=1000)
+    meeting_min_people: int = _f(4, "-", "fewest attendees of a meeting (choice)", ge=1, le=1000)
+    meeting_max_people: int = _f(8, "-", "most attendees of a meeting (choice)", ge=1, le=1000)
+    meeting_s: float = _f(3600.0, "s", "meeting length (choice)", gt=0, le=86400)
+    task_lx: float = _f(500.0, "lx", "task level (EN 12464-1 offices: 500 lx)", gt=0, le=1e5)
+    surround_lx: float = _f(300.0, "lx", "immediate surround, one EN 12464-1 step lower (500 -> 300 lx)",
+                            ge=0, le=1e5)
+    background_lx: float = _f(100.0, "lx", "background, >= 1/3 of the surround (EN 12464-1)", ge=0, le=1e5)
+    task_radius_m: float = _f(0.9, "m", "personal task disc around an occupant (choice: covers a 1.6 x 0.8 m desk)",
+                              gt=0, le=10)
+    surround_width_m: float = _f(0.5, "m", "immediate-surround band (EN 12464-1: at least 0.5 m)", ge=0, le=10)
+    background_width_m: float = _f(3.0, "m", "background band (EN 12464-1: at least 3 m)", ge=0, le=30)
+    design_wall_band_m: float = _f(0.5, "m", "wall band left out of the design area (EN 12464-1 practice)",
+                                   ge=0, le=10)
+    zone_nx: int = _f(3, "-", "luminaires per occupancy zone along x (zones of 4-8 are common)", ge=1, le=100)
+    zone_ny: int = _f(2, "-", "luminaires per occupancy zone along y", ge=1, le=100)
+    hold_s: float = _f(900.0, "s", "vacancy hold of the zone detectors (15 min, standards.md)", ge=0, le=86400)
+    resolve_move_m: float = _f(0.5, "m", "re-solve the personal zones when someone moved this far (choice)",
+                               gt=0, le=10)
+    cut_rel: float = _f(0.01, "-", "drop a luminaire's contribution below this fraction of the point's largest",
+                        ge=0, lt=1)
+    view_radius_m: float = _f(6.0, "m", "luminaires an occupant sees: within this horizontal distance (choice)",
+                              gt=0, le=1000)
+    visible_step_frac: float = _f(0.1, "-", "a power step >= this fraction of p_max_w is a visible switch (choice)",
+                                  gt=0, le=1)
+
+    @model_validator(mode="after")
+    def _office_checks(self) -> "Office":
+        for name in ("desks_m",):
+            for k, d in enumerate(getattr(self, name)):
+                if not all(math.isfinite(v) for v in d) or not (d[0] < d[2] and d[1] < d[3]):
+                    raise InputError(f"office.{name}[{k}]", d, "must be finite [x0, y0, x1, y1] with x0 < x1, y0 < y1")
+        a = self.meeting_area_m
+        if not all(math.isfinite(v) for v in a) or not (a[0] < a[2] and a[1] < a[3]):
+            raise InputError("office.meeting_area_m", a, "must be finite [x0, y0, x1, y1] with x0 < x1, y0 < y1")
+        if not all(math.isfinite(v) for v in self.door_m):
+            raise InputError("office.door_m", self.door_m, "must be finite")
+        if self.occupants > len(self.desks_m):
+            raise InputError("office.occupants", self.occupants,
+                             f"more people than desks: at most {len(self.desks_m)} (one desk each)")
+        if self.lunch_min_s > self.lunch_max_s:
+            raise InputError("office.lunch_min_s", self.lunch_min_s, f"must be <= office.lunch_max_s = {self.lunch_max_s}")
+        if self.meeting_min_people > self.meeting_max_people:
+            raise InputError("office.meeting_min_people", self.meeting_min_people,
+                             f"must be <= office.meeting_max_people = {self.meeting_max_people}")
+        if self.step_s > self.duration_s:
+            raise InputError("office.step_s", self.step_s, f"must be <= office.duration_s = {self.duration_s}")
+        if self.surround_lx > self.task_lx:
+            raise InputError("office.surround_lx", self.surround_lx, f"must be <= office.task_lx = {self.task_lx}")
+        if self.background_lx > self.surround_lx:
+            raise InputError("office.background_lx", self.background_lx,
+                             f"must be <= office.surround_lx = {self.surround_lx}")
+        return self
+
+    def check_in_room(self, length_m: float, width_m: float) -> None:
+        """Raise :class:`InputError` unless desks, meeting area and door lie on the floor."""
+        def inside(x: float, y: float) -> bool:
+            return 0 <= x <= length_m and 0 <= y <= width_m
+
+        for k, d in enumerate(self.desks_m):
+            if not (inside(d[0], d[1]) and inside(d[2], d[3])):
+                raise InputError(f"office.desks_m[{k}]", d, f"desk must lie inside the room [0, {length_m}] x [0, {width_m}] m")
+        a = self.meeting_area_m
+        if not (inside(a[0], a[1]) and inside(a[2], a[3])):
+            raise InputError("office.meeting_area_m", a, f"must lie inside the room [0, {length_m}] x [0, {width_m}] m")
+        x, y = self.door_m
+        on_wall = inside(x, y) and min(x, length_m - x, y, width_m - y) <= 1e-9
+        if not on_wall:
+            raise InputError("office.door_m", self.door_m, f"the door must lie on a wall of [0, {length_m}] x [0, {width_m}] m")
+
+
 class Scenario(_Strict):
     """One complete ISCI scenario. Build with :func:`load_scenario` or :func:`default_scenario`."""
 
@@ -258,6 +364,7 @@ class Scenario(_Strict):
     user: User = Field(default_factory=User)
     modes: Modes = Field(default_factory=Modes)
     trajectory: Trajectory = Field(default_factory=Trajectory)
+    office: Office | None = Field(None, description="open-plan floor of the working-day study (issue 13)")
 
     # ------------------------------------------------------------------ validation
     @model_validator(mode="after")
@@ -326,6 +433,8 @@ class Scenario(_Strict):
             raise InputError("trajectory.door_offset_m", t.door_offset_m, f"must lie on its wall, in [0, {side}] m")
         if t.kind == "csv" and not t.csv_path:
             raise InputError("trajectory.csv_path", t.csv_path, "kind='csv' needs a csv_path")
+        if self.office is not None:  # issue 13
+            self.office.check_in_room(r.length_m, r.width_m)
         return self
 
     def _check_inside(self, field: str, pts: list[tuple[float, float]], what: str = "position") -> None:

@@ -1,0 +1,187 @@
+"""Minimum-power lighting on a floor as one sparse LP, with constraint generation and warm starts.
+
+    minimise    sum_i p_i                     (total optical power, W)
+    subject to  (E_cut p)_l >= req_l          for every point l with a requirement req_l > 0, lx
+                p_min <= p_i <= p_max
+
+``E_cut`` is the sparse illuminance matrix of :class:`isci.building.floor.Floor` (conservative
+cut). The requirement map ``req`` (L,) comes from the occupants' personal zones
+(:func:`personal_requirement`). Only a working set of rows is in the LP: each round evaluates
+every required row at the candidate (one sparse mat-vec, nnz flops), adds the most violated row
+of every luminaire cluster (rows grouped by their dominant luminaire) and re-solves, until no
+row is violated by more than ``tol`` (relative). The restricted LP is a relaxation, so a
+candidate that satisfies every row is optimal for the full problem.
+
+Warm start between steps: the HiGHS model stays alive; rows are kept (their lower bound is reset
+to the new ``req`` of their point, 0 when no longer required) so the dual simplex restarts from
+the last basis. The model is rebuilt when it holds more than ``max_rows`` rows.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import sparse
+
+from ..errors import SolverError
+from ..optimize.solvers import _new_highs
+
+__all__ = ["FloorLP", "LPResult", "personal_requirement"]
+
+
+def personal_requirement(xs: np.ndarray, ys: np.ndarray, occ_xy: np.ndarray, radii_m, levels_lx) -> np.ndarray:
+    """Required illuminance at every grid point from the occupants' personal zones, lx, (L,).
+
+    A point at horizontal distance d from occupant j needs ``levels_lx[k]`` for the first k with
+    ``d <= radii_m[k]`` (task disc, surround band, background band; EN 12464-1); the requirement
+    of a point is the largest over the occupants. Work: one window of the grid per occupant,
+    (2R/dx)^2 points each (about 2,000 at R = 4.4 m, dx = 0.2 m).
+
+    Parameters
+    ----------
+    xs, ys : ndarray
+        Grid coordinates (cell centres, row-major points ``(iy, ix)``), m.
+    occ_xy : ndarray (n, 2)
+        Positions of the occupants on the floor, m (no NaN).
+    radii_m : sequence of float, increasing
+    levels_lx : sequence of float, same length, decreasing
+    """
+    nx, ny = len(xs), len(ys)
+    req = np.zeros(ny * nx)
+    R = float(radii_m[-1])
+    for x, y in np.asarray(occ_xy, dtype=float).reshape(-1, 2):
+        i0, i1 = np.searchsorted(xs, x - R), np.searchsorted(xs, x + R, side="right")
+        j0, j1 = np.searchsorted(ys, y - R), np.searchsorted(ys, y + R, side="right")
+        if i1 <= i0 or j1 <= j0:
+            continue
+        d2 = (xs[i0:i1][None, :] - x) ** 2 + (ys[j0:j1][:, None] - y) ** 2
+        lvl = np.zeros_like(d2)
+        for r, v in zip(reversed(radii_m), reversed(levels_lx)):
+            lvl = np.where(d2 <= r * r, v, lvl)
+        win = req.reshape(ny, nx)[j0:j1, i0:i1]
+        np.maximum(win, lvl, out=win)
+    return req
+
+
+@dataclass
+class LPResult:
+    powers_w: np.ndarray
+    status: str
+    rounds: int
+    rows: int
+    solve_s: float
+    max_violation: float
+
+
+class FloorLP:
+    """The sparse minimum-power LP of one floor, kept warm between solves.
+
+    Parameters
+    ----------
+    e_cut : scipy.sparse.csr_matrix (L, M)
+        Illuminance per watt after the cut, lx/W.
+    p_min, p_max : float
+        Power bounds per luminaire, W.
+    tol : float
+        Relative violation accepted at the end (default 1e-6).
+    max_rows : int
+        Rebuild the HiGHS model when it holds more rows than this.
+    """
+
+    def __init__(self, e_cut: sparse.csr_matrix, p_min: float, p_max: float, tol: float = 1e-6,
+                 max_rows: int = 4000):
+        self.E = sparse.csr_matrix(e_cut)
+        self.L, self.M = self.E.shape
+        self.p_min, self.p_max = float(p_min), float(p_max)
+        self.tol = float(tol)
+        self.max_rows = int(max_rows)
+        # dominant luminaire of each row (its "cluster")
+        self.cluster = np.asarray(self.E.argmax(axis=1)).ravel()
+        self._h = None
+        self._row_points = np.zeros(0, dtype=np.int64)
+        self._in_model = np.full(self.L, -1, dtype=np.int64)
+
+    # --------------------------------------------------------------- HiGHS model
+    def _fresh(self) -> None:
+        h = _new_highs()
+        h.setOptionValue("primal_feasibility_tolerance", 1e-9)
+        h.setOptionValue("dual_feasibility_tolerance", 1e-9)
+        M = self.M
+        h.addVars(M, np.full(M, self.p_min), np.full(M, self.p_max))
+        h.changeColsCost(M, np.arange(M, dtype=np.int32), np.ones(M))
+        self._h = h
+        self._row_points = np.zeros(0, dtype=np.int64)
+        self._row_scale = np.zeros(0)
+        self._in_model[:] = -1
+
+    def _add(self, pts: np.ndarray, req: np.ndarray) -> None:
+        sub = self.E[pts]
+        # rows normalised by their bound so that the solver sees O(1) numbers
+        scale = 1.0 / np.maximum(req[pts], 1e-300)
+        sub = sparse.diags(scale) @ sub
+        sub = sparse.csr_matrix(sub)
+        k = len(pts)
+        inf = self._h.inf
+        self._h.addRows(k, np.ones(k), np.full(k, inf), int(sub.nnz), sub.indptr[:-1].astype(np.int32),
+                        sub.indices.astype(np.int32), sub.data.astype(float))
+        self._in_model[pts] = np.arange(len(self._row_points), len(self._row_points) + k)
+        self._row_points = np.concatenate([self._row_points, pts])
+        self._row_scale = np.concatenate([self._row_scale, scale])
+
+    def _reset_bounds(self, req: np.ndarray) -> None:
+        """Lower bound of every kept row: its new requirement (0 if none), in the row's scale."""
+        k = len(self._row_points)
+        if k == 0:
+            return
+        lo = req[self._row_points] * self._row_scale
+        self._h.changeRowsBounds(k, np.arange(k, dtype=np.int32), lo, np.full(k, self._h.inf))
+
+    # --------------------------------------------------------------- solve
+    def solve(self, req: np.ndarray, warm: bool = True) -> LPResult:
+        """Minimum total power meeting ``req`` (L,) lx; warm-started from the previous solve."""
+        t0 = time.perf_counter()
+        req = np.asarray(req, dtype=float)
+        need = np.flatnonzero(req > 0)
+        if need.size == 0:
+            return LPResult(np.full(self.M, self.p_min), "optimal", 0, 0, time.perf_counter() - t0, 0.0)
+        if self._h is None or not warm or len(self._row_points) > self.max_rows:
+            self._fresh()
+        else:
+            self._reset_bounds(req)
+        E_need = self.E[need]
+        r_need = req[need]
+        p = None
+        rounds = 0
+        worst = np.inf
+        while True:
+            rounds += 1
+            if p is None and len(self._row_points) == 0:
+                p = np.full(self.M, self.p_min)
+            else:
+                self._h.run()
+                st = self._h.getModelStatus()
+                name = self._h.modelStatusToString(st)
+                if name != "Optimal":
+                    if "nfeasible" in name:
+                        return LPResult(np.full(self.M, self.p_max), "infeasible", rounds, len(self._row_points),
+                                        time.perf_counter() - t0, float("nan"))
+                    raise SolverError(f"HiGHS: {name} on the floor LP ({len(self._row_points)} rows)")
+                p = np.clip(np.asarray(self._h.getSolution().col_value, dtype=float), self.p_min, self.p_max)
+            rel = (r_need - E_need @ p) / r_need
+            viol = rel > self.tol
+            worst = float(rel.max())
+            if not viol.any():
+                break
+            cand = need[viol]
+            cand = cand[self._in_model[cand] < 0]
+            if cand.size == 0:  # violated rows already in the model: solver tolerance
+                break
+            score = rel[viol][self._in_model[need[viol]] < 0]
+            order = cand[np.argsort(-score, kind="stable")]
+            _, first = np.unique(self.cluster[order], return_index=True)
+            self._add(np.sort(order[np.sort(first)]), req)
+            if rounds > 200:
+                raise SolverError("floor LP: constraint generation did not converge in 200 rounds")
+        return LPResult(p, "optimal", rounds, len(self._row_points), time.perf_counter() - t0, max(worst, 0.0))
