@@ -298,6 +298,8 @@ class Office(_Strict):
     hold_s: float = _f(900.0, "s", "vacancy hold of the zone detectors (15 min, standards.md)", ge=0, le=86400)
     resolve_move_m: float = _f(0.5, "m", "re-solve the personal zones when someone moved this far (choice)",
                                gt=0, le=10)
+    move_cost: float = _f(0.5, "W/W", "personal-zone LP: cost per watt changed since the last solve (choice)",
+                          ge=0, le=100)
     cut_rel: float = _f(0.01, "-", "drop a luminaire's contribution below this fraction of the point's largest",
                         ge=0, lt=1)
     view_radius_m: float = _f(6.0, "m", "luminaires an occupant sees: within this horizontal distance (choice)",

@@ -65,6 +65,10 @@ def personal_requirement(xs: np.ndarray, ys: np.ndarray, occ_xy: np.ndarray, rad
     return req
 
 
+class _NoVerdict(Exception):
+    pass
+
+
 @dataclass
 class LPResult:
     powers_w: np.ndarray
@@ -88,18 +92,26 @@ class FloorLP:
         Relative violation accepted at the end (default 1e-6).
     max_rows : int
         Rebuild the HiGHS model when it holds more rows than this.
+    move_cost : float
+        Cost per watt of change from the previous solution, W/W (0: plain minimum power).
+        With it the LP minimises ``sum p + move_cost * sum |p - p_prev|`` through M extra
+        variables ``u >= |p - p_prev|`` (2 M rows), which stops the optimum hopping between
+        equivalent vertices when an occupant moves a little.
     """
 
     def __init__(self, e_cut: sparse.csr_matrix, p_min: float, p_max: float, tol: float = 1e-6,
-                 max_rows: int = 4000):
+                 max_rows: int = 4000, move_cost: float = 0.0):
         self.E = sparse.csr_matrix(e_cut)
         self.L, self.M = self.E.shape
         self.p_min, self.p_max = float(p_min), float(p_max)
         self.tol = float(tol)
         self.max_rows = int(max_rows)
+        self.move_cost = float(move_cost)
+        self._prev = np.full(self.M, self.p_min)
         # dominant luminaire of each row (its "cluster")
         self.cluster = np.asarray(self.E.argmax(axis=1)).ravel()
         self._h = None
+        self.retries = 0
         self._row_points = np.zeros(0, dtype=np.int64)
         self._in_model = np.full(self.L, -1, dtype=np.int64)
 
@@ -111,6 +123,18 @@ class FloorLP:
         M = self.M
         h.addVars(M, np.full(M, self.p_min), np.full(M, self.p_max))
         h.changeColsCost(M, np.arange(M, dtype=np.int32), np.ones(M))
+        self._off = 0
+        if self.move_cost > 0:
+            h.addVars(M, np.zeros(M), np.full(M, self.p_max - self.p_min))
+            h.changeColsCost(M, np.arange(M, 2 * M, dtype=np.int32), np.full(M, self.move_cost))
+            i = np.arange(M, dtype=np.int32)
+            idx = np.column_stack([i, i + M]).ravel().astype(np.int32)
+            start = (2 * np.arange(M)).astype(np.int32)
+            inf = h.inf
+            # p - u <= prev  and  p + u >= prev
+            h.addRows(M, np.full(M, -inf), self._prev.copy(), 2 * M, start, idx, np.tile([1.0, -1.0], M))
+            h.addRows(M, self._prev.copy(), np.full(M, inf), 2 * M, start, idx, np.tile([1.0, 1.0], M))
+            self._off = 2 * M
         self._h = h
         self._row_points = np.zeros(0, dtype=np.int64)
         self._row_scale = np.zeros(0)
@@ -126,7 +150,7 @@ class FloorLP:
         inf = self._h.inf
         self._h.addRows(k, np.ones(k), np.full(k, inf), int(sub.nnz), sub.indptr[:-1].astype(np.int32),
                         sub.indices.astype(np.int32), sub.data.astype(float))
-        self._in_model[pts] = np.arange(len(self._row_points), len(self._row_points) + k)
+        self._in_model[pts] = self._off + np.arange(len(self._row_points), len(self._row_points) + k)
         self._row_points = np.concatenate([self._row_points, pts])
         self._row_scale = np.concatenate([self._row_scale, scale])
 
@@ -136,20 +160,39 @@ class FloorLP:
         if k == 0:
             return
         lo = req[self._row_points] * self._row_scale
-        self._h.changeRowsBounds(k, np.arange(k, dtype=np.int32), lo, np.full(k, self._h.inf))
+        self._h.changeRowsBounds(k, self._off + np.arange(k, dtype=np.int32), lo, np.full(k, self._h.inf))
 
     # --------------------------------------------------------------- solve
     def solve(self, req: np.ndarray, warm: bool = True) -> LPResult:
-        """Minimum total power meeting ``req`` (L,) lx; warm-started from the previous solve."""
+        """Minimum total power meeting ``req`` (L,) lx; warm-started from the previous solve.
+
+        If HiGHS ends a warm solve without a verdict (status "Unknown", seen rarely after many
+        bound changes), the model is rebuilt and solved cold once; ``retries`` counts these.
+        """
+        try:
+            return self._solve(req, warm)
+        except _NoVerdict:
+            if not warm:
+                raise SolverError("HiGHS: no verdict on the floor LP, cold start") from None
+            self.retries += 1
+            return self._solve(req, False)
+
+    def _solve(self, req: np.ndarray, warm: bool) -> LPResult:
         t0 = time.perf_counter()
         req = np.asarray(req, dtype=float)
         need = np.flatnonzero(req > 0)
         if need.size == 0:
+            self._prev = np.full(self.M, self.p_min)
             return LPResult(np.full(self.M, self.p_min), "optimal", 0, 0, time.perf_counter() - t0, 0.0)
         if self._h is None or not warm or len(self._row_points) > self.max_rows:
             self._fresh()
         else:
             self._reset_bounds(req)
+        if self.move_cost > 0:
+            M, inf = self.M, self._h.inf
+            i = np.arange(M, dtype=np.int32)
+            self._h.changeRowsBounds(M, i, np.full(M, -inf), self._prev.copy())
+            self._h.changeRowsBounds(M, i + M, self._prev.copy(), np.full(M, inf))
         E_need = self.E[need]
         r_need = req[need]
         p = None
@@ -158,7 +201,7 @@ class FloorLP:
         while True:
             rounds += 1
             if p is None and len(self._row_points) == 0:
-                p = np.full(self.M, self.p_min)
+                p = self._prev.copy() if self.move_cost > 0 else np.full(self.M, self.p_min)
             else:
                 self._h.run()
                 st = self._h.getModelStatus()
@@ -167,8 +210,8 @@ class FloorLP:
                     if "nfeasible" in name:
                         return LPResult(np.full(self.M, self.p_max), "infeasible", rounds, len(self._row_points),
                                         time.perf_counter() - t0, float("nan"))
-                    raise SolverError(f"HiGHS: {name} on the floor LP ({len(self._row_points)} rows)")
-                p = np.clip(np.asarray(self._h.getSolution().col_value, dtype=float), self.p_min, self.p_max)
+                    raise _NoVerdict(f"HiGHS: {name} on the floor LP ({len(self._row_points)} rows)")
+                p = np.clip(np.asarray(self._h.getSolution().col_value, dtype=float)[: self.M], self.p_min, self.p_max)
             rel = (r_need - E_need @ p) / r_need
             viol = rel > self.tol
             worst = float(rel.max())
@@ -184,4 +227,5 @@ class FloorLP:
             self._add(np.sort(order[np.sort(first)]), req)
             if rounds > 200:
                 raise SolverError("floor LP: constraint generation did not converge in 200 rounds")
+        self._prev = p.copy()
         return LPResult(p, "optimal", rounds, len(self._row_points), time.perf_counter() - t0, max(worst, 0.0))

@@ -145,7 +145,7 @@ class PersonalZones:
     def __init__(self, floor: Floor):
         o = floor.scenario.office
         self.floor = floor
-        self.lp = FloorLP(floor.e_sparse, floor.p_min_w, floor.p_max_w)
+        self.lp = FloorLP(floor.e_sparse, floor.p_min_w, floor.p_max_w, move_cost=o.move_cost)
         r1 = o.task_radius_m
         self.radii = (r1, r1 + o.surround_width_m, r1 + o.surround_width_m + o.background_width_m)
         self.levels = (o.task_lx, o.surround_lx, o.background_lx)

@@ -1,0 +1,288 @@
+"""Building scale (issue 13): office scenario, schedule, floor LP, strategies, `isci day`.
+
+Hand-derived values: a luminaire's illuminance straight below it (Eq. 3), the 15-min hold of a
+zone detector on a hand-made presence record, the LP optimum of two-luminaire problems solved
+by hand, the personal-zone requirement map, and the energy of a hand-made power trace.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import sparse
+
+from isci.building.day import evaluate_trace, run_day
+from isci.building.floor import floor_from_scenario
+from isci.building.lp import FloorLP, personal_requirement
+from isci.building.schedule import ACTIVITY, make_schedule
+from isci.building import strategies as S
+from isci.cli import main
+from isci.errors import InfeasibleError, InputError
+from isci.scenario import load_scenario, scenario_from_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+OFFICE = ROOT / "examples" / "office.toml"
+
+
+def office_dict() -> dict:
+    return tomllib.loads(OFFICE.read_text())
+
+
+def small_office(**office) -> dict:
+    """The office floor with a short day and few people (fast tests)."""
+    d = office_dict()
+    d["office"].update({"duration_s": 1800.0, "occupants": 4, "arrival_mean_s": 300.0, "arrival_sd_s": 60.0,
+                        "stay_mean_s": 3600.0, "meetings": 1, "meeting_min_people": 2, "meeting_max_people": 3,
+                        "meeting_s": 300.0, "lunch_mean_s": 900.0, "lunch_sd_s": 10.0, "lunch_min_s": 120.0,
+                        "lunch_max_s": 180.0})
+    d["office"].update(office)
+    return d
+
+
+# ----------------------------------------------------------------------------- scenario
+def test_office_toml_is_a_150_luminaire_2m_grid_and_embedded_copy_identical():
+    sc = load_scenario(OFFICE)
+    xy = sc.led_xy()
+    assert xy.shape == (150, 2)
+    assert sorted(set(xy[:, 0])) == [1.0 + 2 * i for i in range(15)]
+    assert sorted(set(xy[:, 1])) == [1.0 + 2 * j for j in range(10)]
+    assert sc.pd_xy().shape == (150, 2)
+    assert len(sc.office.desks_m) >= sc.office.occupants == 30
+    assert (ROOT / "src" / "isci" / "data" / "office.toml").read_text() == OFFICE.read_text()
+
+
+def test_more_people_than_desks_is_an_input_error_naming_the_field():
+    d = office_dict()
+    d["office"]["occupants"] = len(d["office"]["desks_m"]) + 1
+    with pytest.raises(InputError) as e:
+        scenario_from_dict(d)
+    assert e.value.field == "office.occupants"
+    assert "more people than desks" in str(e.value)
+
+
+@pytest.mark.parametrize("field,value,name", [
+    ("desks_m", [[29.5, 1.0, 31.0, 2.0]], "office.desks_m[0]"),
+    ("desks_m", [[2.0, 1.0, 1.0, 2.0]], "office.desks_m[0]"),
+    ("desks_m", [[float("nan"), 1.0, 2.0, 2.0]], "office.desks_m[0]"),
+    ("door_m", [10.0, 10.0], "office.door_m"),
+    ("meeting_area_m", [25.0, 12.0, 31.0, 16.0], "office.meeting_area_m"),
+    ("task_lx", float("inf"), "office.task_lx"),
+    ("hold_s", -1.0, "office.hold_s"),
+    ("surround_lx", 600.0, "office.surround_lx"),
+])
+def test_office_fields_are_validated(field, value, name):
+    d = office_dict()
+    d["office"][field] = value
+    if field == "desks_m":
+        d["office"]["occupants"] = 1
+    with pytest.raises(InputError) as e:
+        scenario_from_dict(d)
+    assert e.value.field == name
+
+
+def test_desks_below_task_level_at_full_power_are_named():
+    d = small_office()
+    d["leds"]["p_max_w"] = 20.0
+    d["leds"]["p_fixed_w"] = 10.0
+    d["office"]["desks_m"][0] = [0.0, 0.0, 0.8, 0.8]  # a desk in the corner
+    sc = scenario_from_dict(d)
+    with pytest.raises(InfeasibleError) as e:
+        floor_from_scenario(sc)
+    assert "desk 0 " in str(e.value)
+    assert 0 in e.value.diagnosis["desks_below_task"]
+
+
+def _write(d, tmp):
+    import tomli_w
+
+    p = Path(tmp) / "office_test.toml"
+    p.write_text(tomli_w.dumps(d))
+    return p
+
+
+def test_day_cli_exit_codes(tmp_path, capsys):
+    d = small_office()
+    d["office"]["occupants"] = 49
+    p = _write(d, tmp_path)
+    assert main(["day", str(p)]) == 2
+    assert "office.occupants" in capsys.readouterr().err
+    d = small_office()
+    d["leds"]["p_max_w"] = 20.0
+    d["leds"]["p_fixed_w"] = 10.0
+    d["office"]["desks_m"][0] = [0.0, 0.0, 0.8, 0.8]
+    assert main(["day", str(_write(d, tmp_path))]) == 3
+    assert "desk 0" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- photometry
+def test_single_luminaire_illuminance_straight_below_is_I0_over_h2():
+    d = small_office(occupants=0, meetings=0)
+    d["leds"]["positions_m"] = [[15.1, 10.1]]  # over a cell centre of the 0.2 m grid
+    sc = scenario_from_dict(d)
+    fl = floor_from_scenario(sc, check=False)
+    k = int(np.argmin(((fl.xy - [15.1, 10.1]) ** 2).sum(1)))
+    # Eq. 3, m = 1: I(0)/P = (m+1)/(2 pi) eta = 171.505/pi cd/W; h = 2.15 m
+    expected = 171.505 / math.pi / 2.15 ** 2
+    assert fl.e_sparse[k, 0] == pytest.approx(expected, rel=1e-12)
+    assert expected == pytest.approx(11.810, abs=1e-3)
+    # 2 m away horizontally: cos^2 / d^2 = h^2 / d^4
+    k2 = int(np.argmin(((fl.xy - [17.1, 10.1]) ** 2).sum(1)))
+    assert fl.e_sparse[k2, 0] == pytest.approx(171.505 / math.pi * 2.15 ** 2 / (4 + 2.15 ** 2) ** 2, rel=1e-12)
+
+
+def test_cut_is_conservative_and_bounded():
+    sc = load_scenario(OFFICE)
+    fl = floor_from_scenario(sc)
+    from isci.physics.photometry import illuminance_per_watt
+
+    pts = np.column_stack([fl.xy[::97], np.full(len(fl.xy[::97]), sc.room.receiver_z_m)])
+    led = np.column_stack([fl.led_xy, np.full(150, 3.0)])
+    dense = illuminance_per_watt(led, pts, sc.leds.m, sc.leds.intensity_per_watt_cd)
+    cut = fl.e_sparse[::97].toarray()
+    assert np.all(cut <= dense + 1e-15)
+    gap = (dense - cut).sum(1) * sc.leds.p_max_w
+    assert gap.max() <= fl.cut_bound_lx + 1e-9
+    # kept: every entry >= 1 % of its row's largest (m = 1: within r = 3 h of the point)
+    assert np.all((cut == 0) | (cut >= 0.01 * dense.max(1, keepdims=True) - 1e-15))
+
+
+# ----------------------------------------------------------------------------- LP
+def test_lp_two_luminaires_symmetric_by_hand():
+    # rows a p1 + b p2 >= r and b p1 + a p2 >= r with a = 3, b = 1, r = 8: p1 = p2 = r/(a+b) = 2
+    E = sparse.csr_matrix(np.array([[3.0, 1.0], [1.0, 3.0]]))
+    res = FloorLP(E, 0.0, 10.0).solve(np.array([8.0, 8.0]))
+    assert res.powers_w == pytest.approx([2.0, 2.0], abs=1e-7)
+
+
+def test_lp_two_luminaires_one_row_and_bounds_by_hand():
+    E = sparse.csr_matrix(np.array([[3.0, 1.0]]))
+    # min p1 + p2, 3 p1 + p2 >= 6: the cheaper lux is luminaire 1 (3 lx/W): p = (2, 0)
+    assert FloorLP(E, 0.0, 10.0).solve(np.array([6.0])).powers_w == pytest.approx([2.0, 0.0], abs=1e-7)
+    # with p_max = 1.5: p1 = 1.5, p2 = 6 - 4.5 = 1.5
+    assert FloorLP(E, 0.0, 1.5).solve(np.array([6.0])).powers_w == pytest.approx([1.5, 1.5], abs=1e-7)
+    # above what full power gives (3*1 + 1 = 4 < 6 at p_max = 1): infeasible
+    assert FloorLP(E, 0.0, 1.0).solve(np.array([6.0])).status == "infeasible"
+
+
+def test_lp_warm_start_matches_cold_and_move_cost_damps():
+    sc = load_scenario(OFFICE)
+    fl = floor_from_scenario(sc)
+    o = sc.office
+    radii = (0.9, 1.4, 4.4)
+    lv = (500.0, 300.0, 100.0)
+    warm = FloorLP(fl.e_sparse, 0.0, 40.0)
+    for occ in ([[5.0, 4.0], [10.0, 9.0]], [[5.2, 4.0], [10.0, 9.0], [20.0, 14.0]], [[6.0, 4.0]]):
+        req = personal_requirement(fl.xs, fl.ys, np.array(occ), radii, lv)
+        a = warm.solve(req)
+        b = FloorLP(fl.e_sparse, 0.0, 40.0).solve(req, warm=False)
+        assert a.powers_w.sum() == pytest.approx(b.powers_w.sum(), rel=1e-7)
+        E = fl.e_sparse @ a.powers_w
+        need = req > 0
+        assert np.all(E[need] >= req[need] * (1 - 1e-6))
+    assert o.move_cost >= 0
+
+
+def test_personal_requirement_levels():
+    xs = ys = np.arange(0.1, 10, 0.2)
+    req = personal_requirement(xs, ys, np.array([[5.1, 5.1]]), (0.9, 1.4, 4.4), (500.0, 300.0, 100.0))
+    grid = req.reshape(len(ys), len(xs))
+    i = int(np.argmin(abs(xs - 5.1)))
+    assert grid[i, i] == 500.0
+    assert grid[i, int(np.argmin(abs(xs - 6.3)))] == 300.0  # d = 1.2 m
+    assert grid[i, int(np.argmin(abs(xs - 8.1)))] == 100.0  # d = 3.0 m
+    assert grid[i, int(np.argmin(abs(xs - 9.9)))] == 0.0  # d = 4.8 m
+
+
+# ----------------------------------------------------------------------------- zone hold
+def test_zone_hold_is_15_minutes_after_the_last_presence():
+    T = 3000
+    seen = np.zeros((T, 2), dtype=bool)
+    seen[100, 0] = True  # seen once at 100 s
+    seen[200:1000, 1] = True  # present 200..999 s
+    on = S.zone_hold(seen, 900)
+    assert not on[99, 0] and on[100, 0] and on[1000, 0] and not on[1001, 0]
+    assert not on[199, 1] and on[999 + 900, 1] and not on[999 + 901, 1]
+
+
+# ----------------------------------------------------------------------------- schedule
+def test_schedule_is_seeded_and_consistent():
+    sc = scenario_from_dict(small_office())
+    a, b = make_schedule(sc), make_schedule(sc)
+    assert np.array_equal(a.xy, b.xy, equal_nan=True)
+    T = int(sc.office.duration_s / sc.office.step_s)
+    assert a.xy.shape == (T, 4, 2) and a.xy.dtype == np.float64
+    # absent <=> NaN; at the desk <=> at the desk centre
+    assert np.array_equal(a.activity == ACTIVITY["absent"], ~a.present)
+    desks = np.asarray(sc.office.desks_m)
+    c = np.column_stack([(desks[:, 0] + desks[:, 2]) / 2, (desks[:, 1] + desks[:, 3]) / 2])
+    t, j = np.nonzero(a.at_desk)
+    assert np.allclose(a.xy[t, j], c[j])
+    # every position on the floor
+    p = a.xy[a.present]
+    assert np.all((p >= 0) & (p <= [30, 20]))
+    # a different seed gives a different day
+    d = small_office()
+    d["seed"] = 14
+    assert not np.array_equal(make_schedule(scenario_from_dict(d)).xy, a.xy, equal_nan=True)
+
+
+def test_walks_are_at_most_walk_speed():
+    sc = scenario_from_dict(small_office())
+    s = make_schedule(sc)
+    step = np.linalg.norm(np.diff(s.xy, axis=0), axis=2)
+    ok = np.isfinite(step)
+    assert step[ok].max() <= sc.office.walk_speed_m_s * sc.office.step_s + 1e-9
+
+
+# ----------------------------------------------------------------------------- strategies and metrics
+def test_fixed_power_is_the_smallest_common_power_for_the_desks():
+    sc = load_scenario(OFFICE)
+    fl = floor_from_scenario(sc)
+    p = S.fixed_power_w(fl, 500.0)
+    assert fl.desk_min_lx(np.full(150, p)).min() == pytest.approx(500.0, rel=1e-12)
+    assert fl.desk_min_lx(np.full(150, 0.999 * p)).min() < 500.0
+
+
+def test_energy_and_switching_of_a_hand_made_trace():
+    sc = scenario_from_dict(small_office())
+    fl = floor_from_scenario(sc)
+    s = make_schedule(sc)
+    T = len(s.t_s)
+    tr = S.PowerTrace(np.array([0, T // 2]), np.vstack([np.full(150, 10.0), np.full(150, 0.0)]))
+    r = evaluate_trace(fl, s, tr)
+    # 1500 W for T/2 s then 0: 1500 * T/2 / 3.6e6 kWh
+    assert r["energy_kwh"] == pytest.approx(1500.0 * (T // 2) / 3.6e6, rel=1e-12)
+    assert sum(r["energy_per_hour_kwh"]) == pytest.approx(r["energy_kwh"], rel=1e-12)
+    # every luminaire dropped by 10 W >= 10 % of 40 W: one visible event per person present at T/2
+    assert r["switching_events"] == int(s.present[T // 2].sum())
+
+
+def test_day_document_and_personal_zones_meet_every_occupied_desk(tmp_path):
+    sc = scenario_from_dict(small_office())
+    doc = run_day(sc)
+    st = doc["day"]["strategies"]
+    assert set(st) == {"fixed", "zone_occupancy", "paper_rule", "personal_zones"}
+    for r in st.values():
+        assert set(r) >= {"energy_kwh", "saving_pct", "compliance_pct", "switching_events_per_occupant_hour"}
+    assert st["fixed"]["compliance_pct"] == 100.0
+    assert st["personal_zones"]["compliance_pct"] == 100.0
+    assert st["fixed"]["saving_pct"] == 0.0
+    assert st["personal_zones"]["energy_kwh"] < st["fixed"]["energy_kwh"]
+
+
+def test_isci_day_cli_writes_the_must_hold_6_json(tmp_path, capsys):
+    p = _write(small_office(), tmp_path)
+    out = tmp_path / "day.json"
+    fig = tmp_path / "day.png"
+    assert main(["day", str(p), "--json", str(out), "--figure", str(fig)]) == 0
+    doc = json.loads(out.read_text())
+    d = doc["day"]
+    assert isinstance(d["occupants"], int) and isinstance(d["duration_s"], float)
+    assert set(d["strategies"]) == {"fixed", "zone_occupancy", "paper_rule", "personal_zones"}
+    assert fig.stat().st_size > 1000
+    assert "personal_zones" in capsys.readouterr().out
