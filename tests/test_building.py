@@ -286,3 +286,54 @@ def test_isci_day_cli_writes_the_must_hold_6_json(tmp_path, capsys):
     assert set(d["strategies"]) == {"fixed", "zone_occupancy", "paper_rule", "personal_zones"}
     assert fig.stat().st_size > 1000
     assert "personal_zones" in capsys.readouterr().out
+
+
+# ----------------------------------------------------------------------------- tiled sensing
+def _small_floor() -> dict:
+    d = office_dict()
+    d.pop("office")
+    d["room"].update({"length_m": 8.0, "width_m": 6.0})
+    d["leds"]["positions_m"] = [[1.0 + 2 * i, 1.0 + 2 * j] for j in range(3) for i in range(4)]
+    d["sensing"]["floor_element_m"] = 0.2
+    return d
+
+
+def test_tiles_cover_the_floor_and_are_exact_when_the_box_is_the_floor():
+    from isci.building.tiles import build_tiles, plan_tiles
+    from isci.sensing import SensingModel
+    from isci.system import System
+
+    sc = scenario_from_dict(_small_floor())
+    plan = plan_tiles(sc, tile_m=4.0, halo_m=8.0)
+    assert len(plan) == 4
+    tabs = build_tiles(sc, tile_m=4.0, halo_m=8.0)
+    full = SensingModel(System(sc))
+    xy = np.vstack([t.candidates_xy for t in tabs.tiles])
+    assert len(xy) == full.K  # every candidate in exactly one core
+    assert len(np.unique(np.round(xy, 6), axis=0)) == full.K
+    for t in tabs.tiles:
+        assert len(t.leds) == 12 and len(t.pds) == 12
+        idx = [int(np.argmin(((full.candidates_xy - q) ** 2).sum(1))) for q in t.candidates_xy]
+        assert np.allclose(t.D, full.D[idx], rtol=1e-6, atol=1e-6 * np.abs(full.D).max())
+    # a small halo keeps fewer luminaires and PDs per tile: the memory per tile falls
+    small = plan_tiles(sc, tile_m=2.0, halo_m=1.0)
+    assert max(len(t.leds) for t in small) < 12
+
+
+def test_local_estimator_finds_two_people_far_apart_noise_free():
+    from isci.building.tiles import build_tiles, estimate
+    from isci.sensing import SensingModel
+    from isci.system import System
+
+    sc = scenario_from_dict(_small_floor())
+    tabs = build_tiles(sc, tile_m=4.0, halo_m=8.0)
+    full = SensingModel(System(sc))
+    p = np.full(12, 20.0)
+    truth = np.array([full.candidates_xy[int(np.argmin(((full.candidates_xy - q) ** 2).sum(1)))]
+                      for q in ([1.1, 1.1], [6.9, 4.9])])
+    D = full.change_tensor(truth)  # (2, M, N)
+    meas = np.einsum("i,bij->j", p, D)  # additive (people far apart)
+    sigma = np.full(12, 1e-6 * np.abs(meas).max())
+    found = estimate(tabs, meas, p, sigma)
+    assert len(found) == 2
+    assert {tuple(np.round(q, 6)) for q in found} == {tuple(np.round(q, 6)) for q in truth}
