@@ -17,7 +17,11 @@ import pytest
 from isci.cli import main
 from isci.scenario import load_scenario
 
-EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.toml"))
+# issue 13: a floor with an [office] section (examples/office.toml, 150 luminaires) is run by
+# `isci day` in tests/test_building.py; the single-room pipeline below does not scale to it yet
+# (its enhanced mode is infeasible in the floor's corners, and D at 0.25 m would be 1.7 GB)
+EXAMPLES = sorted(p for p in (Path(__file__).resolve().parents[1] / "examples").glob("*.toml")
+                  if "\n[office]" not in p.read_text())
 
 COARSE = {"receiver.grid_spacing_m": 0.1, "sensing.floor_element_m": 0.25, "trajectory.wander_s": 6.0,
           "trajectory.dwell_s": 4.0, "trajectory.wander_back_s": 4.0, "trajectory.empty_before_s": 0.5,
