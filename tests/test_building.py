@@ -337,3 +337,43 @@ def test_local_estimator_finds_two_people_far_apart_noise_free():
     found = estimate(tabs, meas, p, sigma)
     assert len(found) == 2
     assert {tuple(np.round(q, 6)) for q in found} == {tuple(np.round(q, 6)) for q in truth}
+
+
+def test_zone_occupancy_on_a_hand_made_schedule_holds_15_minutes():
+    from isci.building.schedule import Schedule
+
+    sc = scenario_from_dict(small_office(duration_s=1800.0))
+    fl = floor_from_scenario(sc)
+    T = 1800
+    xy = np.full((T, 1, 2), np.nan)
+    xy[0:10, 0] = [1.0, 1.0]  # in the corner zone (x < 6 m, y < 4 m) for 10 s, then gone
+    s = Schedule(np.arange(T, dtype=float), xy, np.where(np.isfinite(xy[:, :, 0]), 1, 0).astype(np.int8),
+                 np.array([0]))
+    tr = S.zone_occupancy(fl, s)
+    zone, rect = S.zones(fl)
+    assert len(rect) == 25 and np.all(np.bincount(zone) == 6)
+    corner = zone[np.argmin(((fl.led_xy - [1.0, 1.0]) ** 2).sum(1))]
+    p_on = S.fixed_power_w(fl, 500.0)
+    lum = np.flatnonzero(zone == corner)
+    # on from step 0 through step 9 + 900, off from step 910; every other zone always off
+    assert list(tr.steps) == [0, 910]
+    assert np.allclose(tr.powers_w[0, lum], p_on) and np.allclose(tr.powers_w[1], 0.0)
+    assert np.allclose(np.delete(tr.powers_w[0], lum), 0.0)
+
+
+def test_personal_zones_resolve_on_walking_start_and_stop():
+    sc = load_scenario(OFFICE)
+    fl = floor_from_scenario(sc)
+    ctl = S.PersonalZones(fl)
+    xy = np.array([[10.0, 9.0], [np.nan, np.nan]])
+    assert ctl.step(xy) and ctl.solves == 1
+    seated = ctl.powers_w.sum()
+    assert not ctl.step(xy.copy())  # nothing changed
+    moved = xy + [[0.3, 0.0], [0.0, 0.0]]  # 0.3 m in 1 s > 0.2 m/s: walking; < 0.5 m: no move trigger
+    assert ctl.step(moved) and ctl.solves == 2
+    assert ctl.powers_w.sum() < seated  # walking: 100 lx circulation disc only
+    assert ctl.step(moved.copy()) and ctl.solves == 3  # stopped walking: task zones again
+    assert ctl.powers_w.sum() == pytest.approx(seated, rel=0.05)
+    arrived = moved.copy()
+    arrived[1] = [20.0, 14.0]
+    assert ctl.step(arrived)  # someone arrived

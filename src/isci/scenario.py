@@ -298,6 +298,10 @@ class Office(_Strict):
     hold_s: float = _f(900.0, "s", "vacancy hold of the zone detectors (15 min, standards.md)", ge=0, le=86400)
     resolve_move_m: float = _f(0.5, "m", "re-solve the personal zones when someone moved this far (choice)",
                                gt=0, le=10)
+    circulation_lx: float = _f(100.0, "lx", "personal zones: level around a person walking (choice: a corridor level)",
+                               ge=0, le=1e5)
+    still_speed_m_s: float = _f(0.2, "m/s", "personal zones: slower than this between two steps is not walking (choice)",
+                                gt=0, le=10)
     move_cost: float = _f(0.5, "W/W", "personal-zone LP: cost per watt changed since the last solve (choice)",
                           ge=0, le=100)
     cut_rel: float = _f(0.01, "-", "drop a luminaire's contribution below this fraction of the point's largest",

@@ -21,7 +21,10 @@ The occupancy input is the schedule itself (*oracle*: perfect positions and pres
   ``surround_lx`` and a background band at ``background_lx`` (EN 12464-1), the rest of the
   floor nothing; minimum total power by :class:`isci.building.lp.FloorLP`, re-solved only when
   the occupancy changes materially: someone arrives or leaves, or someone moved more than
-  ``resolve_move_m`` from where they were at the last solve.
+  ``resolve_move_m`` from where they were at the last solve, or someone started or stopped
+  walking. A person *walking* (moved faster than ``still_speed_m_s`` since the previous step)
+  gets only a disc of task radius + surround width at ``circulation_lx`` (no task area while
+  walking); everyone else the full task / surround / background zones.
 """
 
 from __future__ import annotations
@@ -150,15 +153,31 @@ class PersonalZones:
         self.radii = (r1, r1 + o.surround_width_m, r1 + o.surround_width_m + o.background_width_m)
         self.levels = (o.task_lx, o.surround_lx, o.background_lx)
         self.move = float(o.resolve_move_m)
+        self.walk_radii = (r1 + o.surround_width_m,)
+        self.walk_levels = (o.circulation_lx,)
+        self.still = float(o.still_speed_m_s) * float(o.step_s)
         self._last_xy: np.ndarray | None = None
+        self._last_walking: np.ndarray | None = None
+        self._prev_xy: np.ndarray | None = None
         self.powers_w = np.full(floor.n_leds, floor.p_min_w)
         self.solves = 0
         self.solve_s: list[float] = []
 
-    def material_change(self, xy: np.ndarray) -> bool:
-        """Someone arrived or left, or moved more than ``resolve_move_m`` since the last solve."""
+    def walking(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) bool: on the floor now and at the previous step, and moved more than still_speed * dt."""
+        prev = self._prev_xy
+        if prev is None:
+            return np.zeros(len(xy), dtype=bool)
+        with np.errstate(invalid="ignore"):
+            return ((xy - prev) ** 2).sum(axis=1) > self.still ** 2
+
+    def material_change(self, xy: np.ndarray, walking: np.ndarray | None = None) -> bool:
+        """Someone arrived or left, started or stopped walking, or moved more than
+        ``resolve_move_m`` since the last solve."""
         last = self._last_xy
         if last is None:
+            return True
+        if walking is not None and self._last_walking is not None and np.any(walking != self._last_walking):
             return True
         pres, lpres = np.isfinite(xy[:, 0]), np.isfinite(last[:, 0])
         if np.any(pres != lpres):
@@ -168,16 +187,23 @@ class PersonalZones:
 
     def step(self, xy: np.ndarray) -> bool:
         """Positions (N, 2) with NaN for absent people; returns True if the LP was re-solved."""
-        if not self.material_change(xy):
+        walking = self.walking(xy)
+        self._prev_xy = xy.copy()
+        if not self.material_change(xy, walking):
             return False
-        occ = xy[np.isfinite(xy[:, 0])]
-        req = personal_requirement(self.floor.xs, self.floor.ys, occ, self.radii, self.levels)
+        pres = np.isfinite(xy[:, 0])
+        occ = xy[pres]
+        req = personal_requirement(self.floor.xs, self.floor.ys, xy[pres & ~walking], self.radii, self.levels)
+        if np.any(walking):
+            np.maximum(req, personal_requirement(self.floor.xs, self.floor.ys, xy[walking], self.walk_radii,
+                                                 self.walk_levels), out=req)
         res = self.lp.solve(req)
         if res.status != "optimal":
             raise InfeasibleError(f"personal zones: infeasible for {len(occ)} occupants at p_max_w = "
                                   f"{self.floor.p_max_w:g} W")
         self.powers_w = res.powers_w
         self._last_xy = xy.copy()
+        self._last_walking = walking
         self.solves += 1
         self.solve_s.append(res.solve_s)
         return True
