@@ -11,6 +11,10 @@
   Timed on 200 consecutive steps at which one occupant has moved 0.6 m (every step re-solves:
   the worst case) and, from the day run, the median over all 36,000 steps (most do not
   re-solve). Target: <= 20 ms median.
+* ``study_*``: count accuracy and per-person error of the local estimator
+  (:func:`isci.building.tiles.count_study`: 1-4 people >= 3 m apart, 20 trials each, sensing
+  noise, additive truth from the full model) on a 12 x 8 m cut of the office (24 luminaires of
+  the same grid) at 0.2 m elements, where one full model still fits.
 * ``day_*``: :func:`isci.building.run_day` (floor, schedule, all four strategies, metrics) for
   the 10 h day at 1 s, wall-clock on one core. Target: <= 600 s.
 
@@ -89,5 +93,21 @@ def run() -> dict:
     res["tables_total_s_extrapolated"] = per * n_tiles
     res["tables_bytes_extrapolated"] = statistics.mean(t.nbytes for t in built) * n_tiles
     res["tables_peak_traced_bytes"] = peak
+    # ---- multi-occupant count accuracy on a 12 x 8 m cut of the floor
+    import tomllib
+
+    from isci.building.tiles import count_study
+    from isci.scenario import scenario_from_dict
+
+    d = tomllib.loads(OFFICE.read_text())
+    d.pop("office")
+    d["room"].update({"length_m": 12.0, "width_m": 8.0})
+    d["leds"]["positions_m"] = [[1.0 + 2 * i, 1.0 + 2 * j] for j in range(4) for i in range(6)]
+    d["sensing"]["floor_element_m"] = 0.2
+    sub = scenario_from_dict(d)
+    t0 = time.perf_counter()
+    st = build_tiles(sub, tile_m=4.0, halo_m=3.0)
+    res["study_tables_s"] = time.perf_counter() - t0
+    res["study"] = count_study(sub, st, trials=20)
     res["load_avg_1min_end"] = os.getloadavg()[0]
     return res

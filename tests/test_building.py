@@ -334,7 +334,7 @@ def test_local_estimator_finds_two_people_far_apart_noise_free():
     D = full.change_tensor(truth)  # (2, M, N)
     meas = np.einsum("i,bij->j", p, D)  # additive (people far apart)
     sigma = np.full(12, 1e-6 * np.abs(meas).max())
-    found = estimate(tabs, meas, p, sigma)
+    found = estimate(tabs, meas, p, sigma, model_rel=0.0)
     assert len(found) == 2
     assert {tuple(np.round(q, 6)) for q in found} == {tuple(np.round(q, 6)) for q in truth}
 

@@ -27,7 +27,7 @@ candidate that best explains its residual (least squares over the tile's PDs), a
 of largest reduction of the normalised residual energy over all tiles whose residual statistic exceeds its chi-square false-alarm threshold is taken (tiles share
 PDs, so the tile is chosen by the fit, not by its statistic); that person's predicted change is
 subtracted from the residual of the tile's PDs, and the rounds stop when no tile is above its
-threshold or no candidate reduces the residual.
+threshold or no candidate reduces the residual energy by more than that threshold.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from scipy.special import chdtri
 from ..scenario import Scenario, scenario_from_dict
 from ..sensing import SensingModel
 
-__all__ = ["Tile", "TiledTables", "plan_tiles", "build_tiles", "estimate"]
+__all__ = ["Tile", "TiledTables", "plan_tiles", "build_tiles", "estimate", "count_study"]
 
 
 @dataclass
@@ -146,14 +146,18 @@ def build_tiles(sc: Scenario, tile_m: float = 4.0, halo_m: float = 3.0, only: li
 
 
 def estimate(tables: TiledTables, signed_meas: np.ndarray, powers_w: np.ndarray, sigma_w: np.ndarray,
-             false_alarm: float = 1e-3, max_people: int = 100) -> np.ndarray:
+             false_alarm: float = 1e-3, max_people: int = 100, model_rel: float = 0.15) -> np.ndarray:
     """Positions (n, 2) of the people explaining a signed PD change vector (N,), W (module docstring).
 
     ``sigma_w`` (N,) is the noise std of each PD's change; a tile is searched while
     ``sum_j (r_j / sigma_j)^2`` over its PDs exceeds the chi-square quantile of ``false_alarm``.
+    The tables are a model (tiles leave out luminaires beyond the halo, people are not exactly
+    additive), so each PD's std is widened to ``sqrt(sigma_j^2 + (model_rel * meas_j)^2)``
+    (``model_rel`` = 15 %: a choice, above the 6-12 % tile error measured with a 3 m halo on a
+    12 x 8 m floor; 0 for a noise-only test).
     """
     r = np.asarray(signed_meas, dtype=float).copy()
-    sig = np.asarray(sigma_w, dtype=float)
+    sig = np.sqrt(np.asarray(sigma_w, dtype=float) ** 2 + (model_rel * r) ** 2)
     tabs = tables.signed_tables(powers_w)
     built = [k for k, t in enumerate(tables.tiles) if t.D is not None]
     thr = {k: float(chdtri(max(len(tables.tiles[k].pds), 1), false_alarm)) for k in built}
@@ -170,12 +174,56 @@ def estimate(tables: TiledTables, signed_meas: np.ndarray, powers_w: np.ndarray,
             T = tabs[k] / sig[t.pds]
             red = (rt * rt).sum() - ((T - rt) ** 2).sum(axis=1)
             i = int(np.argmax(red))
-            if best is None or red[i] > best[0]:
+            if red[i] > thr[k] and (best is None or red[i] > best[0]):
                 best = (float(red[i]), k, i)
-        if best[0] <= 0:
+        if best is None:  # no candidate explains more than the noise threshold of its tile
             break
         _, k, i = best
         t = tables.tiles[k]
         found.append(t.candidates_xy[i])
         r[t.pds] -= tabs[k][i]  # the person's predicted change leaves the residual of the tile's PDs
     return np.asarray(found).reshape(-1, 2)
+
+
+def count_study(sc: Scenario, tables: TiledTables, people=(1, 2, 3, 4), trials: int = 20, min_sep_m: float = 3.0,
+                powers_w: np.ndarray | None = None, seed_stream: str = "tiles-study", model_rel: float = 0.15) -> dict:
+    """Count accuracy and per-person error of :func:`estimate` on a floor small enough for one full model.
+
+    Truth: n people at random candidate positions at least ``min_sep_m`` apart; their signed PD
+    changes from the full-floor :class:`SensingModel` added (the same additivity the estimator
+    assumes, so this measures the tiling and the greedy search, not body overlap), plus the
+    sensing noise (``null_sigma`` at the powers, Gaussian). Errors: each true person matched to
+    the nearest unused estimate (greedy), m. Randomness: ``scenario.rng(seed_stream)``.
+    """
+    from ..sensing import SensingModel
+
+    full = SensingModel(_Box(sc))
+    p = np.full(full.M, sc.leds.p_fixed_w) if powers_w is None else np.asarray(powers_w, dtype=float)
+    sigma = full.null_sigma(p)
+    rng = sc.rng(seed_stream)
+    out = {}
+    for n in people:
+        correct, errs = 0, []
+        for _ in range(trials):
+            pts: list = []
+            while len(pts) < n:
+                q = full.candidates_xy[rng.integers(full.K)]
+                if all(np.hypot(*(q - r)) >= min_sep_m for r in pts):
+                    pts.append(q)
+            truth = np.asarray(pts)
+            meas = np.einsum("i,bij->j", p, full.change_tensor(truth)) + rng.normal(0.0, sigma)
+            est = estimate(tables, meas, p, sigma, sc.sensing.false_alarm_rate, max_people=2 * n + 2,
+                           model_rel=model_rel)
+            correct += int(len(est) == n)
+            used = np.zeros(len(est), dtype=bool)
+            for t in truth:
+                if used.all():
+                    break
+                d = np.where(used, np.inf, np.hypot(*(est - t).T))
+                k = int(np.argmin(d))
+                used[k] = True
+                errs.append(float(d[k]))
+        e = np.asarray(errs) if errs else np.zeros(1)
+        out[str(n)] = {"count_accuracy_pct": 100.0 * correct / trials, "error_mean_m": float(e.mean()),
+                       "error_p95_m": float(np.percentile(e, 95)), "trials": trials}
+    return out
