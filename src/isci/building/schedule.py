@@ -146,7 +146,5 @@ def make_schedule(sc: Scenario) -> Schedule:
             kk = np.arange(k, min(k + n, T))
             f = ((kk - k + 1) / n)[:, None]
             xy[kk, j] = frm + f * (to - frm)
-            code[kk, j] = ACTIVITY["walking"]
-            if not np.isfinite(p[k, 0]):  # left: on the floor until the door
-                pass
+            code[kk, j] = ACTIVITY["walking"]  # leaving: on the floor until the door
     return Schedule(t, xy, code, np.arange(N))
