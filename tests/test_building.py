@@ -147,8 +147,18 @@ def test_cut_is_conservative_and_bounded():
     assert np.all(cut <= dense + 1e-15)
     gap = (dense - cut).sum(1) * sc.leds.p_max_w
     assert gap.max() <= fl.cut_bound_lx + 1e-9
-    # kept: every entry >= 1 % of its row's largest (m = 1: within r = 3 h of the point)
-    assert np.all((cut == 0) | (cut >= 0.01 * dense.max(1, keepdims=True) - 1e-15))
+    # kept exactly the entries >= cut_rel times the row's largest
+    c = sc.office.cut_rel
+    assert c == 0.001
+    big = dense >= c * dense.max(1, keepdims=True)
+    assert np.array_equal(cut > 0, big)
+    # m = 1, e(d) = I0 h^2 / (d^2 + h^2)^2: every point has a luminaire within d_n = sqrt(2) m (half
+    # the diagonal of a 2 m cell), so its largest entry is >= e(d_n) and a kept entry has
+    # (r^2 + h^2)^2 <= (d_n^2 + h^2)^2 / c, i.e. r <= sqrt((d_n^2 + h^2) / sqrt(c) - h^2) = 14.3 m
+    h = sc.room.h_m
+    r_max = math.sqrt((2.0 + h * h) / math.sqrt(c) - h * h)
+    d = np.hypot(*(pts[:, None, :2] - led[None, :, :2]).transpose(2, 0, 1))
+    assert np.all(d[big] <= r_max + 1e-9)
 
 
 # ----------------------------------------------------------------------------- LP

@@ -304,7 +304,7 @@ class Office(_Strict):
                                 gt=0, le=10)
     move_cost: float = _f(0.5, "W/W", "personal-zone LP: cost per watt changed since the last solve (choice)",
                           ge=0, le=100)
-    cut_rel: float = _f(0.01, "-", "drop a luminaire's contribution below this fraction of the point's largest",
+    cut_rel: float = _f(0.001, "-", "drop a luminaire's contribution below this fraction of the point's largest",
                         ge=0, lt=1)
     view_radius_m: float = _f(6.0, "m", "luminaires an occupant sees: within this horizontal distance (choice)",
                               gt=0, le=1000)

@@ -10,12 +10,15 @@ one: a power vector that meets a lower bound with the sparse rows meets it with 
 (the cut is *conservative*; it can only cost energy, never compliance). The neglected
 illuminance at point l is at most ``p_max * sum_dropped e_li``; its largest value over the
 floor is :attr:`Floor.cut_bound_lx` (computed exactly, not estimated). For a Lambertian m = 1
-luminaire, ``e(r) / e(0) = h^4 / (r^2 + h^2)^2``, so the default cut 0.01 keeps the
-luminaires within r = 3 h (6.45 m at h = 2.15 m) of a point.
+luminaire, ``e(r) / e(0) = h^4 / (r^2 + h^2)^2``, so a cut c keeps the luminaires within
+``r = h sqrt(c^(-1/2) - 1)`` of a point: 3 h = 6.45 m for c = 0.01, 5.5 h = 11.9 m for the
+default c = 0.001 (at most ~110 luminaires of a 2 m grid per point on any floor size). Measured
+on the office at 11 instants of the day: c = 0.01 costs 3.0-3.7 % more power than the uncut
+LP (bound 115 lx), c = 0.001 costs 0.24-0.40 % (bound 16.4 lx).
 
 Sizes for ``examples/office.toml`` (30 x 20 m, 0.2 m grid, M = 150): L = 15,000 points; the
 dense block built per 4,096 points is 4,096 x 150 x 8 B = 4.9 MB; the sparse matrix keeps about
-42 of 150 luminaires per point (0.6 M entries, 7.6 MB in CSR).
+76 of 150 luminaires per point at c = 0.001 (1.1 M entries, 14 MB in CSR; 30 at c = 0.01).
 """
 
 from __future__ import annotations
