@@ -387,3 +387,43 @@ def test_personal_zones_resolve_on_walking_start_and_stop():
     arrived = moved.copy()
     arrived[1] = [20.0, 14.0]
     assert ctl.step(arrived)  # someone arrived
+
+
+# ----------------------------------------------------------------------------- properties and edge cases
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(-5, 35), st.floats(-5, 25), st.floats(0.01, 3), st.floats(0.01, 3)),
+                min_size=1, max_size=4))
+def test_desk_rectangles_are_accepted_iff_inside_the_room(rects):
+    d = office_dict()
+    desks = [[x, y, x + w, y + h] for x, y, w, h in rects]
+    d["office"]["desks_m"] = desks
+    d["office"]["occupants"] = 1
+    inside = [0 <= a <= 30 and 0 <= c <= 30 and 0 <= b <= 20 and 0 <= e <= 20 for a, b, c, e in desks]
+    if all(inside):
+        assert len(scenario_from_dict(d).office.desks_m) == len(desks)
+    else:
+        with pytest.raises(InputError) as e:
+            scenario_from_dict(d)
+        assert e.value.field == f"office.desks_m[{inside.index(False)}]"
+
+
+def test_paper_rule_and_personal_zones_with_nobody_stay_at_p_min():
+    from isci.building.schedule import Schedule
+
+    sc = scenario_from_dict(small_office(occupants=0, meetings=0))
+    fl = floor_from_scenario(sc)
+    T = 600
+    s = Schedule(np.arange(T, dtype=float), np.full((T, 0, 2), np.nan), np.zeros((T, 0), np.int8),
+                 np.zeros(0, int))
+    for fn in (S.paper_rule, S.personal_zones):
+        tr = fn(fl, s)
+        assert np.allclose(tr.powers_w, sc.leds.p_min_w)
+    assert np.allclose(S.zone_occupancy(fl, s).powers_w, 0.0)
+
+
+def test_isci_day_without_an_office_section_is_exit_2(capsys):
+    assert main(["day", str(ROOT / "examples" / "komine2004.toml")]) == 2
+    assert "office" in capsys.readouterr().err
