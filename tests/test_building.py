@@ -427,3 +427,9 @@ def test_paper_rule_and_personal_zones_with_nobody_stay_at_p_min():
 def test_isci_day_without_an_office_section_is_exit_2(capsys):
     assert main(["day", str(ROOT / "examples" / "komine2004.toml")]) == 2
     assert "office" in capsys.readouterr().err
+
+
+def test_isci_day_default_scenario_is_the_embedded_office():
+    from isci.cli.day import default_office
+
+    assert default_office() == load_scenario(OFFICE)
