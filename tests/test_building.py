@@ -82,7 +82,7 @@ def test_office_fields_are_validated(field, value, name):
         d["office"]["occupants"] = 1
     with pytest.raises(InputError) as e:
         scenario_from_dict(d)
-    assert e.value.field == name
+    assert e.value.field == name or e.value.field.startswith(name + "[")  # NaN: named down to its element
 
 
 def test_desks_below_task_level_at_full_power_are_named():
