@@ -15,6 +15,7 @@ LAYER = {
     "geometry": 2, "metrics": 2,
     "system": 3,
     "sensing": 4, "optimize": 4,
+    "faults": 4,
     "control": 5,
     "reporting": 6,
     "sweep": 7,

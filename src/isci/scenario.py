@@ -239,6 +239,82 @@ class Trajectory(_Strict):
     csv_path: str | None = _f(None, "-", "t,x,y file for kind='csv' (empty x,y: nobody in the room)")
 
 
+# ---- [faults] (issue 10)
+FAULT_KINDS = ("pd_dead", "pd_stuck", "pd_gain", "pd_offset", "pd_noise",
+               "led_stuck", "led_dead", "led_depreciation", "ambient_ramp", "ambient_step")
+PD_FAULT_KINDS = FAULT_KINDS[:5]
+LED_FAULT_KINDS = FAULT_KINDS[5:8]
+AMBIENT_FAULT_KINDS = FAULT_KINDS[8:]
+
+
+class Fault(_Strict):
+    """One fault or disturbance of the closed-loop simulation (docs/robustness.md).
+
+    ``kind`` selects the model; ``target`` is the 0-based index of the sensing PD
+    (``pd_*``) or LED (``led_*``; ``led_depreciation`` without a target applies to every
+    LED); ambient kinds have no target. Every fault starts at ``start_s`` (trajectory
+    time) and stays until the end of the run.
+    """
+
+    kind: Literal["pd_dead", "pd_stuck", "pd_gain", "pd_offset", "pd_noise",
+                  "led_stuck", "led_dead", "led_depreciation", "ambient_ramp", "ambient_step"] = _f(
+        "pd_dead", "-", "fault model (see docs/robustness.md)")
+    target: int | None = _f(None, "-", "0-based PD or LED index (pd_* and led_* kinds)", ge=0, le=100_000)
+    start_s: float = _f(0.0, "s", "onset, trajectory time", ge=0, le=1e7)
+    ramp_s: float = _f(0.0, "s", "pd_gain/pd_offset/led_depreciation/ambient_ramp: 0 = a step, else a linear ramp "
+                       "of this duration", ge=0, le=1e8)
+    gain_pct: float = _f(20.0, "%", "pd_gain: final gain change (+20 = reads 20 % high)", ge=-100, le=1000)
+    offset_w: float = _f(1e-6, "W", "pd_offset: final additive offset of the reading", ge=-1.0, le=1.0)
+    value_w: float | None = _f(None, "W", "pd_stuck: the constant reading; default: the reading at onset",
+                               ge=0, le=1.0)
+    noise_factor: float = _f(10.0, "-", "pd_noise: extra noise std as a multiple of the PD's own std", gt=0,
+                             le=1e6)
+    burst_s: float = _f(0.0, "s", "pd_noise: burst length (0 = continuous extra noise)", ge=0, le=1e7)
+    period_s: float = _f(10.0, "s", "pd_noise: burst period (with burst_s > 0)", gt=0, le=1e7)
+    power_w: float | None = _f(None, "W", "led_stuck: constant optical output; default: the output at onset",
+                               ge=0, le=1e4)
+    output_pct: float = _f(70.0, "%", "led_depreciation: final output as a share of the command", ge=0, le=100)
+    lx: float = _f(500.0, "lx", "ambient_ramp/ambient_step: final extra floor illuminance", ge=0, le=1e5)
+    from_lx: float = _f(0.0, "lx", "ambient_ramp: extra illuminance at onset", ge=0, le=1e5)
+    region: Literal["uniform", "x0", "x1", "y0", "y1"] = _f(
+        "uniform", "-", "ambient: 'uniform', or a window in that wall (illuminance decays from it)")
+    depth_m: float = _f(2.0, "m", "ambient window: decay length of the daylight from the wall", gt=0, le=1e3)
+    csv_path: str | None = _f(None, "-", "ambient_ramp: 't_s,lx' time series (trajectory time; linear "
+                              "interpolation, held at the ends) instead of from_lx/lx/ramp_s")
+
+
+# ---- [control] (issue 10)
+class Control(_Strict):
+    """The controller's safeguards (docs/robustness.md). ``policy = "paper"`` is the paper's
+    instantaneous controller (Sec. III); ``"safeguarded"`` adds every safeguard below."""
+
+    policy: Literal["paper", "safeguarded"] = _f(
+        "paper", "-", "'paper' (instantaneous, fixed reference; the reproduction) or 'safeguarded'")
+    hold_s: float = _f(60.0, "s", "vacancy hold: lights go to no_user only after nobody was detected this long",
+                       ge=0, le=86_400)
+    hysteresis_m: float = _f(0.1, "m", "leave a region only once the estimate is this far outside its circle",
+                             ge=0, le=10)
+    hysteresis_s: float = _f(1.0, "s", "a change to a lower-power mode must persist this long", ge=0, le=3600)
+    fade_up_s: float = _f(0.7, "s", "fade time of an increase (DALI fade time 1 = 0.7 s)", ge=0, le=90.5)
+    fade_down_s: float = _f(2.8, "s", "fade time of a decrease (DALI fade time 4 = 2.8 s)", ge=0, le=90.5)
+    tracker: Literal["alpha-beta", "none"] = _f("alpha-beta", "-", "temporal tracker between the fixes")
+    tracker_alpha: float = _f(0.5, "-", "alpha-beta tracker position gain", gt=0, le=1)
+    tracker_beta: float = _f(0.05, "-", "alpha-beta tracker velocity gain", ge=0, le=1)
+    gate_m: float = _f(0.75, "m", "tracker gate: a fix farther than this from the prediction is an outlier",
+                       gt=0, le=100)
+    reacquire_steps: int = _f(4, "-", "consecutive mutually consistent outliers that re-initialise the track",
+                              ge=1, le=1000)
+    reference_tau_s: float = _f(5.0, "s", "time constant of the empty-room reference re-learned while vacant",
+                                gt=0, le=1e6)
+    common_mode: Literal["none", "uniform", "planar"] = _f(
+        "planar", "-", "common-mode light changes rejected per step: none, uniform (1), planar (3 patterns)")
+    health: bool = _f(True, "-", "per-PD health monitoring and exclusion of faulty PDs")
+    health_window_s: float = _f(1.0, "s", "window of the readings' statistics of the health monitor", gt=0,
+                                le=3600)
+    health_threshold: float = _f(8.0, "-", "health tests' threshold in noise standard deviations", gt=0, le=1e3)
+    led_monitor: bool = _f(True, "-", "detect LEDs that do not follow their command and re-solve the modes")
+
+
 class Scenario(_Strict):
     """One complete ISCI scenario. Build with :func:`load_scenario` or :func:`default_scenario`."""
 
@@ -253,6 +329,8 @@ class Scenario(_Strict):
     user: User = Field(default_factory=User)
     modes: Modes = Field(default_factory=Modes)
     trajectory: Trajectory = Field(default_factory=Trajectory)
+    faults: list[Fault] = Field(default_factory=list, description="faults and disturbances (issue 10)")
+    control: Control = Field(default_factory=Control)
 
     # ------------------------------------------------------------------ validation
     @model_validator(mode="after")
@@ -321,7 +399,27 @@ class Scenario(_Strict):
             raise InputError("trajectory.door_offset_m", t.door_offset_m, f"must lie on its wall, in [0, {side}] m")
         if t.kind == "csv" and not t.csv_path:
             raise InputError("trajectory.csv_path", t.csv_path, "kind='csv' needs a csv_path")
+        self._fault_checks()
         return self
+
+    def _fault_checks(self) -> None:
+        """[faults] targets must exist (issue 10); start times are checked against the trajectory
+        by :func:`isci.control.simulation.simulate`."""
+        n_led = len(self.led_xy())
+        n_pd = len(self.pd_xy())
+        for k, fl in enumerate(self.faults):
+            if fl.kind in AMBIENT_FAULT_KINDS:
+                if fl.target is not None:
+                    raise InputError(f"faults[{k}].target", fl.target, f"kind {fl.kind!r} takes no target")
+            elif fl.target is None and fl.kind != "led_depreciation":
+                raise InputError(f"faults[{k}].target", None, f"kind {fl.kind!r} needs a target index")
+            if fl.csv_path is not None and fl.kind != "ambient_ramp":
+                raise InputError(f"faults[{k}].csv_path", fl.csv_path, "only allowed with kind 'ambient_ramp'")
+            if fl.target is None:
+                continue
+            n, what = (n_pd, "sensing PD") if fl.kind in PD_FAULT_KINDS else (n_led, "LED")
+            if fl.target >= n:
+                raise InputError(f"faults[{k}].target", fl.target, f"no {what} with this index (0..{n - 1})")
 
     def _check_inside(self, field: str, pts: list[tuple[float, float]], what: str = "position") -> None:
         L, W = self.room.length_m, self.room.width_m

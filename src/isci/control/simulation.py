@@ -131,7 +131,9 @@ def _premeasure(sensing, xy, occ, mode_powers: dict, rng) -> dict | None:
 
 
 def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random.Generator | None = None,
-             sensing=None, modes: dict | None = None, energy_window: str = "entry_to_exit") -> SimulationResult:
+             sensing=None, modes: dict | None = None, energy_window: str = "entry_to_exit",
+             faults: list | None = None, policy: str | None = None, control=None,
+             fault_rng: np.random.Generator | None = None) -> SimulationResult:
     """Run the adaptive controller over a trajectory.
 
     Parameters
@@ -148,6 +150,16 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
     energy_window : {"entry_to_exit", "all"}
         Steps counted in ``energy_j`` / ``energy_saving_pct`` (both are reported in
         ``energy_all``/``energy_entry_to_exit``).
+    faults : list of isci.scenario.Fault, optional
+        Faults and disturbances (issue 10); default the scenario's ``[[faults]]``.
+    policy : {"paper", "safeguarded"}, optional
+        Controller; default ``scenario.control.policy``. Without faults the paper policy
+        runs the paper loop below unchanged; otherwise the loop runs on raw PD readings
+        (:mod:`isci.control.raw_loop`).
+    control : isci.scenario.Control, optional
+        Safeguard settings; default ``scenario.control``.
+    fault_rng : numpy.random.Generator, optional
+        Extra-noise draws of the fault models; default ``scenario.rng("faults")``.
 
     Returns
     -------
@@ -157,7 +169,10 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
         ``compliance_pct`` (the issue's fields) plus ``kind``, ``dt_s``, ``occupied_steps``,
         ``energy_window``, ``energy_all``, ``energy_entry_to_exit``, ``located_steps``,
         ``missed_detections``, ``false_alarms``, ``confusion`` {true: {chosen: steps}},
-        ``mode_time_s``, ``compliance_bounded_pct``, ``fallback_steps``.
+        ``mode_time_s``, ``compliance_bounded_pct``, ``fallback_steps``; on the raw-reading
+        loop also ``policy``, ``faults`` (one line per fault), ``events`` (flags raised:
+        ``{"pd" | "led": index, "class", "t_s"}``), ``false_vacancy_steps`` (occupied steps with
+        a bounded true mode at no_user) and ``present_steps``.
     """
     if energy_window not in ("entry_to_exit", "all"):
         raise InputError("energy_window", energy_window, "must be 'entry_to_exit' or 'all'")
@@ -172,6 +187,12 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
         from ..optimize import solve_modes
 
         modes = solve_modes(system)
+    faults = list(sc.faults) if faults is None else list(faults)
+    policy = sc.control.policy if policy is None else policy
+    if policy not in ("paper", "safeguarded"):
+        raise InputError("control.policy", policy, "must be 'paper' or 'safeguarded'")
+    if faults or policy != "paper":
+        return _simulate_raw(system, traj, sensing, modes, faults, policy, rng, control, fault_rng, energy_window)
     ctl = Controller(system, sensing, modes)
 
     T, M = len(traj), system.n_leds
@@ -207,6 +228,19 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
     # -------------------------------------------------------------- vectorised accounting
     mode = np.asarray(MODES)[mode_idx]
     powers = np.stack([ctl.mode_powers(m) for m in MODES])[mode_idx]  # (T, M) W
+    summary, timeline = _account(system, traj, detected, est, region, mode, fallback, powers, energy_window)
+    return SimulationResult(timeline=timeline, summary=summary, trajectory=traj)
+
+
+def _account(system, traj, detected, est, region, mode, fallback, powers, energy_window, ambient_lx=None):
+    """Energy, error, mode and compliance accounting of a run (module docstring), vectorised.
+
+    ``powers`` (T, M) W are the LEDs' optical outputs during each step; ``ambient_lx`` (T,)
+    extra illuminance at the true position (faults), lx.
+    """
+    sc = system.scenario
+    T, M = len(traj), system.n_leds
+    occ, xy = traj.occupied, traj.xy
     total = powers.sum(axis=1)
     true_region = classify_regions(system.regions, np.where(occ[:, None], xy, np.nan))
     true_mode = mode_of_region(true_region)
@@ -221,6 +255,8 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
         rx = np.column_stack([xy[occ], np.full(int(occ.sum()), sc.room.receiver_z_m)])
         e_w = illuminance_per_watt(system.led_xyz, rx, sc.leds.m, sc.leds.intensity_per_watt_cd)  # (T_occ, M) lx/W
         illum[occ] = np.einsum("tm,tm->t", e_w, powers[occ])
+    if ambient_lx is not None:
+        illum[occ] += ambient_lx[occ]
     mb = sc.modes
     lo = np.select([true_mode == "uniformity", true_mode == "enhanced"], [mb.e_min_u, mb.e_min_e], -np.inf)
     hi = np.select([true_mode == "uniformity", true_mode == "enhanced"], [mb.e_max_u, mb.e_max_e], np.inf)
@@ -271,7 +307,32 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
         "powers_w": powers, "total_power_w": total, "error_m": err, "illuminance_lx": illum,
         "compliant": compliant,
     }
-    return SimulationResult(timeline=timeline, summary=summary, trajectory=traj)
+    return summary, timeline
+
+
+def _simulate_raw(system, traj, sensing, modes, faults, policy, rng, control, fault_rng, energy_window):
+    """The loop on raw PD readings with faults (:mod:`isci.control.raw_loop`) and its accounting."""
+    from ..faults import FaultSet, fault_label
+    from .raw_loop import run_raw_loop
+
+    sc = system.scenario
+    fs = FaultSet(faults, sensing, traj.t_s, sc.rng("faults") if fault_rng is None else fault_rng)
+    out = run_raw_loop(system, traj, sensing, modes, fs, policy, rng, control)
+    amb = fs.ambient_lx_at(np.where(traj.occupied[:, None], traj.xy, np.nan)) if fs._amb else None
+    summary, timeline = _account(system, traj, out["detected"], out["est_xy"], out["region"], out["mode"],
+                                 out["fallback"], out["powers_w"], energy_window, amb)
+    occ = traj.occupied
+    bounded = occ & (timeline["true_mode"] != "no_user")
+    summary["policy"] = policy
+    summary["faults"] = [" ".join(fault_label(f)) + f" @ {f.start_s:g} s" for f in faults]
+    summary["events"] = out["events"]
+    summary["false_vacancy_steps"] = int(np.count_nonzero(bounded & (out["mode"] == "no_user")))
+    summary["present_steps"] = int(out["present"].sum())
+    timeline.update({"present": out["present"], "fix_xy": out["fix_xy"], "commanded_w": out["commanded_w"],
+                     "excluded_pds": out["excluded_pds"], "flagged_leds": out["flagged_leds"]})
+    res = SimulationResult(timeline=timeline, summary=summary, trajectory=traj)
+    res.controller = out["controller"]
+    return res
 
 
 def _col(a) -> list:

@@ -1,0 +1,313 @@
+"""The safeguarded controller (issue 10): robust sensing, tracking and a controller occupants accept.
+
+Consumes **raw** sensing-PD readings one sample at a time::
+
+    ctl = SafeController(system, sensing, modes, control=scenario.control)
+    d = ctl.step(reading_w, t_s)     # reading (N,) W taken under ctl.powers_w; -> SafeDecision
+    ctl.powers_w                     # commanded powers (M,) W now applied (fading)
+    s = ctl.state_dict(); ctl2.load_state_dict(s)   # JSON-serialisable, survives restarts
+
+Per step (docs/robustness.md):
+
+1. signed change ``y = r - ref(p)`` against the tracked empty-room reference
+   (:class:`isci.sensing.reference.ReferenceTracker`) at the powers in force, whatever they
+   are (fades): the fingerprints at actual outputs a are ``D a`` exactly
+   (:class:`isci.sensing.robust.RobustMatcher`, common-mode light changes projected out,
+   excluded PDs dropped);
+2. PD health (dead / stuck / noisy / drift, :class:`isci.sensing.health.PDHealthMonitor`)
+   and LED monitor (an LED not following its command); a new LED flag re-solves the modes
+   with that LED's actual output fixed (:func:`isci.optimize.solve_problem` on the mode's
+   :class:`GridProblem` with changed power bounds);
+3. the reference is re-learned while vacant, and only the post-match residual is tracked
+   while occupied;
+4. alpha-beta tracker with gating (:class:`isci.control.tracker.AlphaBetaTracker`);
+5. region with distance hysteresis ``hysteresis_m`` at the MEC and MIC, vacancy hold
+   ``hold_s``, time hysteresis ``hysteresis_s`` on changes to a lower-power mode;
+6. fades: a change of target powers is a linear ramp over ``fade_up_s`` (more total power)
+   or ``fade_down_s`` (less), DALI fade times (IEC 62386-102: 0.7, 1.0, 1.4, 2.0, 2.8 s...).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..errors import InputError
+from ..sensing.health import LEDMonitor, PDHealthMonitor
+from ..sensing.reference import ReferenceTracker
+from ..sensing.robust import RobustMatcher
+from .controller import MODE_OF_REGION, MODES, Decision
+from .tracker import AlphaBetaTracker
+
+__all__ = ["SafeController", "SafeDecision", "VACANT_CONFIRM_S", "TAU_OCCUPIED_S"]
+
+VACANT_CONFIRM_S = 1.0   #: nobody detected this long before the reference is re-learned, s
+TAU_OCCUPIED_S = 60.0    #: time constant of the post-match residual tracking while occupied, s
+
+
+@dataclass(frozen=True)
+class SafeDecision(Decision):
+    """:class:`Decision` plus ``tracked_xy`` (2,) m (the position that drives the lights),
+    ``present`` (someone detected within ``hold_s``), ``excluded_pds`` and ``flagged_leds``
+    (tuples of indices) and ``events`` (faults flagged at this step)."""
+
+    tracked_xy: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    present: bool = False
+    excluded_pds: tuple = ()
+    flagged_leds: tuple = ()
+    events: tuple = ()
+
+
+_RANK = {"no_user": 0, "uniformity": 1, "enhanced": 2}
+
+
+class SafeController:
+    """Safeguarded controller (module docstring). Parameters as :class:`Controller` plus
+    ``control`` (an :class:`isci.scenario.Control`, default the scenario's) and ``dt_s``
+    (nominal sample period, default ``trajectory.dt_s``)."""
+
+    def __init__(self, system, sensing, mode_results: dict, control=None, dt_s: float | None = None):
+        missing = [m for m in MODES if m not in mode_results]
+        if missing:
+            raise InputError("mode_results", sorted(mode_results), f"missing modes {missing}")
+        sc = system.scenario
+        self.cfg = sc.control if control is None else control
+        self.system = system
+        self.sensing = sensing
+        self.regions = system.regions
+        self.dt_s = float(sc.trajectory.dt_s if dt_s is None else dt_s)
+        self.base_powers = {m: np.asarray(mode_results[m].powers_w, float) for m in MODES}
+        self.base_fallback = {m: bool(getattr(mode_results[m], "fallback", False)) for m in MODES}
+        c = self.cfg
+        self.ref = ReferenceTracker(sensing.empty_gain, c.reference_tau_s, TAU_OCCUPIED_S, self.dt_s)
+        self.matcher = RobustMatcher(sensing, c.common_mode, self.ref.extra_var)
+        window = max(4, int(round(c.health_window_s / self.dt_s)))
+        self.health = PDHealthMonitor(sensing.N, window, c.health_threshold)
+        self.led = LEDMonitor(sensing.empty_gain, c.health_threshold)
+        self.tracker = AlphaBetaTracker(c.tracker_alpha, c.tracker_beta, c.gate_m, c.reacquire_steps)
+        mec, mic = self.regions.mec, self.regions.mic
+        self._mec = (float(mec.center[0]), float(mec.center[1]), float(mec.radius))
+        self._mic = (float(mic.center[0]), float(mic.center[1]), float(mic.radius))
+        self._room = tuple(float(v) for v in self.regions.room)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        self.ref.reset()
+        self.health.reset()
+        self.led.reset()
+        self.tracker.reset()
+        self.mode_powers_w = {m: p.copy() for m, p in self.base_powers.items()}
+        self.mode_fallback = dict(self.base_fallback)
+        self.resolved: dict = {}
+        self.mode = "no_user"            # target mode
+        self.region = "none"
+        self.p = self.mode_powers_w["no_user"].copy()
+        self._fade = None                # (p_start, p_target, t_start, duration)
+        self._pending = None             # (mode, since_s): a lower-power mode waiting for hysteresis_s
+        self.last_detect_s = -math.inf
+        self.t_prev = None
+
+    @property
+    def powers_w(self) -> np.ndarray:
+        """(M,) commanded powers now applied, W; the next reading is taken under them."""
+        return self.p
+
+    def state_dict(self) -> dict:
+        """JSON-serialisable state of every component (reference, health, LED monitor,
+        tracker, safeguards); :meth:`load_state_dict` restores it."""
+        fade = None
+        if self._fade is not None:
+            fade = {"p_start_w": self._fade[0].tolist(), "p_target_w": self._fade[1].tolist(),
+                    "t_start_s": self._fade[2], "duration_s": self._fade[3]}
+        return {
+            "version": 1,
+            "reference": self.ref.state_dict(), "health": self.health.state_dict(),
+            "led_monitor": self.led.state_dict(), "tracker": self.tracker.state_dict(),
+            "controller": {
+                "mode": self.mode, "region": self.region, "powers_w": self.p.tolist(), "fade": fade,
+                "pending": None if self._pending is None else list(self._pending),
+                "last_detect_s": None if not math.isfinite(self.last_detect_s) else self.last_detect_s,
+                "t_prev_s": self.t_prev,
+                "mode_powers_w": {m: p.tolist() for m, p in self.mode_powers_w.items()},
+                "mode_fallback": dict(self.mode_fallback), "resolved": self.resolved,
+            },
+        }
+
+    def load_state_dict(self, d: dict) -> None:
+        self.ref.load_state_dict(d["reference"])
+        self.health.load_state_dict(d["health"])
+        self.led.load_state_dict(d["led_monitor"])
+        self.tracker.load_state_dict(d["tracker"])
+        c = d["controller"]
+        self.mode, self.region = c["mode"], c["region"]
+        self.p = np.asarray(c["powers_w"], float)
+        f = c["fade"]
+        self._fade = None if f is None else (np.asarray(f["p_start_w"], float), np.asarray(f["p_target_w"], float),
+                                             float(f["t_start_s"]), float(f["duration_s"]))
+        self._pending = None if c["pending"] is None else (c["pending"][0], float(c["pending"][1]))
+        self.last_detect_s = -math.inf if c["last_detect_s"] is None else float(c["last_detect_s"])
+        self.t_prev = c["t_prev_s"]
+        self.mode_powers_w = {m: np.asarray(p, float) for m, p in c["mode_powers_w"].items()}
+        self.mode_fallback = {m: bool(v) for m, v in c["mode_fallback"].items()}
+        self.resolved = dict(c["resolved"])
+
+    # ------------------------------------------------------------------ regions with hysteresis
+    def region_of(self, x: float, y: float, current: str = "none") -> str:
+        """Region of an estimate; with ``current`` the region is left only once the estimate
+        is ``hysteresis_m`` outside its circle (entering needs the closed disc, as the paper)."""
+        h = self.cfg.hysteresis_m
+        L, W = self._room
+        cx, cy, r = self._mec
+        d_mec = math.hypot(x - cx, y - cy)
+        in_room = 0.0 <= x <= L and 0.0 <= y <= W
+        mx, my, rw = self._mic
+        d_mic = math.hypot(x - mx, y - my)
+        keep_i = current in ("activity", "non_activity")
+        in_i = (in_room and d_mec <= r) or (keep_i and d_mec <= r + h)
+        if not in_i:
+            return "outside"
+        in_w = d_mic <= rw or (current == "activity" and d_mic <= rw + h)
+        return "activity" if in_w else "non_activity"
+
+    # ------------------------------------------------------------------ LED re-solve
+    def _resolve_modes(self) -> None:
+        """Re-solve uniformity and enhanced with the flagged LEDs' actual output bounds."""
+        from ..optimize.modes import solve_problem, system_problems
+
+        sc = self.system.scenario
+        M = self.sensing.M
+        lo = np.full(M, sc.leds.p_min_w)
+        hi = np.full(M, sc.leds.p_max_w)
+        fixed = np.isfinite(self.ref.led_fixed)
+        f = self.ref.led_factor
+        lo = np.where(fixed, self.ref.led_fixed, lo * f)
+        hi = np.where(fixed, self.ref.led_fixed, hi * f)
+
+        def command(a):  # actual output -> command
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return np.where(fixed, a, np.where(f > 0, a / f, sc.leds.p_min_w))
+
+        self.mode_powers_w["no_user"] = command(lo)
+        probs = system_problems(self.system)
+        for m in ("uniformity", "enhanced"):
+            r = solve_problem(replace(probs[m], p_lo=lo.copy(), p_hi=hi.copy()), m, noise=self.system.noise)
+            self.mode_powers_w[m] = command(np.asarray(r.powers_w, float))
+            self.mode_fallback[m] = bool(r.fallback)
+            self.resolved[m] = {"status": r.status, "total_power_w": float(r.total_power_w),
+                                "max_violation": float(r.max_violation),
+                                "message": (r.diagnosis or {}).get("message") if r.diagnosis else None}
+        self._set_target(self.mode, self.t_prev if self.t_prev is not None else 0.0, force=True)
+
+    # ------------------------------------------------------------------ fades
+    def _set_target(self, mode: str, t_s: float, force: bool = False) -> None:
+        if mode == self.mode and not force:
+            return
+        self.mode = mode
+        target = self.mode_powers_w[mode]
+        up = float(target.sum()) > float(self.p.sum())
+        dur = self.cfg.fade_up_s if up else self.cfg.fade_down_s
+        self._fade = (self.p.copy(), target.copy(), float(t_s), float(dur))
+
+    def _advance_fade(self, t_s: float, dt: float) -> None:
+        if self._fade is None:
+            return
+        p0, p1, t0, dur = self._fade
+        frac = 1.0 if dur <= 0 else min(1.0, (t_s - t0 + dt) / dur)
+        self.p = p0 + (p1 - p0) * frac
+        if frac >= 1.0:
+            self.p = p1.copy()
+            self._fade = None
+
+    # ------------------------------------------------------------------ one step
+    def step(self, reading, t_s: float) -> SafeDecision:
+        """Process one raw reading (N,) W of the sensing PDs, taken at time ``t_s`` (s) under
+        :attr:`powers_w`; update every safeguard; return the decision (powers to apply now)."""
+        r = np.asarray(reading, float)
+        dt = self.dt_s if self.t_prev is None else max(float(t_s) - self.t_prev, 1e-9)
+        self.t_prev = float(t_s)
+        p = self.p
+        ref, health, led = self.ref, self.health, self.led
+        ref.predict(dt)
+        events = []
+        for _ in range(3):  # re-match after a new flag (at most a couple of times)
+            a = ref.actual(p)
+            y = r - ref.reference(p)
+            keep = health.keep
+            m = self.matcher.match(y, a, keep)
+            sig = self.matcher.sigma0(a)
+            expected = a @ ref.G + ref.b
+            if not self.cfg.health:
+                break
+            vacant = (not m.detected) and (t_s - self.last_detect_s) >= VACANT_CONFIRM_S
+            new = health.update(t_s, r, sig, expected, m.residual / sig, vacant)
+            if not new and m.detected and health.needs_outlier_test(m.stat, m.loss):
+                F, w, P, Tw, t2, thr, dof = self.matcher._prepared(a, keep)
+                loo = self.matcher.loo_losses(y, a, keep)
+                new = health.outlier_update(t_s, loo, m.loss / max(dof, 1), sig, expected)
+                if not new and not health.pending and self.cfg.led_monitor:
+                    e_w = (m.residual[keep] * w) @ P if m.detected else (y[keep] * w) @ P
+                    ev = led.update(t_s, (y[keep] * w) @ P, keep, sig, P, p, a)
+                    if ev is not None:
+                        i = ev["led"]
+                        if ev["class"] == "depreciated":
+                            ref.set_led(i, factor=ev["factor"])
+                        else:
+                            ref.set_led(i, fixed_w=ev["actual_w"])
+                        events.append({"led": i, "class": ev["class"], "t_s": float(t_s)})
+                        self._resolve_modes()
+                        continue
+            elif not m.detected:
+                health.clear_suspicion()
+            if new:
+                ref.frozen = health.flagged.copy()
+                events += [{"pd": j, "class": health.kind[j], "t_s": float(t_s)} for j in new]
+                continue
+            break
+        suspected = health.pending or led.pending
+        detected = bool(m.detected) and not suspected
+        # ---- reference
+        if not suspected:
+            if not m.detected and (t_s - self.last_detect_s) >= VACANT_CONFIRM_S:
+                ref.update_vacant(y, dt)
+            elif m.detected:
+                ref.update_occupied(m.residual, dt)
+        # ---- tracking and presence
+        if detected:
+            self.last_detect_s = float(t_s)
+        fix = m.xy if detected else np.full(2, np.nan)
+        present = (t_s - self.last_detect_s) < self.cfg.hold_s or detected
+        if self.cfg.tracker == "alpha-beta":
+            xt = self.tracker.update(fix, dt) if present else None
+            if not present:
+                self.tracker.reset()
+                xt = np.full(2, np.nan)
+        else:
+            xt = fix
+        # ---- region, hold, hysteresis
+        if not present:
+            region = "none"
+        elif np.isfinite(xt).all() and (detected or self.cfg.tracker == "alpha-beta"):
+            region = self.region_of(float(xt[0]), float(xt[1]), self.region)
+        else:
+            region = self.region if self.region != "none" else "outside"
+        self.region = region
+        want = MODE_OF_REGION[region]
+        if region == "outside" and present and self.mode != "no_user" and not detected:
+            want = self.mode
+        if _RANK[want] < _RANK[self.mode] and present:
+            if self._pending is None or self._pending[0] != want:
+                self._pending = (want, float(t_s))
+            if t_s - self._pending[1] + 1e-9 >= self.cfg.hysteresis_s:
+                self._set_target(want, t_s)
+                self._pending = None
+        else:
+            self._pending = None
+            self._set_target(want, t_s)
+        self._advance_fade(t_s, dt)
+        return SafeDecision(detected, m.xy if detected else np.full(2, np.nan), region, self.mode, self.p.copy(),
+                            self.mode_fallback[self.mode], tracked_xy=np.asarray(xt, float),
+                            present=bool(present), excluded_pds=tuple(int(j) for j in np.flatnonzero(health.flagged)),
+                            flagged_leds=tuple(int(i) for i in np.flatnonzero(led.flagged)), events=tuple(events))

@@ -1,0 +1,292 @@
+"""Per-PD health monitoring and detection of LEDs that do not follow their command (issue 10).
+
+**PD health** (:class:`PDHealthMonitor`), from the readings' statistics over a window of
+``window`` samples and from the residuals of the fingerprint match (docs/robustness.md):
+
+* ``dead``: the last 3 readings are all below 10 % of the PD's expected empty-room level
+  (a healthy PD always sees the floor-reflected light, ~1e-4 W against a noise std of
+  ~2e-9 W in the paper room);
+* ``stuck``: the std of the consecutive differences of the last ``window`` readings is
+  below 5 % of the noise std (a live PD always carries shot noise);
+* ``outlier`` -> classified as ``noisy`` or ``drift``: a detection whose best fingerprint
+  leaves more than ``residual_share`` of the (whitened, common-mode-free) energy
+  unexplained, and stronger than ``threshold^2``, triggers a leave-one-out match; when
+  leaving out PD j explains the measurement (loss per degree of freedom below
+  ``threshold^2 / 4`` and below a tenth of the full loss), PD j is suspected. It is flagged
+  after ``confirm`` consecutive suspicions. Class: ``noisy`` when its residual's
+  sample-to-sample std exceeds 3 x sqrt(2) noise std and its mean is below its std,
+  else ``drift`` (gain or offset: indistinguishable at constant power, both a wrong level);
+* vacant only: the std of the differences of the innovation above 3 x sqrt(2) noise std
+  -> ``noisy`` (extra noise and bursts while nobody is there).
+
+A flagged PD stays excluded (latched) until :meth:`reset`, i.e. until maintenance.
+
+**LED monitor** (:class:`LEDMonitor`): the post-match residual ``e`` (whitened, common
+mode removed) is regressed on each LED's empty-room pattern ``g_i = P G_i / sigma`` (the
+change a 1 W output error of LED i causes at the PDs): ``delta_i = g_i.e / g_i.g_i``
+(W), explained energy ``(g_i.e)^2 / g_i.g_i``. When the best LED explains more than 80 %
+of an energy above ``threshold^2``, for ``confirm`` consecutive steps, LED i is flagged
+with its estimated actual output ``a_i = a_model_i + delta_i``: ``dead`` if below 5 % of its
+command, else ``stuck`` (modelled as a constant output) until a second estimate at another
+command shows a constant output ratio, then ``depreciated`` (modelled as ``f p_i``).
+Slow depreciation is absorbed by the reference tracker at constant power and shows as an
+LED error at the next power change.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["PDHealthMonitor", "LEDMonitor", "PD_CLASS_OF_FAULT", "LED_CLASS_OF_FAULT"]
+
+#: health class the monitor should report for each PD fault kind of the scenario schema
+PD_CLASS_OF_FAULT = {"pd_dead": "dead", "pd_stuck": "stuck", "pd_gain": "drift", "pd_offset": "drift",
+                     "pd_noise": "noisy"}
+LED_CLASS_OF_FAULT = {"led_dead": "dead", "led_stuck": "stuck", "led_depreciation": "depreciated"}
+
+
+class PDHealthMonitor:
+    """Health of the N sensing PDs.
+
+    Parameters
+    ----------
+    n_pd : int
+    window : int
+        Samples of the readings' statistics (``health_window_s / dt``, >= 4).
+    threshold : float
+        Test threshold in noise standard deviations.
+    confirm : int
+        Consecutive suspicions before a PD is flagged by the outlier test.
+    residual_share : float
+        Share of the detection energy left unexplained by the best fingerprint that triggers
+        the leave-one-out test.
+    """
+
+    def __init__(self, n_pd: int, window: int = 10, threshold: float = 8.0, confirm: int = 3,
+                 residual_share: float = 0.25):
+        self.N = int(n_pd)
+        self.W = max(4, int(window))
+        self.threshold = float(threshold)
+        self.confirm = int(confirm)
+        self.residual_share = float(residual_share)
+        self.reset()
+
+    def reset(self) -> None:
+        self.r = np.zeros((self.W, self.N))      # raw readings, W
+        self.e = np.zeros((self.W, self.N))      # whitened residuals (innovation or post-match)
+        self.n = 0
+        self.flagged = np.zeros(self.N, bool)
+        self.kind = [""] * self.N
+        self.since_s = np.full(self.N, np.nan)
+        self.suspect = np.zeros(self.N, int)
+        self.events: list[dict] = []
+
+    @property
+    def keep(self) -> np.ndarray:
+        return ~self.flagged
+
+    @property
+    def pending(self) -> bool:
+        """A PD is suspected but not yet flagged (the reference is not updated meanwhile)."""
+        return bool(self.suspect.any())
+
+    def _flag(self, j: int, kind: str, t_s: float) -> None:
+        if self.flagged[j]:
+            return
+        self.flagged[j] = True
+        self.kind[j] = kind
+        self.since_s[j] = t_s
+        self.suspect[j] = 0
+        self.events.append({"pd": int(j), "class": kind, "t_s": float(t_s)})
+
+    def _classify(self, j: int, sigma_j: float, expected_j: float) -> str:
+        n = min(self.n, self.W)
+        r = self.r[-n:, j]
+        if np.all(r[-3:] < 0.1 * expected_j):
+            return "dead"
+        d = np.diff(r)
+        if d.size >= 3 and np.std(d) < 0.05 * sigma_j:
+            return "stuck"
+        e = self.e[-n:, j]
+        de = np.diff(e)
+        if de.size >= 3 and np.std(de) > 3.0 * np.sqrt(2.0) and abs(np.mean(e)) < np.std(e):
+            return "noisy"
+        return "drift"
+
+    def update(self, t_s: float, reading, sigma, expected, e_w, vacant: bool) -> list[int]:
+        """Push one sample; run the statistic tests; return the PDs newly flagged.
+
+        ``reading`` (N,) W raw; ``sigma`` (N,) W noise std; ``expected`` (N,) W modelled
+        empty-room level; ``e_w`` (N,) whitened residual (innovation when nobody is
+        detected, post-match residual otherwise; NaN on excluded PDs); ``vacant``: the
+        room is judged vacant (the vacancy test for noise runs only then).
+        """
+        self.r = np.roll(self.r, -1, axis=0)
+        self.e = np.roll(self.e, -1, axis=0)
+        self.r[-1] = reading
+        self.e[-1] = np.where(np.isfinite(e_w), e_w, 0.0)
+        self.n += 1
+        new: list[int] = []
+        if self.n < 3:
+            return new
+        live = ~self.flagged
+        dead = live & np.all(self.r[-3:] < 0.1 * np.asarray(expected)[None, :], axis=0)
+        for j in np.flatnonzero(dead):
+            self._flag(j, "dead", t_s)
+            new.append(int(j))
+        if self.n >= self.W:
+            live = ~self.flagged
+            stuck = live & (np.std(np.diff(self.r, axis=0), axis=0) < 0.05 * np.asarray(sigma))
+            for j in np.flatnonzero(stuck):
+                self._flag(j, "stuck", t_s)
+                new.append(int(j))
+            if vacant:
+                live = ~self.flagged
+                noisy = live & (np.std(np.diff(self.e, axis=0), axis=0) > 3.0 * np.sqrt(2.0))
+                for j in np.flatnonzero(noisy):
+                    self._flag(j, "noisy", t_s)
+                    new.append(int(j))
+        return new
+
+    def needs_outlier_test(self, stat: float, loss: float) -> bool:
+        """Does a detection with statistic ``stat`` and match loss ``loss`` (both whitened) call
+        for the leave-one-out test?"""
+        return stat > self.threshold ** 2 and loss > self.residual_share * stat
+
+    def outlier_update(self, t_s: float, loo, full_loss_per_dof: float, sigma, expected) -> list[int]:
+        """Leave-one-out losses per dof (N,) -> suspicion counters; flag after ``confirm``."""
+        loo = np.asarray(loo, float)
+        j = int(np.argmin(loo))
+        ok = np.isfinite(loo[j]) and loo[j] < self.threshold ** 2 / 4 and loo[j] < 0.1 * full_loss_per_dof
+        new: list[int] = []
+        if not ok:
+            self.suspect[:] = 0
+            return new
+        self.suspect[np.arange(self.N) != j] = 0
+        self.suspect[j] += 1
+        if self.suspect[j] >= self.confirm:
+            self._flag(j, self._classify(j, float(sigma[j]), float(expected[j])), t_s)
+            new.append(j)
+        return new
+
+    def clear_suspicion(self) -> None:
+        self.suspect[:] = 0
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        return {"flagged": self.flagged.tolist(), "kind": list(self.kind),
+                "since_s": [None if not np.isfinite(x) else float(x) for x in self.since_s],
+                "events": list(self.events), "readings_w": self.r.tolist(), "residuals": self.e.tolist(),
+                "samples": int(self.n), "suspect": self.suspect.tolist()}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.flagged = np.asarray(d["flagged"], bool)
+        self.kind = list(d["kind"])
+        self.since_s = np.array([np.nan if x is None else x for x in d["since_s"]], float)
+        self.events = list(d["events"])
+        self.r = np.asarray(d["readings_w"], float).reshape(self.W, self.N)
+        self.e = np.asarray(d["residuals"], float).reshape(self.W, self.N)
+        self.n = int(d["samples"])
+        self.suspect = np.asarray(d["suspect"], int)
+
+
+class LEDMonitor:
+    """Detects LEDs whose output differs from the modelled one (see module docstring).
+
+    Parameters
+    ----------
+    empty_gain : ndarray (M, N)
+        ``G``, W at the PDs per W of each LED.
+    threshold : float
+        In noise standard deviations (whitened units).
+    confirm : int
+        Consecutive suspicions before a flag.
+    """
+
+    def __init__(self, empty_gain, threshold: float = 8.0, confirm: int = 3):
+        self.G = np.asarray(empty_gain, float)
+        self.M, self.N = self.G.shape
+        self.threshold = float(threshold)
+        self.confirm = int(confirm)
+        self.reset()
+
+    def reset(self) -> None:
+        self.flagged = np.zeros(self.M, bool)
+        self.kind = [""] * self.M
+        self.since_s = np.full(self.M, np.nan)
+        self.suspect = np.zeros(self.M, int)
+        self.estimates: list[list[tuple[float, float]]] = [[] for _ in range(self.M)]  # (command, actual) W
+        self._acc = np.zeros(self.M)
+        self.events: list[dict] = []
+
+    @property
+    def pending(self) -> bool:
+        return bool(self.suspect.any())
+
+    def update(self, t_s: float, e_w, keep, sigma, P, p_cmd, a_model) -> dict | None:
+        """One step. ``e_w`` (n,) whitened projected residual over the kept PDs, ``keep`` (N,),
+        ``sigma`` (N,) W, ``P`` (n, n) the matcher's projector, ``p_cmd``/``a_model`` (M,) W.
+
+        Returns ``{"led": i, "class": ..., "actual_w": ..., "factor": ... | None}`` when LED i
+        is flagged or re-classified at this step, else None.
+        """
+        g = (self.G[:, keep] / np.asarray(sigma)[keep][None, :]) @ P  # (M, n)
+        gg = np.einsum("mn,mn->m", g, g)
+        proj = g @ e_w
+        energy = float(e_w @ e_w)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            expl = np.where(gg > 0, proj * proj / gg, 0.0)
+        i = int(np.argmax(expl))
+        if energy < self.threshold ** 2 or expl[i] < 0.8 * energy:
+            self.suspect[:] = 0
+            self._acc[:] = 0.0
+            return None
+        delta = float(proj[i] / gg[i])
+        self.suspect[np.arange(self.M) != i] = 0
+        self._acc[np.arange(self.M) != i] = 0.0
+        self.suspect[i] += 1
+        self._acc[i] += delta
+        if self.suspect[i] < self.confirm:
+            return None
+        delta = self._acc[i] / self.suspect[i]
+        self.suspect[i] = 0
+        self._acc[i] = 0.0
+        actual = max(0.0, float(a_model[i]) + delta)
+        cmd = float(p_cmd[i])
+        est = self.estimates[i]
+        est.append((cmd, actual))
+        if cmd > 0 and actual < 0.05 * cmd:
+            kind, factor = "dead", None
+            actual = 0.0
+        elif len(est) >= 2 and abs(est[-1][0] - est[-2][0]) > 1e-9:
+            (c1, a1), (c2, a2) = est[-2], est[-1]
+            r1, r2 = (a1 / c1 if c1 > 0 else np.inf), (a2 / c2 if c2 > 0 else np.inf)
+            if np.isfinite(r1) and np.isfinite(r2) and abs(r1 - r2) <= 0.05 * max(r1, r2) \
+                    and abs(a1 - a2) > 0.02 * max(a1, a2):
+                kind, factor = "depreciated", a2 / c2
+            else:
+                kind, factor = "stuck", None
+        else:
+            kind, factor = "stuck", None
+        first = not self.flagged[i]
+        self.flagged[i] = True
+        self.kind[i] = kind
+        if first:
+            self.since_s[i] = t_s
+        ev = {"led": i, "class": kind, "actual_w": actual, "factor": factor, "t_s": float(t_s)}
+        self.events.append(ev)
+        return ev
+
+    def state_dict(self) -> dict:
+        return {"flagged": self.flagged.tolist(), "kind": list(self.kind),
+                "since_s": [None if not np.isfinite(x) else float(x) for x in self.since_s],
+                "estimates": [[list(e) for e in es] for es in self.estimates], "events": list(self.events)}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.flagged = np.asarray(d["flagged"], bool)
+        self.kind = list(d["kind"])
+        self.since_s = np.array([np.nan if x is None else x for x in d["since_s"]], float)
+        self.estimates = [[tuple(e) for e in es] for es in d["estimates"]]
+        self.events = list(d["events"])
+        self.suspect = np.zeros(self.M, int)
+        self._acc = np.zeros(self.M)

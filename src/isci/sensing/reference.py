@@ -1,0 +1,124 @@
+"""Tracked empty-room reference (issue 10): the paper's P(t0) (Eq. 7), re-learned while vacant.
+
+Model of the empty-room reading of PD j at commanded LED powers p (W):
+
+    ref_j(p) = sum_i a_i(p) G_ij + b_j          a = the LEDs' modelled actual output
+
+with ``G = SensingModel.empty_gain`` (M, N) (Eq. 6, commissioned) and ``b`` (N,) W the
+tracked additive part (ambient light, offsets, and whatever drift has been absorbed at the
+powers in force). ``a_i(p)`` is ``p_i`` for a healthy LED, ``f_i p_i`` for a depreciated one
+and a constant for a stuck/dead one (set by the LED monitor, :mod:`isci.sensing.health`).
+
+Tracking (an alpha-beta filter on b, so a linear ramp is followed without lag):
+
+* **vacant** (nobody detected for ``vacant_confirm_s``): ``e = r - ref``; ``b += alpha e``,
+  ``v += beta e / dt`` with ``alpha = min(1, dt / tau)``, ``beta = alpha^2 / (2 - alpha)``;
+  the prediction ``b += v dt`` runs every step;
+* **occupied**: only the residual *after* the fingerprint match, ``r - ref - F_k*``, is
+  averaged into b, with the slow time constant ``tau_occ`` (default 60 s), and the trend v
+  decays with the same time constant. The person's signature is explained by the
+  fingerprint ``F_k*`` and is never fed to the tracker, so a person standing still for
+  any time is not absorbed; what is absorbed is the table mismatch at the standing
+  position (the difference between the continuous position's signature and the nearest
+  candidate's, ~4 % of the signature in the paper room), at most ``1 - exp(-t/tau_occ)``
+  of it after t seconds. "Long" is therefore measured against tau_occ: after 10 tau_occ
+  (10 minutes) the whole mismatch is absorbed, which moves the fix by at most about one
+  candidate cell and leaves the detection untouched (test_robustness.py).
+* PDs flagged by the health monitor are frozen (their b is not updated); while any fault
+  is only suspected, nothing is updated.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["ReferenceTracker"]
+
+
+class ReferenceTracker:
+    """Empty-room reference tracker.
+
+    Parameters
+    ----------
+    empty_gain : ndarray (M, N)
+        Commissioned empty-room gain, W per W (``SensingModel.empty_gain``).
+    tau_vac_s, tau_occ_s : float
+        Time constants of the vacant and occupied tracking, s.
+    dt_s : float
+        Nominal sample period, s (sets the reference's noise, :attr:`extra_var`).
+    """
+
+    def __init__(self, empty_gain, tau_vac_s: float = 5.0, tau_occ_s: float = 60.0, dt_s: float = 0.1):
+        self.G = np.asarray(empty_gain, float)
+        self.M, self.N = self.G.shape
+        self.tau_vac_s = float(tau_vac_s)
+        self.tau_occ_s = float(tau_occ_s)
+        self.dt_s = float(dt_s)
+        self.reset()
+
+    def reset(self) -> None:
+        self.b = np.zeros(self.N)
+        self.v = np.zeros(self.N)
+        self.led_factor = np.ones(self.M)
+        self.led_fixed = np.full(self.M, np.nan)  # stuck / dead LEDs: constant output, W
+        self.frozen = np.zeros(self.N, bool)
+
+    @property
+    def extra_var(self) -> float:
+        """Variance of the tracked reference relative to one sample's: ``alpha / (2 - alpha)``."""
+        a = min(1.0, self.dt_s / self.tau_vac_s)
+        return a / (2.0 - a)
+
+    # ------------------------------------------------------------------ model
+    def actual(self, p) -> np.ndarray:
+        """Modelled actual LED output (M,) W for commanded powers p (M,) W."""
+        a = np.asarray(p, float) * self.led_factor
+        return np.where(np.isfinite(self.led_fixed), self.led_fixed, a)
+
+    def reference(self, p) -> np.ndarray:
+        """Empty-room reading ref(p) (N,) W."""
+        return self.actual(p) @ self.G + self.b
+
+    # ------------------------------------------------------------------ updates
+    def predict(self, dt: float) -> None:
+        self.b = self.b + np.where(self.frozen, 0.0, self.v * dt)
+
+    def update_vacant(self, e, dt: float) -> None:
+        """Vacant update with the innovation ``e = r - ref`` (N,) W."""
+        a = min(1.0, dt / self.tau_vac_s)
+        beta = a * a / (2.0 - a)
+        e = np.where(self.frozen | ~np.isfinite(e), 0.0, e)
+        self.b = self.b + a * e
+        self.v = self.v + (beta / max(dt, 1e-12)) * e
+
+    def update_occupied(self, residual, dt: float) -> None:
+        """Occupied update with the post-match residual (N,) W (NaN = excluded PD)."""
+        g = 1.0 - math.exp(-dt / self.tau_occ_s)
+        r = np.where(self.frozen | ~np.isfinite(residual), 0.0, residual)
+        self.b = self.b + g * r
+        self.v = self.v * (1.0 - g)
+
+
+    def set_led(self, i: int, factor: float | None = None, fixed_w: float | None = None) -> None:
+        """Model LED i as depreciated (``factor``) or constant (``fixed_w``, stuck or dead)."""
+        if fixed_w is not None:
+            self.led_fixed[i] = float(fixed_w)
+        else:
+            self.led_fixed[i] = np.nan
+            self.led_factor[i] = float(factor if factor is not None else 1.0)
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        """JSON-serialisable state (lists of floats; NaN stored as None)."""
+        return {"b_w": self.b.tolist(), "v_w_per_s": self.v.tolist(), "led_factor": self.led_factor.tolist(),
+                "led_fixed_w": [None if not np.isfinite(x) else float(x) for x in self.led_fixed],
+                "frozen": self.frozen.tolist()}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.b = np.asarray(d["b_w"], float)
+        self.v = np.asarray(d["v_w_per_s"], float)
+        self.led_factor = np.asarray(d["led_factor"], float)
+        self.led_fixed = np.array([np.nan if x is None else x for x in d["led_fixed_w"]], float)
+        self.frozen = np.asarray(d["frozen"], bool)

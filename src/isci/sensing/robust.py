@@ -1,0 +1,151 @@
+"""Exact fingerprint matching at any power vector, with PD masks and common-mode rejection.
+
+The robust controller (issue 10) works on *signed* changes ``y = r - ref(p)`` (W) of the raw
+readings r against the tracked empty-room reference (:mod:`isci.sensing.reference`). The
+fingerprint of candidate k at actual LED outputs a is ``F_k(a) = sum_i a_i D[k, i, j]``
+(paper Eq. 8 without the absolute value, i.e. linear in a): intermediate powers during a
+fade are therefore handled exactly, with no nearest-mode approximation.
+
+Whitening and common-mode rejection: with ``sigma0`` the empty-room noise std (N,) and a
+basis ``C`` (N, r) of light changes that every PD sees alike (ambient light, LED output
+drift: ``uniform`` = the PDs' view of a uniformly lit floor, ``planar`` adds the x and y
+gradients of the floor illuminance), the loss is
+
+    L_k = || P (y - F_k) / sigma0 ||^2,    P = I - Q Q^T,   Q = orth(C / sigma0)
+
+over the PDs not excluded by the health monitor (the rows of excluded PDs are dropped and
+P is rebuilt for the remaining ones). The argmin is a brute-force match over the K
+candidates: one (K, n) x (n,) product per step (the whitened, projected table is cached per
+(power vector, mask); a fade recomputes it, (K*N, M) x (M,) + (K, n) x (n, n), ~50 us at
+K = 2,500). Presence: ``||P y / sigma0||^2 > chi2.isf(alpha, n - r)`` (chi-square with the
+dimensions left after the projection).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+from scipy.special import chdtri
+
+__all__ = ["RobustMatcher", "MatchResult", "common_mode_basis"]
+
+
+def common_mode_basis(sensing, kind: str) -> np.ndarray:
+    """Common-mode patterns (N, r), W per unit floor irradiance pattern: ``none`` (r = 0),
+    ``uniform`` (r = 1), ``planar`` (r = 3: uniform, x and y gradients about the room centre)."""
+    if kind == "none":
+        return np.zeros((sensing.N, 0))
+    xy = sensing.grid.xy
+    sc = sensing.scenario
+    cols = [np.ones(len(xy))]
+    if kind == "planar":
+        cols += [xy[:, 0] - sc.room.length_m / 2, xy[:, 1] - sc.room.width_m / 2]
+    return np.column_stack([sensing.b.T @ c for c in cols])
+
+
+class MatchResult:
+    """One match: ``detected`` bool, ``index`` (-1 if not detected), ``xy`` (2,) m (NaN),
+    ``loss`` (whitened, dimensionless), ``stat`` (detection statistic), ``residual`` (N,) W
+    (``y - F_k*`` on every PD, NaN on excluded PDs; ``y`` itself when nobody is detected)."""
+
+    __slots__ = ("detected", "index", "xy", "loss", "stat", "residual", "signature")
+
+    def __init__(self, detected, index, xy, loss, stat, residual, signature):
+        self.detected, self.index, self.xy = detected, index, xy
+        self.loss, self.stat, self.residual, self.signature = loss, stat, residual, signature
+
+
+class RobustMatcher:
+    """Masked, whitened, common-mode-rejecting brute-force localiser of a SensingModel.
+
+    Parameters
+    ----------
+    sensing : isci.sensing.SensingModel
+    common_mode : {"none", "uniform", "planar"}
+    ref_extra_var : float
+        Variance of the tracked reference relative to one sample's (``dt / (2 tau)`` for an
+        exponential average of time constant tau), added to the null variance.
+    """
+
+    def __init__(self, sensing, common_mode: str = "planar", ref_extra_var: float = 0.01):
+        self.sensing = sensing
+        self.K, self.M, self.N = sensing.K, sensing.M, sensing.N
+        # (K*N, M) layout: row k*N + j holds D[k, :, j]; F(a) = (Dt @ a).reshape(K, N)
+        self.Dt = np.ascontiguousarray(sensing.D.transpose(0, 2, 1).reshape(self.K * self.N, self.M))
+        self.C = common_mode_basis(sensing, common_mode)
+        self.common_mode = common_mode
+        self.ref_extra_var = float(ref_extra_var)
+        self.alpha = sensing.scenario.sensing.false_alarm_rate
+        self.candidates_xy = sensing.candidates_xy
+        self._cache: OrderedDict = OrderedDict()
+
+    def sigma0(self, a) -> np.ndarray:
+        """Empty-room std (N,) W of ``y`` at actual outputs a: one sample + the tracked reference."""
+        s = self.sensing.sample_sigma(self.sensing.empty_power(a))
+        if s.shape[-1] != self.N:  # per-LED features are not used by the robust controller
+            s = s[: self.N]
+        return s * np.sqrt(1.0 + self.ref_extra_var)
+
+    def signatures(self, a) -> np.ndarray:
+        """Signed fingerprints F(a) (K, N) W at actual LED outputs a (M,) W."""
+        return (self.Dt @ np.asarray(a, float)).reshape(self.K, self.N)
+
+    def _prepared(self, a, keep: np.ndarray):
+        key = (np.asarray(a, float).tobytes(), keep.tobytes())
+        hit = self._cache.get(key)
+        if hit is not None:
+            self._cache.move_to_end(key)
+            return hit
+        sig = self.sigma0(a)[keep]
+        w = 1.0 / sig
+        F = self.signatures(a)
+        n = int(keep.sum())
+        Cw = self.C[keep] * w[:, None]
+        r = min(Cw.shape[1], max(n - 1, 0))
+        if r:
+            Q, _ = np.linalg.qr(Cw[:, :r])
+            P = np.eye(n) - Q @ Q.T
+        else:
+            P = np.eye(n)
+        Tw = (F[:, keep] * w[None, :]) @ P  # (K, n) whitened, projected
+        t2 = np.einsum("kn,kn->k", Tw, Tw)
+        thr = float(chdtri(max(n - r, 1), self.alpha))
+        hit = (F, w, P, Tw, t2, thr, n - r)
+        self._cache[key] = hit
+        if len(self._cache) > 6:
+            self._cache.popitem(last=False)
+        return hit
+
+    def match(self, y, a, keep) -> MatchResult:
+        """Presence and position from signed changes ``y`` (N,) W at actual outputs ``a`` (M,) W,
+        using the PDs where ``keep`` (N,) bool is True."""
+        keep = np.asarray(keep, bool)
+        F, w, P, Tw, t2, thr, dof = self._prepared(a, keep)
+        yw = (np.asarray(y, float)[keep] * w) @ P
+        stat = float(yw @ yw)
+        det = stat > thr
+        res = np.full(self.N, np.nan)
+        if not det:
+            res[keep] = np.asarray(y, float)[keep]
+            return MatchResult(False, -1, np.full(2, np.nan), np.nan, stat, res, None)
+        L = t2 - 2.0 * (Tw @ yw)
+        k = int(np.argmin(L))
+        res[keep] = np.asarray(y, float)[keep] - F[k, keep]
+        return MatchResult(True, k, self.candidates_xy[k], float(L[k] + stat), stat, res, F[k])
+
+    def loo_losses(self, y, a, keep) -> np.ndarray:
+        """Best loss with each kept PD left out in turn (N,) (inf for PDs already excluded);
+        the health monitor's outlier test (run only when a residual is anomalous)."""
+        keep = np.asarray(keep, bool)
+        out = np.full(self.N, np.inf)
+        for j in np.flatnonzero(keep):
+            kj = keep.copy()
+            kj[j] = False
+            if kj.sum() < 2:
+                continue
+            F, w, P, Tw, t2, thr, dof = self._prepared(a, kj)
+            yw = (np.asarray(y, float)[kj] * w) @ P
+            L = t2 - 2.0 * (Tw @ yw)
+            out[j] = float(L.min() + yw @ yw) / max(dof, 1)
+        return out
