@@ -248,8 +248,8 @@ class SafeController:
                 loo = self.matcher.loo_losses(y, a, keep)
                 new = health.outlier_update(t_s, loo, m.loss / max(dof, 1), sig, expected)
                 if not new and not health.pending and self.cfg.led_monitor:
-                    e_w = (m.residual[keep] * w) @ P if m.detected else (y[keep] * w) @ P
-                    ev = led.update(t_s, (y[keep] * w) @ P, keep, sig, P, p, a)
+                    body = self.sensing.D[m.index] if m.index >= 0 else None
+                    ev = led.update(t_s, (m.residual[keep] * w) @ P, keep, sig, P, p, a, body)
                     if ev is not None:
                         i = ev["led"]
                         if ev["class"] == "depreciated":
@@ -259,21 +259,28 @@ class SafeController:
                         events.append({"led": i, "class": ev["class"], "t_s": float(t_s)})
                         self._resolve_modes()
                         continue
-            elif not m.detected:
+            elif not new:
                 health.clear_suspicion()
+                led.clear_suspicion()
             if new:
                 ref.frozen = health.flagged.copy()
                 events += [{"pd": j, "class": health.kind[j], "t_s": float(t_s)} for j in new]
                 continue
             break
+        self.last_match = m
         suspected = health.pending or led.pending
-        detected = bool(m.detected) and not suspected
-        # ---- reference
+        # a detection the fingerprints do not explain (and no PD / LED fault explains it either)
+        # is not a person: a stale reference (drift absorbed nowhere yet, a departed person's
+        # ghost); it is re-learned like an empty room
+        unexplained = bool(m.detected) and health.unexplained(m.stat, m.loss)
+        detected = bool(m.detected) and not suspected and not unexplained
+        # ---- reference: re-learned while vacant; while occupied only the common mode is
+        # rejected per step (in the matcher), nothing is learned, so a person is never absorbed
         if not suspected:
-            if not m.detected and (t_s - self.last_detect_s) >= VACANT_CONFIRM_S:
+            if not detected and (t_s - self.last_detect_s) >= VACANT_CONFIRM_S:
                 ref.update_vacant(y, dt)
-            elif m.detected:
-                ref.update_occupied(m.residual, dt)
+            elif detected:
+                ref.update_occupied(dt)
         # ---- tracking and presence
         if detected:
             self.last_detect_s = float(t_s)

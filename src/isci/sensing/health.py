@@ -11,13 +11,14 @@
 * ``outlier`` -> classified as ``noisy`` or ``drift``: a detection whose best fingerprint
   leaves more than ``residual_share`` of the (whitened, common-mode-free) energy
   unexplained, and stronger than ``threshold^2``, triggers a leave-one-out match; when
-  leaving out PD j explains the measurement (loss per degree of freedom below
-  ``threshold^2 / 4`` and below a tenth of the full loss), PD j is suspected. It is flagged
+  leaving out PD j explains the measurement (loss per degree of freedom below a tenth of
+  the full loss and below a quarter of the next-best PD's), PD j is suspected. It is flagged
   after ``confirm`` consecutive suspicions. Class: ``noisy`` when its residual's
   sample-to-sample std exceeds 3 x sqrt(2) noise std and its mean is below its std,
   else ``drift`` (gain or offset: indistinguishable at constant power, both a wrong level);
-* vacant only: the std of the differences of the innovation above 3 x sqrt(2) noise std
-  -> ``noisy`` (extra noise and bursts while nobody is there).
+* vacant only (the whole window): the std of the differences of the innovation above
+  3 x sqrt(2) noise std and above 3 x the median over the PDs -> ``noisy`` (extra noise and
+  bursts while nobody is there; a transient every PD sees is not a PD fault).
 
 A flagged PD stays excluded (latched) until :meth:`reset`, i.e. until maintenance.
 
@@ -60,21 +61,25 @@ class PDHealthMonitor:
     residual_share : float
         Share of the detection energy left unexplained by the best fingerprint that triggers
         the leave-one-out test.
+    unexplained_share : float
+        Share above which a detection is not a person (:meth:`unexplained`).
     """
 
-    def __init__(self, n_pd: int, window: int = 10, threshold: float = 8.0, confirm: int = 3,
-                 residual_share: float = 0.25):
+    def __init__(self, n_pd: int, window: int = 10, threshold: float = 8.0, confirm: int = 5,
+                 residual_share: float = 0.25, unexplained_share: float = 0.8):
         self.N = int(n_pd)
         self.W = max(4, int(window))
         self.threshold = float(threshold)
         self.confirm = int(confirm)
         self.residual_share = float(residual_share)
+        self.unexplained_share = float(unexplained_share)
         self.reset()
 
     def reset(self) -> None:
         self.r = np.zeros((self.W, self.N))      # raw readings, W
         self.e = np.zeros((self.W, self.N))      # whitened residuals (innovation or post-match)
         self.n = 0
+        self.vacant_run = 0
         self.flagged = np.zeros(self.N, bool)
         self.kind = [""] * self.N
         self.since_s = np.full(self.N, np.nan)
@@ -107,9 +112,9 @@ class PDHealthMonitor:
         d = np.diff(r)
         if d.size >= 3 and np.std(d) < 0.05 * sigma_j:
             return "stuck"
-        e = self.e[-n:, j]
+        e = self.e[-5:, j]  # the samples since the onset (the outlier test confirms within a few)
         de = np.diff(e)
-        if de.size >= 3 and np.std(de) > 3.0 * np.sqrt(2.0) and abs(np.mean(e)) < np.std(e):
+        if np.std(de) / np.sqrt(2.0) > max(3.0, abs(np.mean(e))):
             return "noisy"
         return "drift"
 
@@ -126,6 +131,7 @@ class PDHealthMonitor:
         self.r[-1] = reading
         self.e[-1] = np.where(np.isfinite(e_w), e_w, 0.0)
         self.n += 1
+        self.vacant_run = self.vacant_run + 1 if vacant else 0
         new: list[int] = []
         if self.n < 3:
             return new
@@ -140,9 +146,10 @@ class PDHealthMonitor:
             for j in np.flatnonzero(stuck):
                 self._flag(j, "stuck", t_s)
                 new.append(int(j))
-            if vacant:
+            if vacant and self.vacant_run >= self.W:
                 live = ~self.flagged
-                noisy = live & (np.std(np.diff(self.e, axis=0), axis=0) > 3.0 * np.sqrt(2.0))
+                sd = np.std(np.diff(self.e, axis=0), axis=0)
+                noisy = live & (sd > 3.0 * np.sqrt(2.0)) & (sd > 3.0 * np.median(sd[live]))
                 for j in np.flatnonzero(noisy):
                     self._flag(j, "noisy", t_s)
                     new.append(int(j))
@@ -153,11 +160,17 @@ class PDHealthMonitor:
         for the leave-one-out test?"""
         return stat > self.threshold ** 2 and loss > self.residual_share * stat
 
+    def unexplained(self, stat: float, loss: float) -> bool:
+        """A detection the fingerprints do not explain (loss above ``unexplained_share`` of the
+        energy): not a person."""
+        return stat > self.threshold ** 2 and loss > self.unexplained_share * stat
+
     def outlier_update(self, t_s: float, loo, full_loss_per_dof: float, sigma, expected) -> list[int]:
         """Leave-one-out losses per dof (N,) -> suspicion counters; flag after ``confirm``."""
         loo = np.asarray(loo, float)
         j = int(np.argmin(loo))
-        ok = np.isfinite(loo[j]) and loo[j] < self.threshold ** 2 / 4 and loo[j] < 0.1 * full_loss_per_dof
+        second = np.partition(loo, 1)[1] if loo.size > 1 else np.inf
+        ok = bool(np.isfinite(loo[j]) and loo[j] < 0.1 * full_loss_per_dof and loo[j] < 0.25 * second)
         new: list[int] = []
         if not ok:
             self.suspect[:] = 0
@@ -177,7 +190,7 @@ class PDHealthMonitor:
         return {"flagged": self.flagged.tolist(), "kind": list(self.kind),
                 "since_s": [None if not np.isfinite(x) else float(x) for x in self.since_s],
                 "events": list(self.events), "readings_w": self.r.tolist(), "residuals": self.e.tolist(),
-                "samples": int(self.n), "suspect": self.suspect.tolist()}
+                "samples": int(self.n), "suspect": self.suspect.tolist(), "vacant_run": int(self.vacant_run)}
 
     def load_state_dict(self, d: dict) -> None:
         self.flagged = np.asarray(d["flagged"], bool)
@@ -188,6 +201,7 @@ class PDHealthMonitor:
         self.e = np.asarray(d["residuals"], float).reshape(self.W, self.N)
         self.n = int(d["samples"])
         self.suspect = np.asarray(d["suspect"], int)
+        self.vacant_run = int(d.get("vacant_run", 0))
 
 
 class LEDMonitor:
@@ -223,14 +237,21 @@ class LEDMonitor:
     def pending(self) -> bool:
         return bool(self.suspect.any())
 
-    def update(self, t_s: float, e_w, keep, sigma, P, p_cmd, a_model) -> dict | None:
+    def clear_suspicion(self) -> None:
+        self.suspect[:] = 0
+        self._acc[:] = 0.0
+
+    def update(self, t_s: float, e_w, keep, sigma, P, p_cmd, a_model, body=None) -> dict | None:
         """One step. ``e_w`` (n,) whitened projected residual over the kept PDs, ``keep`` (N,),
-        ``sigma`` (N,) W, ``P`` (n, n) the matcher's projector, ``p_cmd``/``a_model`` (M,) W.
+        ``sigma`` (N,) W, ``P`` (n, n) the matcher's projector, ``p_cmd``/``a_model`` (M,) W,
+        ``body`` (M, N) the change tensor D at the matched candidate (None: nobody), so an
+        LED's error includes its share of the person's signature.
 
         Returns ``{"led": i, "class": ..., "actual_w": ..., "factor": ... | None}`` when LED i
         is flagged or re-classified at this step, else None.
         """
-        g = (self.G[:, keep] / np.asarray(sigma)[keep][None, :]) @ P  # (M, n)
+        H = self.G if body is None else self.G + body  # (M, N): per-LED pattern incl. the body at k*
+        g = (H[:, keep] / np.asarray(sigma)[keep][None, :]) @ P  # (M, n)
         gg = np.einsum("mn,mn->m", g, g)
         proj = g @ e_w
         energy = float(e_w @ e_w)

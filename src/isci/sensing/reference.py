@@ -14,16 +14,14 @@ Tracking (an alpha-beta filter on b, so a linear ramp is followed without lag):
 * **vacant** (nobody detected for ``vacant_confirm_s``): ``e = r - ref``; ``b += alpha e``,
   ``v += beta e / dt`` with ``alpha = min(1, dt / tau)``, ``beta = alpha^2 / (2 - alpha)``;
   the prediction ``b += v dt`` runs every step;
-* **occupied**: only the residual *after* the fingerprint match, ``r - ref - F_k*``, is
-  averaged into b, with the slow time constant ``tau_occ`` (default 60 s), and the trend v
-  decays with the same time constant. The person's signature is explained by the
-  fingerprint ``F_k*`` and is never fed to the tracker, so a person standing still for
-  any time is not absorbed; what is absorbed is the table mismatch at the standing
-  position (the difference between the continuous position's signature and the nearest
-  candidate's, ~4 % of the signature in the paper room), at most ``1 - exp(-t/tau_occ)``
-  of it after t seconds. "Long" is therefore measured against tau_occ: after 10 tau_occ
-  (10 minutes) the whole mismatch is absorbed, which moves the fix by at most about one
-  candidate cell and leaves the detection untouched (test_robustness.py).
+* **occupied**: nothing is learned; the trend v decays with ``tau_occ_s`` (60 s). Fast
+  common-mode changes (ambient light, LED output drift seen alike by every PD) are
+  rejected per step by the matcher's projection (:mod:`isci.sensing.robust`); the rest is
+  re-learned at the next vacancy. A detection that no fingerprint explains (the ghost of a
+  stale reference) is not treated as a person, so vacancy - and re-learning - still comes.
+  Because nothing a person causes is ever fed to the tracker, a person standing still is
+  never absorbed, however long ("long" has no limit here; the test holds a person still
+  for one hour of samples).
 * PDs flagged by the health monitor are frozen (their b is not updated); while any fault
   is only suspected, nothing is updated.
 """
@@ -93,13 +91,9 @@ class ReferenceTracker:
         self.b = self.b + a * e
         self.v = self.v + (beta / max(dt, 1e-12)) * e
 
-    def update_occupied(self, residual, dt: float) -> None:
-        """Occupied update with the post-match residual (N,) W (NaN = excluded PD)."""
-        g = 1.0 - math.exp(-dt / self.tau_occ_s)
-        r = np.where(self.frozen | ~np.isfinite(residual), 0.0, residual)
-        self.b = self.b + g * r
-        self.v = self.v * (1.0 - g)
-
+    def update_occupied(self, dt: float) -> None:
+        """Occupied step: nothing is learned (the trend v decays with ``tau_occ_s``)."""
+        self.v = self.v * math.exp(-dt / self.tau_occ_s)
 
     def set_led(self, i: int, factor: float | None = None, fixed_w: float | None = None) -> None:
         """Model LED i as depreciated (``factor``) or constant (``fixed_w``, stuck or dead)."""
