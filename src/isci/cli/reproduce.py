@@ -36,6 +36,11 @@ def render(report: dict) -> str:
         f"mode accuracy {fmt(t['mode_accuracy_pct'])} %, illumination compliance {fmt(t['compliance_pct'])} % "
         f"(bounded steps: {fmt(t['compliance_bounded_pct'])} %), fallback steps {t['fallback_steps']}",
     ]
+    sg = report.get("trajectory_safeguarded")
+    if sg:
+        lines.append(f"safeguarded controller (hold, hysteresis, fades, tracking, health): energy {fmt(sg['energy_j'], 1)} J, "
+                     f"saving {fmt(sg['energy_saving_pct'])} %, error mean {fmt(sg['error_m']['mean'], 3)} m, "
+                     f"compliance {fmt(sg['compliance_pct'])} %")
     if report.get("figures"):
         lines.append(f"figures: {', '.join(report['figures'])}")
     return "\n".join(lines)

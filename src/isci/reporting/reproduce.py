@@ -41,6 +41,11 @@ def run_pipeline(system: System, *, sensing=None, modes=None, trajectory=None, r
     sim = simulate(system, trajectory, rng=rng, sensing=sensing, modes=modes)
     report["trajectory"] = sim.summary
     report["timeline"] = timeline_json(sim.timeline)
+    if system.scenario.control.policy == "paper" and not system.scenario.faults:
+        # issue 10: the safeguarded controller on the same trajectory, beside the paper's
+        safe = simulate(system, sim.trajectory, rng=system.scenario.rng("noise"), sensing=sensing, modes=modes,
+                        policy="safeguarded")
+        report["trajectory_safeguarded"] = {k: v for k, v in safe.summary.items() if k != "events"}
     return report, modes, sim
 
 

@@ -1,0 +1,307 @@
+"""Issue 10: fault models, robust sensing, safeguarded controller, `isci faults` (short seeded runs)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from isci.cli import main
+from isci.errors import InputError
+from isci.scenario import Fault, default_scenario, scenario_from_dict
+from isci.system import System
+
+FAST = {"trajectory.wander_s": 8.0, "trajectory.dwell_s": 6.0, "trajectory.wander_back_s": 6.0}
+
+
+@pytest.fixture(scope="module")
+def stack():
+    from isci.optimize import solve_modes
+    from isci.sensing import SensingModel
+
+    system = System(default_scenario().with_overrides(FAST))
+    return system, SensingModel(system), solve_modes(system)
+
+
+def _sim(stack, faults, policy="safeguarded", seed=1):
+    from isci.control.simulation import simulate
+
+    system, sensing, modes = stack
+    return simulate(system, sensing=sensing, modes=modes, faults=faults, policy=policy,
+                    rng=np.random.default_rng(seed), fault_rng=np.random.default_rng(seed + 1))
+
+
+# ---------------------------------------------------------------- fault models (hand values)
+def test_fault_models_hand_values(stack):
+    from isci.faults import FaultSet
+
+    system, sensing, _ = stack
+    t = np.arange(0, 10, 0.1)
+    fs = FaultSet([Fault(kind="led_depreciation", target=2, start_s=2.0, ramp_s=4.0, output_pct=70.0),
+                   Fault(kind="led_dead", target=0, start_s=1.0),
+                   Fault(kind="pd_gain", target=1, start_s=5.0, gain_pct=-20.0),
+                   Fault(kind="pd_offset", target=2, start_s=5.0, offset_w=1e-6, ramp_s=2.0)], sensing, t)
+    p = np.full(8, 40.0)
+    k = int(np.argmin(np.abs(t - 4.0)))  # halfway through the depreciation ramp: 85 %
+    a = fs.led_output(k, p)
+    assert a[0] == 0.0 and a[2] == pytest.approx(40.0 * 0.85) and a[1] == 40.0
+    k = int(np.argmin(np.abs(t - 6.0)))  # offset halfway, gain stepped
+    r = fs.pd_reading(k, np.full(8, 1e-4), np.full(8, 1e-9))
+    assert r[1] == pytest.approx(0.8e-4) and r[2] == pytest.approx(1e-4 + 0.5e-6) and r[0] == 1e-4
+
+
+def test_ambient_coupling_uniform_hand_formula(stack):
+    """Uniform ambient E lx: A_j = rho E / (pi eta) A_k A_s sum_k b_kj (first-order floor reflection)."""
+    from isci.faults import ambient_pd_gain
+
+    system, sensing, _ = stack
+    sc = system.scenario
+    eta = sc.leds.eta_lm_per_w
+    g = ambient_pd_gain(sensing, "uniform", 2.0)
+    ref = sc.sensing.floor_reflectivity / (np.pi * eta) * sensing.grid.area_m2 * sc.sensing.area_m2 * sensing.b.sum(0)
+    np.testing.assert_allclose(g, ref, rtol=1e-12)
+    assert (ambient_pd_gain(sensing, "x0", 1.0) < g).all()
+
+
+# ---------------------------------------------------------------- bad input (must-hold 4)
+@pytest.mark.parametrize("faults,field", [
+    ([{"kind": "bogus", "target": 1}], "faults[0].kind"),
+    ([{"kind": "pd_dead", "target": 8}], "faults[0].target"),
+    ([{"kind": "led_stuck", "target": 99}], "faults[0].target"),
+    ([{"kind": "pd_dead"}], "faults[0].target"),
+])
+def test_bad_fault_sections(faults, field):
+    d = default_scenario().to_dict()
+    d["faults"] = faults
+    with pytest.raises(InputError) as e:
+        scenario_from_dict(d)
+    assert e.value.field == field
+
+
+@pytest.mark.parametrize("key", ["hold_s", "fade_up_s", "fade_down_s", "hysteresis_s"])
+def test_negative_times_rejected(key):
+    d = default_scenario().to_dict()
+    d["control"] = {key: -1.0}
+    with pytest.raises(InputError) as e:
+        scenario_from_dict(d)
+    assert e.value.field == f"control.{key}"
+
+
+def test_fault_start_outside_trajectory(stack):
+    with pytest.raises(InputError) as e:
+        _sim(stack, [Fault(kind="pd_dead", target=0, start_s=1e5)])
+    assert e.value.field == "faults[0].start_s"
+
+
+@pytest.mark.parametrize("arg,field", [("nope:1", "--fault[0]"), ("pd_dead:9", "--fault[0].target"),
+                                       ("pd_gain:1,gain_pct=abc", "--fault[0].gain_pct"),
+                                       ("pd_dead:1,start_s=99999", "--fault[0].start_s")])
+def test_cli_bad_fault_exit_2(arg, field, tmp_path, capsys):
+    js = tmp_path / "f.json"
+    assert main(["faults", "--fault", arg, "--json", str(js)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and field in err and not js.exists()
+
+
+# ---------------------------------------------------------------- healthy and paper path
+def test_paper_path_unchanged_without_faults(stack):
+    """No faults + paper policy = the paper loop (bit-identical to before issue 10)."""
+    a = _sim(stack, [], policy="paper")
+    from isci.control.simulation import simulate
+
+    system, sensing, modes = stack
+    b = simulate(system, sensing=sensing, modes=modes, rng=np.random.default_rng(1))
+    assert a.summary == b.summary
+
+
+def test_safeguarded_healthy_run(stack):
+    r = _sim(stack, [])
+    s = r.summary
+    assert s["false_vacancy_steps"] == 0 and s["events"] == [] and s["false_alarms"] == 0
+    assert s["error_m"]["mean"] < 0.1
+
+
+# ---------------------------------------------------------------- PD faults flagged with class (must-hold 1/3)
+@pytest.mark.parametrize("fault,cls", [
+    (dict(kind="pd_dead"), "dead"),
+    (dict(kind="pd_stuck"), "stuck"),
+    (dict(kind="pd_gain", gain_pct=20.0), "drift"),
+    (dict(kind="pd_gain", gain_pct=-20.0), "drift"),
+])
+def test_pd_fault_flagged_within_5s_and_excluded(stack, fault, cls):
+    f = Fault(target=3, start_s=6.0, **fault)
+    r = _sim(stack, [f])
+    ev = [e for e in r.summary["events"] if e.get("pd") == 3]
+    assert ev and ev[0]["class"] == cls and 0 <= ev[0]["t_s"] - 6.0 <= 5.0
+    assert all(e.get("pd") == 3 for e in r.summary["events"])  # no healthy PD flagged
+    assert r.summary["false_vacancy_steps"] == 0
+    healthy = _sim(stack, [])
+    assert r.summary["error_m"]["mean"] <= 2 * healthy.summary["error_m"]["mean"]
+    tl = r.timeline
+    assert tl["excluded_pds"][-1, 3] and tl["excluded_pds"][-1].sum() == 1
+
+
+def test_ambient_step_rejected_by_common_mode(stack):
+    """A uniform ambient step is a common-mode change: no false vacancy, no flag, error as healthy."""
+    r = _sim(stack, [Fault(kind="ambient_step", start_s=6.0, lx=200.0, region="uniform")])
+    h = _sim(stack, [])
+    assert r.summary["false_vacancy_steps"] == 0 and r.summary["events"] == []
+    assert r.summary["error_m"]["mean"] <= 1.01 * h.summary["error_m"]["mean"]
+
+
+# ---------------------------------------------------------------- health monitor: one healthy hour
+def test_health_monitor_one_hour_healthy_no_flag(stack):
+    """36,000 samples (1 h at 0.1 s) of healthy empty-room readings through the safeguarded
+    controller's sensing: no PD is flagged and the false-alarm rate stays near alpha."""
+    from isci.control.raw_loop import _noise_consts
+    from isci.control.safeguarded import SafeController
+
+    system, sensing, modes = stack
+    ctl = SafeController(system, sensing, modes)
+    G = sensing.empty_gain
+    c0, c1, R = _noise_consts(sensing)
+    rng = np.random.default_rng(12345)
+    T = 36_000
+    rx = ctl.powers_w @ G
+    sig = np.sqrt(c0 + c1 * rx) / R
+    r = rx[None, :] + sig[None, :] * rng.standard_normal((T, len(rx)))
+    det = 0
+    for k in range(T):
+        det += ctl.step(r[k], 0.1 * k).detected
+    assert not ctl.health.flagged.any() and not ctl.led.flagged.any()
+    assert det / T <= 3e-3  # nominal alpha = 1e-3 (binomial: mean 36, sd 6)
+
+
+# ---------------------------------------------------------------- a person standing still is not absorbed
+def test_standing_person_not_absorbed_one_hour(stack):
+    """A person standing still for one hour (36,000 samples, noise-free apart from the PD noise):
+    still detected and located on the last sample as on the first."""
+    from isci.control.raw_loop import _noise_consts
+    from isci.control.safeguarded import SafeController
+
+    system, sensing, modes = stack
+    ctl = SafeController(system, sensing, modes)
+    G = sensing.empty_gain
+    c0, c1, R = _noise_consts(sensing)
+    rng = np.random.default_rng(7)
+    x = system.regions.mic.center + np.array([0.03, -0.02])
+    D = sensing.change_at(x)
+    first = last = None
+    for k in range(36_000):
+        p = ctl.powers_w
+        rx = p @ (G + D)
+        d = ctl.step(rx + np.sqrt(c0 + c1 * rx) / R * rng.standard_normal(len(rx)), 0.1 * k)
+        if k == 20:
+            first = d
+        last = d
+    assert first.detected and last.detected and last.mode == "enhanced"
+    assert np.hypot(*(last.tracked_xy - x)) < 0.15
+
+
+# ---------------------------------------------------------------- exact sensing during fades
+def test_fingerprints_exact_at_intermediate_powers(stack):
+    """F(a) = D a for any power vector: a noise-free reading at a candidate under a power vector
+    halfway through a fade is located exactly at that candidate."""
+    from isci.sensing.robust import RobustMatcher
+
+    system, sensing, modes = stack
+    rm = RobustMatcher(sensing, "planar")
+    a = 0.37 * modes["no_user"].powers_w + 0.63 * modes["enhanced"].powers_w
+    rng = np.random.default_rng(0)
+    keep = np.ones(sensing.N, bool)
+    for k in rng.choice(sensing.K, 30, replace=False):
+        y = a @ sensing.D[k]
+        m = rm.match(y, a, keep)
+        assert m.detected and m.index == k
+        np.testing.assert_allclose(rm.signatures(a)[k], np.einsum("i,ij->j", a, sensing.D[k]), rtol=1e-12)
+
+
+def test_fade_is_linear_ramp_with_dali_time(stack):
+    from isci.control.safeguarded import SafeController
+
+    system, sensing, modes = stack
+    ctl = SafeController(system, sensing, modes)
+    ctl.t_prev = 0.0
+    ctl._set_target("enhanced", 0.0)
+    p0, p1 = modes["no_user"].powers_w, modes["enhanced"].powers_w
+    ctl._advance_fade(0.0, 0.1)  # 0.1 s of the 0.7 s fade-up
+    np.testing.assert_allclose(ctl.powers_w, p0 + (p1 - p0) / 7, rtol=1e-12)
+    ctl._advance_fade(0.6, 0.1)
+    np.testing.assert_allclose(ctl.powers_w, p1)
+
+
+# ---------------------------------------------------------------- hold, hysteresis, tracker
+def test_vacancy_hold_and_boundary_hysteresis(stack):
+    from isci.control.safeguarded import SafeController
+
+    system, sensing, modes = stack
+    ctl = SafeController(system, sensing, modes)
+    mic = system.regions.mic
+    c = mic.center
+    u = np.array([1.0, 0.0])
+    inside = c + u * (mic.radius - 0.01)
+    just_out = c + u * (mic.radius + 0.05)   # within the 0.1 m hysteresis
+    far_out = c + u * (mic.radius + 0.2)
+    assert ctl.region_of(*just_out, current="activity") == "activity"
+    assert ctl.region_of(*just_out, current="non_activity") == "non_activity"
+    assert ctl.region_of(*inside, current="non_activity") == "activity"
+    assert ctl.region_of(*far_out, current="activity") in ("non_activity", "outside")
+
+
+def test_tracker_rejects_single_outlier():
+    from isci.control.tracker import AlphaBetaTracker
+
+    tr = AlphaBetaTracker()
+    for k in range(10):
+        x = tr.update(np.array([1.0 + 0.05 * k, 2.0]), 0.1)
+    x_out = tr.update(np.array([4.0, 0.5]), 0.1)  # a multi-metre outlier
+    assert np.hypot(*(x_out - np.array([1.5, 2.0]))) < 0.1
+    for _ in range(4):  # the person really moved: re-acquired after reacquire_steps
+        x = tr.update(np.array([4.0, 0.5]), 0.1)
+    np.testing.assert_allclose(x, [4.0, 0.5])
+
+
+# ---------------------------------------------------------------- state save / restore (for issue 14)
+def test_state_dict_round_trip(stack):
+    from isci.control.raw_loop import _noise_consts
+    from isci.control.safeguarded import SafeController
+
+    system, sensing, modes = stack
+    a, b = SafeController(system, sensing, modes), SafeController(system, sensing, modes)
+    G = sensing.empty_gain
+    c0, c1, R = _noise_consts(sensing)
+    rng = np.random.default_rng(3)
+    D = sensing.change_at(system.regions.mic.center)
+    reads = []
+    for k in range(60):
+        rx = a.powers_w @ (G + (D if k > 20 else 0 * G))
+        reads.append(rx + np.sqrt(c0 + c1 * rx) / R * rng.standard_normal(len(rx)))
+        a.step(reads[-1], 0.1 * k)
+    s = json.loads(json.dumps(a.state_dict()))
+    b.load_state_dict(s)
+    for k in range(60, 80):
+        rx = a.powers_w @ (G + D)
+        r = rx + np.sqrt(c0 + c1 * rx) / R * rng.standard_normal(len(rx))
+        da, db = a.step(r, 0.1 * k), b.step(r, 0.1 * k)
+        assert da.mode == db.mode and np.array_equal(da.powers_w, db.powers_w)
+
+
+# ---------------------------------------------------------------- isci faults JSON (must-hold 5)
+def test_cli_faults_json_schema(tmp_path, capsys):
+    sc = default_scenario().with_overrides(dict(FAST, **{"receiver.grid_spacing_m": 0.1}))
+    f = tmp_path / "s.toml"
+    sc.to_toml(f)
+    js = tmp_path / "f.json"
+    assert main(["faults", str(f), "--fault", "pd_dead:2,start_s=5", "--empty-s", "10", "--json", str(js)]) == 0
+    d = json.loads(js.read_text())
+    assert set(d) == {"scenario", "faults"}
+    cases = [d["faults"]["healthy"]] + d["faults"]["cases"]
+    from isci.scenario import FAULT_KINDS
+
+    for c in cases:
+        assert {"fault", "target", "false_vacancy_pct", "false_alarm_pct", "detection_delay_s", "flagged",
+                "error_m", "compliance_pct", "energy_j"} <= set(c)
+        assert set(c["error_m"]) == {"mean", "median", "p95", "max"}
+    assert d["faults"]["cases"][0]["fault"] in FAULT_KINDS and d["faults"]["cases"][0]["flagged"]
+    assert "pd_dead" in capsys.readouterr().out
