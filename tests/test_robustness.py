@@ -24,6 +24,21 @@ def stack():
     return system, SensingModel(system), solve_modes(system)
 
 
+@pytest.fixture(scope="module")
+def paper_stack():
+    """The default (paper) scenario, as must-hold 1 states it."""
+    from isci.optimize import solve_modes
+    from isci.sensing import SensingModel
+
+    system = System(default_scenario())
+    return system, SensingModel(system), solve_modes(system)
+
+
+@pytest.fixture(scope="module")
+def paper_healthy(paper_stack):
+    return _sim(paper_stack, [])
+
+
 def _sim(stack, faults, policy="safeguarded", seed=1):
     from isci.control.simulation import simulate
 
@@ -128,18 +143,34 @@ def test_safeguarded_healthy_run(stack):
     (dict(kind="pd_stuck"), "stuck"),
     (dict(kind="pd_gain", gain_pct=20.0), "drift"),
     (dict(kind="pd_gain", gain_pct=-20.0), "drift"),
+    (dict(kind="pd_offset", offset_w=2e-5), "drift"),
 ])
-def test_pd_fault_flagged_within_5s_and_excluded(stack, fault, cls):
-    f = Fault(target=3, start_s=6.0, **fault)
-    r = _sim(stack, [f])
+def test_pd_fault_flagged_within_5s_and_excluded(paper_stack, paper_healthy, fault, cls):
+    f = Fault(target=3, start_s=10.0, **fault)
+    r = _sim(paper_stack, [f])
     ev = [e for e in r.summary["events"] if e.get("pd") == 3]
-    assert ev and ev[0]["class"] == cls and 0 <= ev[0]["t_s"] - 6.0 <= 5.0
+    assert ev and ev[0]["class"] == cls and 0 <= ev[0]["t_s"] - 10.0 <= 5.0
     assert all(e.get("pd") == 3 for e in r.summary["events"])  # no healthy PD flagged
     assert r.summary["false_vacancy_steps"] == 0
-    healthy = _sim(stack, [])
-    assert r.summary["error_m"]["mean"] <= 2 * healthy.summary["error_m"]["mean"]
+    assert r.summary["error_m"]["mean"] <= 2 * paper_healthy.summary["error_m"]["mean"]
     tl = r.timeline
     assert tl["excluded_pds"][-1, 3] and tl["excluded_pds"][-1].sum() == 1
+
+
+@pytest.mark.parametrize("kind,cls", [("led_dead", "dead"), ("led_stuck", "stuck")])
+def test_led_not_following_command_flagged_and_modes_resolved(paper_stack, paper_healthy, kind, cls):
+    """An LED that dies (or sticks, seen at the next command change) is flagged with its class
+    from the PD readings alone, the modes are re-solved without it, and nobody loses light."""
+    r = _sim(paper_stack, [Fault(kind=kind, target=1, start_s=10.0)])
+    ev = [e for e in r.summary["events"] if "led" in e]
+    assert ev and ev[0]["led"] == 1 and ev[0]["class"] == cls
+    assert not any("pd" in e for e in r.summary["events"])
+    assert r.summary["false_vacancy_steps"] == 0
+    assert r.summary["error_m"]["mean"] <= 2 * paper_healthy.summary["error_m"]["mean"]
+    ctl = r.controller
+    assert set(ctl.resolved) == {"uniformity", "enhanced"}
+    if kind == "led_dead":  # the re-solved modes command nothing useful from the dead LED
+        assert ctl.ref.led_fixed[1] == 0.0
 
 
 def test_ambient_step_rejected_by_common_mode(stack):

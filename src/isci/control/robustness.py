@@ -40,7 +40,7 @@ def standard_faults(n_pd: int, n_led: int, onset_s: float = 10.0, pds=None, leds
                 Fault(kind="pd_stuck", target=j, start_s=onset_s),
                 Fault(kind="pd_gain", target=j, start_s=onset_s, gain_pct=20.0),
                 Fault(kind="pd_gain", target=j, start_s=onset_s, gain_pct=-20.0),
-                Fault(kind="pd_offset", target=j, start_s=onset_s, offset_w=1e-6),
+                Fault(kind="pd_offset", target=j, start_s=onset_s, offset_w=2e-5),
                 Fault(kind="pd_noise", target=j, start_s=onset_s, noise_factor=10.0)]
     for i in (range(n_led) if leds is None else leds):
         out += [Fault(kind="led_dead", target=i, start_s=onset_s),

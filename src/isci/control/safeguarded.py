@@ -34,7 +34,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, SolverError
 from ..sensing.health import LEDMonitor, PDHealthMonitor
 from ..sensing.reference import ReferenceTracker
 from ..sensing.robust import RobustMatcher
@@ -109,6 +109,13 @@ class SafeController:
         self._pending = None             # (mode, since_s): a lower-power mode waiting for hysteresis_s
         self.last_detect_s = -math.inf
         self.t_prev = None
+        self._prev_res = None
+        self._prev_p = self.p.copy()
+        self._nstep = 0
+        self._acc_p0 = None
+        self._acc_dr = None
+        self._prev_y = None
+        self._prev_k = -1
 
     @property
     def powers_w(self) -> np.ndarray:
@@ -130,7 +137,11 @@ class SafeController:
                 "mode": self.mode, "region": self.region, "powers_w": self.p.tolist(), "fade": fade,
                 "pending": None if self._pending is None else list(self._pending),
                 "last_detect_s": None if not math.isfinite(self.last_detect_s) else self.last_detect_s,
-                "t_prev_s": self.t_prev,
+                "t_prev_s": self.t_prev, "steps": self._nstep, "prev_powers_w": self._prev_p.tolist(),
+                "prev_fix_index": self._prev_k,
+                "prev_change_w": None if self._prev_y is None else [float(v) for v in self._prev_y],
+                "prev_residual_w": None if self._prev_res is None else
+                [None if not np.isfinite(v) else float(v) for v in self._prev_res],
                 "mode_powers_w": {m: p.tolist() for m, p in self.mode_powers_w.items()},
                 "mode_fallback": dict(self.mode_fallback), "resolved": self.resolved,
             },
@@ -150,6 +161,13 @@ class SafeController:
         self._pending = None if c["pending"] is None else (c["pending"][0], float(c["pending"][1]))
         self.last_detect_s = -math.inf if c["last_detect_s"] is None else float(c["last_detect_s"])
         self.t_prev = c["t_prev_s"]
+        self._nstep = int(c["steps"])
+        self._prev_p = np.asarray(c["prev_powers_w"], float)
+        self._prev_k = int(c["prev_fix_index"])
+        self._prev_y = None if c["prev_change_w"] is None else np.asarray(c["prev_change_w"], float)
+        self._acc_p0 = self._acc_dr = None
+        pr = c["prev_residual_w"]
+        self._prev_res = None if pr is None else np.array([np.nan if v is None else v for v in pr], float)
         self.mode_powers_w = {m: np.asarray(p, float) for m, p in c["mode_powers_w"].items()}
         self.mode_fallback = {m: bool(v) for m, v in c["mode_fallback"].items()}
         self.resolved = dict(c["resolved"])
@@ -192,8 +210,14 @@ class SafeController:
 
         self.mode_powers_w["no_user"] = command(lo)
         probs = system_problems(self.system)
+        lo = np.clip(lo, 0.0, sc.leds.p_max_w)
+        hi = np.clip(np.maximum(hi, lo), 0.0, None)
         for m in ("uniformity", "enhanced"):
-            r = solve_problem(replace(probs[m], p_lo=lo.copy(), p_hi=hi.copy()), m, noise=self.system.noise)
+            try:
+                r = solve_problem(replace(probs[m], p_lo=lo.copy(), p_hi=hi.copy()), m, noise=self.system.noise)
+            except SolverError as err:  # keep the powers in force and say so
+                self.resolved[m] = {"status": "solver_error", "message": str(err)}
+                continue
             self.mode_powers_w[m] = command(np.asarray(r.powers_w, float))
             self.mode_fallback[m] = bool(r.fallback)
             self.resolved[m] = {"status": r.status, "total_power_w": float(r.total_power_w),
@@ -232,48 +256,88 @@ class SafeController:
         ref, health, led = self.ref, self.health, self.led
         ref.predict(dt)
         events = []
-        for _ in range(3):  # re-match after a new flag (at most a couple of times)
+        self._nstep += 1
+        led_done = False
+        for _ in range(4):  # re-match after a new flag
             a = ref.actual(p)
             y = r - ref.reference(p)
             keep = health.keep
             m = self.matcher.match(y, a, keep)
-            sig = self.matcher.sigma0(a)
-            expected = a @ ref.G + ref.b
             if not self.cfg.health:
                 break
+            sig = self.matcher.sigma0(a)
+            expected = a @ ref.G + ref.b
+            res = m.residual  # signed post-match residual (N,) W, NaN on excluded PDs
+            dr_w = None if self._prev_res is None else (res - self._prev_res) / (sig * math.sqrt(2.0))
+            if self._prev_y is None:
+                led_done = True
+            # ---- LED test: the sample-to-sample change has one LED's pattern (incl. its share
+            # of the person's signature), not a smooth common-mode one
+            if self.cfg.led_monitor and dr_w is not None and keep.sum() >= 3 and not led_done:
+                w = 1.0 / sig[keep]
+                # the person's signature at the previous (trusted) fix, under the old and new powers
+                body = self.sensing.D[self._prev_k] if self._prev_k >= 0 else np.zeros_like(ref.G)
+                H_w = (ref.G + body)[:, keep] * w[None, :]
+                C_w = self.matcher.C[keep, :1] * w[:, None]  # uniform light change only
+                a_p = ref.actual(self._prev_p)
+                dy = (y - self._prev_y) - (a - a_p) @ body
+                dy_w = dy / sig  # whitened by one sample's std: delta comes out in W
+                dr_k = np.where(np.isfinite(dy_w[keep]), dy_w[keep], 0.0)
+                # during a command change (fade) the per-sample changes are summed, so an LED
+                # that follows its command only partly shows its whole error
+                changing = self._acc_p0 is not None or np.any(p != self._prev_p)
+                if changing:
+                    if self._acc_p0 is None:
+                        self._acc_p0, self._acc_dr = self._prev_p.copy(), np.zeros(self.sensing.N)
+                    self._acc_dr = self._acc_dr + np.where(np.isfinite(dy_w), dy_w, 0.0)
+                    dr_k = self._acc_dr[keep]
+                    p_from = self._acc_p0
+                else:
+                    p_from = self._prev_p
+                a_prev = ref.actual(p_from)
+                ev = led.update(t_s, dr_k, H_w, C_w, p, a, a - a_prev, p - p_from)
+                if not changing or ev is not None or self._fade is None:
+                    self._acc_p0 = None
+                if ev is not None:
+                    i = ev["led"]
+                    if ev["class"] == "depreciated":
+                        ref.set_led(i, factor=ev["factor"])  # output / command
+                    else:
+                        ref.set_led(i, fixed_w=ev["actual_w"])
+                    if ev["command_change"]:  # keep the reference at the previous powers unchanged
+                        ref.b = ref.b + (a_prev - ref.actual(p_from)) @ ref.G
+                    events.append({"led": i, "class": ev["class"], "t_s": float(t_s),
+                                   "actual_w": float(ev["actual_w"])})
+                    self._resolve_modes()
+                    led_done = True
+                    continue
+            new = []
+            if dr_w is not None:
+                new = health.step_update(t_s, dr_w, keep, res / sig, sig, expected)
             vacant = (not m.detected) and (t_s - self.last_detect_s) >= VACANT_CONFIRM_S
-            new = health.update(t_s, r, sig, expected, m.residual / sig, vacant)
-            if not new and m.detected and health.needs_outlier_test(m.stat, m.loss):
-                F, w, P, Tw, t2, thr, dof = self.matcher._prepared(a, keep)
+            new += health.update(t_s, r, sig, expected, res / sig, vacant)
+            if not new and m.detected and (health.needs_outlier_test(m.stat, m.loss) or health.suspect.any()):
+                dof = self.matcher._prepared(a, keep)[6]
                 loo = self.matcher.loo_losses(y, a, keep)
                 new = health.outlier_update(t_s, loo, m.loss / max(dof, 1), sig, expected)
-                if not new and not health.pending and self.cfg.led_monitor:
-                    body = self.sensing.D[m.index] if m.index >= 0 else None
-                    ev = led.update(t_s, (m.residual[keep] * w) @ P, keep, sig, P, p, a, body)
-                    if ev is not None:
-                        i = ev["led"]
-                        if ev["class"] == "depreciated":
-                            ref.set_led(i, factor=ev["factor"])
-                        else:
-                            ref.set_led(i, fixed_w=ev["actual_w"])
-                        events.append({"led": i, "class": ev["class"], "t_s": float(t_s)})
-                        self._resolve_modes()
-                        continue
-            elif not new:
+            elif not new and not m.detected:
                 health.clear_suspicion()
-                led.clear_suspicion()
             if new:
                 ref.frozen = health.flagged.copy()
                 events += [{"pd": j, "class": health.kind[j], "t_s": float(t_s)} for j in new]
                 continue
             break
+        self._prev_res = m.residual.copy()
+        self._prev_y = y.copy()
+        self._prev_k = int(m.index) if m.detected else -1
+        self._prev_p = p.copy()
         self.last_match = m
-        suspected = health.pending or led.pending
+        suspected = health.pending
         # a detection the fingerprints do not explain (and no PD / LED fault explains it either)
         # is not a person: a stale reference (drift absorbed nowhere yet, a departed person's
         # ghost); it is re-learned like an empty room
         unexplained = bool(m.detected) and health.unexplained(m.stat, m.loss)
-        detected = bool(m.detected) and not suspected and not unexplained
+        detected = bool(m.detected) and not unexplained
         # ---- reference: re-learned while vacant; while occupied only the common mode is
         # rejected per step (in the matcher), nothing is learned, so a person is never absorbed
         if not suspected:

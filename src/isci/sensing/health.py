@@ -84,6 +84,7 @@ class PDHealthMonitor:
         self.kind = [""] * self.N
         self.since_s = np.full(self.N, np.nan)
         self.suspect = np.zeros(self.N, int)
+        self._step = None
         self.events: list[dict] = []
 
     @property
@@ -93,7 +94,7 @@ class PDHealthMonitor:
     @property
     def pending(self) -> bool:
         """A PD is suspected but not yet flagged (the reference is not updated meanwhile)."""
-        return bool(self.suspect.any())
+        return bool(self.suspect.any()) or self._step is not None
 
     def _flag(self, j: int, kind: str, t_s: float) -> None:
         if self.flagged[j]:
@@ -173,24 +174,59 @@ class PDHealthMonitor:
         ok = bool(np.isfinite(loo[j]) and loo[j] < 0.1 * full_loss_per_dof and loo[j] < 0.25 * second)
         new: list[int] = []
         if not ok:
-            self.suspect[:] = 0
+            self.suspect = np.maximum(self.suspect - 1, 0)  # leaky: an intermittent fault still builds up
             return new
         self.suspect[np.arange(self.N) != j] = 0
-        self.suspect[j] += 1
-        if self.suspect[j] >= self.confirm:
+        self.suspect[j] += 2
+        if self.suspect[j] >= 2 * self.confirm:
             self._flag(j, self._classify(j, float(sigma[j]), float(expected[j])), t_s)
             new.append(j)
         return new
 
+    def step_update(self, t_s: float, dr_w, keep, e_w, sigma, expected) -> list[int]:
+        """Temporal step test: ``dr_w`` (N,) whitened residual of the sample-to-sample change
+        (after the modelled power and matched-signature changes; NaN on excluded PDs),
+        ``e_w`` (N,) whitened post-match residual. A change concentrated on one PD (97 % of
+        an energy above (5 threshold)^2) starts a suspicion; it is flagged when the PD's
+        residual level stays shifted by at least half the step for ``confirm`` samples
+        (a persistent step: gain, offset, dead, stuck at another value), cancelled otherwise
+        (a spike)."""
+        new: list[int] = []
+        d = np.where(keep & np.isfinite(dr_w), dr_w, 0.0)
+        e = np.where(np.isfinite(e_w), e_w, 0.0)
+        if self._step is not None:
+            j, delta, base, count = self._step
+            shift = e[j] - base
+            if keep[j] and np.sign(shift) == np.sign(delta) and abs(shift) > 0.5 * abs(delta):
+                count += 1
+                self._step = (j, delta, base, count)
+                if count >= self.confirm:
+                    self._step = None
+                    self._flag(j, self._classify(j, float(sigma[j]), float(expected[j])), t_s)
+                    new.append(j)
+            else:
+                self._step = None
+            return new
+        E = float(d @ d)
+        if E > (5.0 * self.threshold) ** 2:
+            j = int(np.argmax(d * d))
+            if d[j] * d[j] > 0.97 * E:
+                n = min(self.n, self.W) - 1
+                base = float(np.mean(self.e[-1 - n:-1, j])) if n > 0 else 0.0
+                self._step = (j, float(d[j]) * np.sqrt(2.0), base, 0)
+        return new
+
     def clear_suspicion(self) -> None:
-        self.suspect[:] = 0
+        self.suspect = np.maximum(self.suspect - 1, 0)
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
         return {"flagged": self.flagged.tolist(), "kind": list(self.kind),
                 "since_s": [None if not np.isfinite(x) else float(x) for x in self.since_s],
                 "events": list(self.events), "readings_w": self.r.tolist(), "residuals": self.e.tolist(),
-                "samples": int(self.n), "suspect": self.suspect.tolist(), "vacant_run": int(self.vacant_run)}
+                "samples": int(self.n), "suspect": self.suspect.tolist(), "vacant_run": int(self.vacant_run),
+                "step": None if self._step is None else [int(self._step[0]), float(self._step[1]),
+                                                          float(self._step[2]), int(self._step[3])]}
 
     def load_state_dict(self, d: dict) -> None:
         self.flagged = np.asarray(d["flagged"], bool)
@@ -202,6 +238,8 @@ class PDHealthMonitor:
         self.n = int(d["samples"])
         self.suspect = np.asarray(d["suspect"], int)
         self.vacant_run = int(d.get("vacant_run", 0))
+        st = d.get("step")
+        self._step = None if st is None else (int(st[0]), float(st[1]), float(st[2]), int(st[3]))
 
 
 class LEDMonitor:
@@ -241,60 +279,63 @@ class LEDMonitor:
         self.suspect[:] = 0
         self._acc[:] = 0.0
 
-    def update(self, t_s: float, e_w, keep, sigma, P, p_cmd, a_model, body=None) -> dict | None:
-        """One step. ``e_w`` (n,) whitened projected residual over the kept PDs, ``keep`` (N,),
-        ``sigma`` (N,) W, ``P`` (n, n) the matcher's projector, ``p_cmd``/``a_model`` (M,) W,
-        ``body`` (M, N) the change tensor D at the matched candidate (None: nobody), so an
-        LED's error includes its share of the person's signature.
+    def update(self, t_s: float, dr_w, H_w, C_w, p_cmd, a_model, da_model, dp_cmd=None) -> dict | None:
+        """One step of the temporal LED test.
 
-        Returns ``{"led": i, "class": ..., "actual_w": ..., "factor": ... | None}`` when LED i
-        is flagged or re-classified at this step, else None.
+        ``dr_w`` (n,) whitened residual of the sample-to-sample change over the kept PDs
+        (the modelled change ``da_model @ (G + D_k*)`` and the matched signature change
+        removed), ``H_w`` (M, n) whitened per-LED patterns ``G_i + D[k*, i]``, ``C_w`` (n, r)
+        whitened common-mode basis, ``p_cmd``/``a_model``/``da_model`` (M,) W commanded,
+        modelled actual output and its modelled change since the previous sample, ``dp_cmd``
+        (M,) W the commanded change (default ``da_model``).
+
+        LED i is the cause when the change's energy exceeds ``(500 threshold)^2`` (a walking
+        person changes the readings by ~1,000 noise std per sample at most), its pattern
+        leaves less than 2 % of that energy unexplained and less than the uniform
+        (ambient) pattern leaves. Returns the event dict (``led``,
+        ``class``: dead / stuck / depreciated, ``actual_w``, ``factor``, ``command_change``,
+        ``delta_w``) or None. Consecutive steps of one fade confirm each other.
         """
-        H = self.G if body is None else self.G + body  # (M, N): per-LED pattern incl. the body at k*
-        g = (H[:, keep] / np.asarray(sigma)[keep][None, :]) @ P  # (M, n)
-        gg = np.einsum("mn,mn->m", g, g)
-        proj = g @ e_w
-        energy = float(e_w @ e_w)
+        E = float(dr_w @ dr_w)
+        if E < (500.0 * self.threshold) ** 2:  # far above a walking person's sample-to-sample change
+            return None
+        hh = np.einsum("mn,mn->m", H_w, H_w)
+        proj = H_w @ dr_w
         with np.errstate(divide="ignore", invalid="ignore"):
-            expl = np.where(gg > 0, proj * proj / gg, 0.0)
+            expl = np.where(hh > 0, proj * proj / hh, 0.0)
         i = int(np.argmax(expl))
-        if energy < self.threshold ** 2 or expl[i] < 0.8 * energy:
-            self.suspect[:] = 0
-            self._acc[:] = 0.0
-            return None
-        delta = float(proj[i] / gg[i])
-        self.suspect[np.arange(self.M) != i] = 0
-        self._acc[np.arange(self.M) != i] = 0.0
-        self.suspect[i] += 1
-        self._acc[i] += delta
-        if self.suspect[i] < self.confirm:
-            return None
-        delta = self._acc[i] / self.suspect[i]
-        self.suspect[i] = 0
-        self._acc[i] = 0.0
-        actual = max(0.0, float(a_model[i]) + delta)
-        cmd = float(p_cmd[i])
-        est = self.estimates[i]
-        est.append((cmd, actual))
-        if cmd > 0 and actual < 0.05 * cmd:
-            kind, factor = "dead", None
-            actual = 0.0
-        elif len(est) >= 2 and abs(est[-1][0] - est[-2][0]) > 1e-9:
-            (c1, a1), (c2, a2) = est[-2], est[-1]
-            r1, r2 = (a1 / c1 if c1 > 0 else np.inf), (a2 / c2 if c2 > 0 else np.inf)
-            if np.isfinite(r1) and np.isfinite(r2) and abs(r1 - r2) <= 0.05 * max(r1, r2) \
-                    and abs(a1 - a2) > 0.02 * max(a1, a2):
-                kind, factor = "depreciated", a2 / c2
-            else:
-                kind, factor = "stuck", None
+        res_i = E - expl[i]
+        if C_w.shape[1]:
+            Q, _ = np.linalg.qr(C_w)
+            res_c = E - float(np.sum((Q.T @ dr_w) ** 2))
         else:
-            kind, factor = "stuck", None
+            res_c = E
+        if not (res_i < 0.02 * E and res_i < res_c):
+            return None
+        delta = float(proj[i] / hh[i])  # W: actual change minus modelled change
+        cmd, am, dam = float(p_cmd[i]), float(a_model[i]), float(da_model[i])
+        dp = dam if dp_cmd is None else float(dp_cmd[i])
+        actual = max(0.0, am + delta)
+        changed = abs(dp) > 1e-3 * max(abs(cmd), 1e-9)
+        factor = None
+        if actual < 0.05 * max(cmd, 1e-9):
+            kind, actual = "dead", 0.0
+        elif not changed:
+            kind = "stuck"  # the output moved without a command
+        else:
+            rho = (dam + delta) / dp  # actual change / commanded change
+            if 0.2 <= rho <= 1.5:
+                kind, factor = "depreciated", rho
+            else:
+                kind = "stuck"
         first = not self.flagged[i]
         self.flagged[i] = True
         self.kind[i] = kind
         if first:
             self.since_s[i] = t_s
-        ev = {"led": i, "class": kind, "actual_w": actual, "factor": factor, "t_s": float(t_s)}
+        self.estimates[i].append((cmd, actual))
+        ev = {"led": i, "class": kind, "actual_w": actual, "factor": factor, "t_s": float(t_s),
+              "command_change": bool(changed), "delta_w": delta}
         self.events.append(ev)
         return ev
 
