@@ -304,7 +304,7 @@ class Control(_Strict):
                        gt=0, le=100)
     reacquire_steps: int = _f(4, "-", "consecutive mutually consistent outliers that re-initialise the track",
                               ge=1, le=1000)
-    reference_tau_s: float = _f(5.0, "s", "time constant of the empty-room reference re-learned while vacant",
+    reference_tau_s: float = _f(1.0, "s", "time constant of the empty-room reference re-learned while vacant",
                                 gt=0, le=1e6)
     common_mode: Literal["none", "uniform", "planar"] = _f(
         "planar", "-", "common-mode light changes rejected per step: none, uniform (1), planar (3 patterns)")

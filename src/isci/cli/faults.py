@@ -14,6 +14,8 @@ def register(sub) -> None:
     p.add_argument("--pds", default=None, help="standard matrix on these PDs only, e.g. 0,3 (default all)")
     p.add_argument("--leds", default=None, help="standard matrix on these LEDs only (default all)")
     p.add_argument("--empty-s", type=float, default=30.0, help="length of the empty-room run, s (default 30)")
+    p.add_argument("--still", type=int, default=4, help="standing-still positions (default 4, half in W)")
+    p.add_argument("--still-s", type=float, default=20.0, help="seconds per standing-still position (default 20)")
     p.add_argument("--json", metavar="FILE", help="write the JSON (docs/robustness.md) to FILE")
     p.set_defaults(handler=run)
 
@@ -57,6 +59,10 @@ def run(args) -> int:
     js = check_output_path(args.json) if args.json else None
     if not args.empty_s > 0:
         raise InputError("--empty-s", args.empty_s, "must be > 0")
+    if args.still < 0:
+        raise InputError("--still", args.still, "must be >= 0")
+    if not args.still_s > 0:
+        raise InputError("--still-s", args.still_s, "must be > 0")
     sc = scenario_from_args(args)
     M, N = len(sc.led_xy()), len(sc.pd_xy())
     faults = [parse_fault_arg(t, k) for k, t in enumerate(args.fault)]
@@ -70,7 +76,7 @@ def run(args) -> int:
     if not faults:
         faults = standard_faults(N, M, pds=_idx(args.pds, "--pds", N), leds=_idx(args.leds, "--leds", M))
     system = System(sc)
-    res = fault_study(system, faults, empty_s=args.empty_s)
+    res = fault_study(system, faults, empty_s=args.empty_s, still=args.still, still_s=args.still_s)
     print(render(res))
     if js is not None:
         after = res["after"]

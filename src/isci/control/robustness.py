@@ -10,11 +10,13 @@ scenario's ``[control]`` defaults), and returns one CASE per fault (docs/robustn
 "compliance_pct", "energy_j"}``
 
 * ``false_vacancy_pct``: occupied steps whose true mode has an illuminance bound but whose
-  applied mode is no_user (lights dropped on an occupant), % of occupied steps (walk);
+  applied mode is no_user (lights dropped on an occupant), % of the occupied steps of the
+  walk and of the standing-still set (``still`` positions, half in W, ``still_s`` each);
 * ``false_alarm_pct``: empty-room steps reported occupied (detected), % of the empty-run
   steps after the fault was flagged (or after the onset when it was never flagged);
 * ``detection_delay_s``: first flag of the faulty PD / LED after the onset (null: never);
-* ``error_m``, ``compliance_pct``, ``energy_j``: of the walk (entry to exit).
+* ``error_m``: localisation error (of the position that drives the lights) over the walk
+  and the standing-still set; ``compliance_pct``, ``energy_j``: of the walk (entry to exit).
 """
 
 from __future__ import annotations
@@ -57,7 +59,28 @@ def _empty(traj: TrajectoryData, seconds: float) -> TrajectoryData:
     return TrajectoryData(t, np.full((n, 2), np.nan), np.full(n, "empty"), "empty", traj.dt_s)
 
 
-def _case(system, sensing, modes, walk, empty, fault, policy, seed) -> dict:
+def still_set(system, n: int, seconds: float, dt_s: float, seed: int) -> list[TrajectoryData]:
+    """``n`` standing-still trajectories of ``seconds`` each: half in W (MIC), half in the
+    non-activity part of I, at seeded random positions (0.1 m clear of the boundaries)."""
+    reg = system.regions
+    rng = np.random.default_rng(seed)
+    out = []
+    T = int(round(seconds / dt_s))
+    while len(out) < n:
+        want_w = len(out) % 2 == 0
+        c, r = (reg.mic.center, reg.mic.radius - 0.1) if want_w else (reg.mec.center, reg.mec.radius - 0.1)
+        ang, rad = rng.uniform(0, 2 * np.pi), r * np.sqrt(rng.uniform())
+        q = c + rad * np.array([np.cos(ang), np.sin(ang)])
+        L, W = reg.room
+        in_w = np.hypot(*(q - reg.mic.center)) <= reg.mic.radius - 0.1
+        ok_room = 0.25 <= q[0] <= L - 0.25 and 0.25 <= q[1] <= W - 0.25
+        if not ok_room or in_w != want_w or (not want_w and np.hypot(*(q - reg.mic.center)) < reg.mic.radius + 0.1):
+            continue
+        out.append(TrajectoryData(np.arange(T) * dt_s, np.tile(q, (T, 1)), np.full(T, "still"), "still", dt_s))
+    return out
+
+
+def _case(system, sensing, modes, walk, empty, fault, policy, seed, still=()) -> dict:
     from ..faults import fault_label
 
     faults = [] if fault is None else [fault]
@@ -65,15 +88,27 @@ def _case(system, sensing, modes, walk, empty, fault, policy, seed) -> dict:
                   rng=np.random.default_rng(seed), fault_rng=np.random.default_rng(seed + 1))
     re = simulate(system, empty, sensing=sensing, modes=modes, faults=faults, policy=policy,
                   rng=np.random.default_rng(seed + 2), fault_rng=np.random.default_rng(seed + 3))
+    rs = [simulate(system, tr, sensing=sensing, modes=modes, faults=faults, policy=policy,
+                   rng=np.random.default_rng(seed + 4 + 2 * q), fault_rng=np.random.default_rng(seed + 5 + 2 * q))
+          for q, tr in enumerate(still)]
     s, tl = rw.summary, rw.timeline
-    occ = walk.occupied
-    bounded = occ & (tl["true_mode"] != "no_user")
-    fv = 100.0 * np.count_nonzero(bounded & (tl["mode"] == "no_user")) / max(int(occ.sum()), 1)
+    n_occ, n_fv, errs = 0, 0, []
+    for run in [rw] + rs:
+        t2, occ = run.timeline, run.trajectory.occupied
+        bounded = occ & (t2["true_mode"] != "no_user")
+        n_occ += int(occ.sum())
+        n_fv += int(np.count_nonzero(bounded & (t2["mode"] == "no_user")))
+        e = t2["error_m"]
+        errs.append(e[np.isfinite(e)])
+    fv = 100.0 * n_fv / max(n_occ, 1)
+    err = np.concatenate(errs)
+    err_stats = ({"mean": float(err.mean()), "median": float(np.median(err)), "p95": float(np.percentile(err, 95)),
+                  "max": float(err.max())} if err.size else s["error_m"])
     kind, target = ("healthy", "-") if fault is None else fault_label(fault)
     delay, flagged, cls = None, False, None
     if fault is not None and kind != "ambient_ramp" and kind != "ambient_step":
         key = "pd" if kind.startswith("pd_") else "led"
-        for ev in s.get("events", []) + re.summary.get("events", []):
+        for ev in s.get("events", []) + re.summary.get("events", []) + [e for x in rs for e in x.summary["events"]]:
             if ev.get(key) == fault.target and ev["t_s"] >= fault.start_s - 1e-9:
                 d = ev["t_s"] - fault.start_s
                 if delay is None or d < delay:
@@ -90,11 +125,12 @@ def _case(system, sensing, modes, walk, empty, fault, policy, seed) -> dict:
     fa = 100.0 * np.count_nonzero(re.timeline["detected"] & win) / max(int(win.sum()), 1)
     return {"fault": kind, "target": target, "false_vacancy_pct": float(fv), "false_alarm_pct": float(fa),
             "detection_delay_s": delay, "flagged": bool(flagged), "flag_class": cls,
-            "error_m": s["error_m"], "compliance_pct": s["compliance_pct"], "energy_j": s["energy_j"]}
+            "error_m": err_stats, "compliance_pct": s["compliance_pct"], "energy_j": s["energy_j"],
+            "walk_error_m": s["error_m"]}
 
 
 def fault_study(system, faults=None, *, sensing=None, modes=None, empty_s: float = 30.0, seed: int | None = None,
-                policies=("paper", "safeguarded"), progress=None) -> dict:
+                policies=("paper", "safeguarded"), progress=None, still: int = 4, still_s: float = 20.0) -> dict:
     """Run the fault matrix (module docstring).
 
     Parameters
@@ -105,6 +141,8 @@ def fault_study(system, faults=None, *, sensing=None, modes=None, empty_s: float
         Length of the empty-room run, s (>= the onset + 5 s).
     seed : int, optional
         Noise seed (default from ``scenario.rng("faults-study")``).
+    still, still_s : int, float
+        The standing-still set: ``still`` positions (half in W), ``still_s`` seconds each.
 
     Returns
     -------
@@ -125,12 +163,17 @@ def fault_study(system, faults=None, *, sensing=None, modes=None, empty_s: float
         if not 0.0 <= f.start_s <= t_end:
             raise InputError(f"--fault[{k}].start_s", f.start_s, f"must lie inside the runs [0, {t_end:g}] s")
     seed = int(system.scenario.rng("faults-study").integers(2**31)) if seed is None else int(seed)
+    stills = still_set(system, still, still_s, walk.dt_s, seed) if still else []
+    for k, f in enumerate(faults):
+        if stills and f.start_s > stills[0].t_s[-1]:
+            raise InputError(f"--fault[{k}].start_s", f.start_s, f"must lie inside the runs [0, {stills[0].t_s[-1]:g}] s")
     out = {}
     for pol in policies:
         name = "after" if pol == "safeguarded" else "before"
-        res = {"policy": pol, "healthy": _case(system, sensing, modes, walk, empty, None, pol, seed), "cases": []}
+        res = {"policy": pol, "healthy": _case(system, sensing, modes, walk, empty, None, pol, seed, stills),
+               "cases": []}
         for f in faults:
-            res["cases"].append(_case(system, sensing, modes, walk, empty, f, pol, seed))
+            res["cases"].append(_case(system, sensing, modes, walk, empty, f, pol, seed, stills))
             if progress is not None:
                 progress(name, res["cases"][-1])
         out[name] = res

@@ -314,8 +314,11 @@ class SafeController:
             new = []
             if dr_w is not None:
                 new = health.step_update(t_s, dr_w, keep, res / sig, sig, expected)
-            vacant = (not m.detected) and (t_s - self.last_detect_s) >= VACANT_CONFIRM_S
-            new += health.update(t_s, r, sig, expected, res / sig, vacant)
+            # vacant: no person (explained detection) for VACANT_CONFIRM_S; the noise test then
+            # looks at the innovation itself
+            vacant = (t_s - self.last_detect_s) >= VACANT_CONFIRM_S and (
+                not m.detected or health.unexplained(m.stat, m.loss))
+            new += health.update(t_s, r, sig, expected, (y / sig) if vacant else (res / sig), vacant)
             if not new and m.detected and (health.needs_outlier_test(m.stat, m.loss) or health.suspect.any()):
                 dof = self.matcher._prepared(a, keep)[6]
                 loo = self.matcher.loo_losses(y, a, keep)

@@ -164,7 +164,7 @@ class PDHealthMonitor:
     def unexplained(self, stat: float, loss: float) -> bool:
         """A detection the fingerprints do not explain (loss above ``unexplained_share`` of the
         energy): not a person."""
-        return stat > self.threshold ** 2 and loss > self.unexplained_share * stat
+        return loss > self.unexplained_share * stat
 
     def outlier_update(self, t_s: float, loo, full_loss_per_dof: float, sigma, expected) -> list[int]:
         """Leave-one-out losses per dof (N,) -> suspicion counters; flag after ``confirm``."""
@@ -255,8 +255,9 @@ class LEDMonitor:
         Consecutive suspicions before a flag.
     """
 
-    def __init__(self, empty_gain, threshold: float = 8.0, confirm: int = 3):
+    def __init__(self, empty_gain, threshold: float = 8.0, confirm: int = 3, cooldown_s: float = 10.0):
         self.G = np.asarray(empty_gain, float)
+        self.cooldown_s = float(cooldown_s)
         self.M, self.N = self.G.shape
         self.threshold = float(threshold)
         self.confirm = int(confirm)
@@ -294,7 +295,9 @@ class LEDMonitor:
         leaves less than 2 % of that energy unexplained and less than the uniform
         (ambient) pattern leaves. Returns the event dict (``led``,
         ``class``: dead / stuck / depreciated, ``actual_w``, ``factor``, ``command_change``,
-        ``delta_w``) or None. Consecutive steps of one fade confirm each other.
+        ``delta_w``) or None. After an event, another LED is not blamed for ``cooldown_s``
+        (10 s): the LED patterns are nearly collinear, and a model error left by the first
+        event must not cascade into others.
         """
         E = float(dr_w @ dr_w)
         if E < (500.0 * self.threshold) ** 2:  # far above a walking person's sample-to-sample change
@@ -312,6 +315,8 @@ class LEDMonitor:
             res_c = E
         if not (res_i < 0.02 * E and res_i < res_c):
             return None
+        if self.events and self.events[-1]["led"] != i and t_s - self.events[-1]["t_s"] < self.cooldown_s:
+            return None  # one LED decision at a time: the patterns are nearly collinear
         delta = float(proj[i] / hh[i])  # W: actual change minus modelled change
         cmd, am, dam = float(p_cmd[i]), float(a_model[i]), float(da_model[i])
         dp = dam if dp_cmd is None else float(dp_cmd[i])
