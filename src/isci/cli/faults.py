@@ -49,8 +49,18 @@ def render(res: dict) -> str:
                         "err max m", "compliance %", "energy J"])
 
 
+def render_costs(c: dict) -> str:
+    rows = [["paper controller", fmt(c["paper"]["energy_j"], 0), fmt(c["paper"]["energy_all_j"], 0)],
+            ["safeguarded (all on)", fmt(c["safeguarded"]["energy_j"], 0), fmt(c["safeguarded"]["energy_all_j"], 0)]]
+    rows += [[f"  cost of {k}", fmt(v["energy_j"], 0), fmt(v["energy_all_j"], 0)] for k, v in c["cost_j"].items()]
+    return ("energy of the healthy walk + 60 s empty room [J]\n"
+            + table(rows, ["controller", "entry to exit", "all steps"]))
+
+
 def run(args) -> int:
-    from ..control.robustness import fault_study, standard_faults
+    from ..control.robustness import fault_study, safeguard_costs, standard_faults
+    from ..optimize import solve_modes
+    from ..sensing import SensingModel
     from ..errors import InputError
     from ..faults import parse_fault_arg
     from ..scenario import PD_FAULT_KINDS
@@ -76,10 +86,16 @@ def run(args) -> int:
     if not faults:
         faults = standard_faults(N, M, pds=_idx(args.pds, "--pds", N), leds=_idx(args.leds, "--leds", M))
     system = System(sc)
-    res = fault_study(system, faults, empty_s=args.empty_s, still=args.still, still_s=args.still_s)
+    sensing, modes = SensingModel(system), solve_modes(system)
+    res = fault_study(system, faults, sensing=sensing, modes=modes, empty_s=args.empty_s, still=args.still,
+                      still_s=args.still_s)
+    costs = safeguard_costs(system, sensing=sensing, modes=modes)
     print(render(res))
+    print()
+    print(render_costs(costs))
     if js is not None:
         after = res["after"]
         write_json(js, {"scenario": system.resolved_scenario() if hasattr(system, "resolved_scenario") else sc.to_dict(),
-                        "faults": {"healthy": after["healthy"], "cases": after["cases"], "before": res["before"]}})
+                        "faults": {"healthy": after["healthy"], "cases": after["cases"], "before": res["before"],
+                                   "safeguard_energy": costs}})
     return 0

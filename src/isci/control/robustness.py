@@ -178,3 +178,46 @@ def fault_study(system, faults=None, *, sensing=None, modes=None, empty_s: float
                 progress(name, res["cases"][-1])
         out[name] = res
     return out
+
+
+#: each safeguard and the [control] overrides that turn it off
+SAFEGUARDS = {
+    "vacancy hold": {"hold_s": 0.0},
+    "hysteresis": {"hysteresis_m": 0.0, "hysteresis_s": 0.0},
+    "fades": {"fade_up_s": 0.0, "fade_down_s": 0.0},
+    "tracker": {"tracker": "none"},
+    "health monitoring": {"health": False, "led_monitor": False},
+}
+
+
+def safeguard_costs(system, *, sensing=None, modes=None, tail_s: float = 60.0, seed: int = 0) -> dict:
+    """Energy cost of each safeguard on the healthy representative trajectory followed by
+    ``tail_s`` seconds of empty room (so the vacancy hold shows).
+
+    Returns ``{"paper": E, "safeguarded": E, "without": {name: E}, "cost_j": {name: E_all_on -
+    E_without}}`` with each ``E = {"energy_j", "energy_all_j"}`` (J, optical; entry to exit and
+    all steps).
+    """
+    from ..optimize import solve_modes
+    from ..sensing import SensingModel
+
+    sensing = SensingModel(system) if sensing is None else sensing
+    modes = solve_modes(system) if modes is None else modes
+    walk = generate_trajectory(system)
+    n = int(round(tail_s / walk.dt_s))
+    t = np.concatenate([walk.t_s, walk.t_s[-1] + walk.dt_s * (1 + np.arange(n))])
+    xy = np.vstack([walk.xy, np.full((n, 2), np.nan)])
+    tr = TrajectoryData(t, xy, np.concatenate([walk.phase, np.full(n, "empty")]), walk.kind, walk.dt_s)
+
+    def energy(policy, control=None):
+        s = simulate(system, tr, sensing=sensing, modes=modes, faults=[], policy=policy, control=control,
+                     rng=np.random.default_rng(seed)).summary
+        return {"energy_j": s["energy_j"], "energy_all_j": s["energy_all"]["energy_j"]}
+
+    base = system.scenario.control
+    out = {"paper": energy("paper"), "safeguarded": energy("safeguarded"), "without": {}, "cost_j": {}}
+    for name, ov in SAFEGUARDS.items():
+        e = energy("safeguarded", base.model_copy(update=ov))
+        out["without"][name] = e
+        out["cost_j"][name] = {k: out["safeguarded"][k] - e[k] for k in e}
+    return out
