@@ -22,7 +22,9 @@ Per step (docs/robustness.md):
    while occupied;
 4. alpha-beta tracker with gating (:class:`isci.control.tracker.AlphaBetaTracker`);
 5. region with distance hysteresis ``hysteresis_m`` at the MEC and MIC, vacancy hold
-   ``hold_s``, time hysteresis ``hysteresis_s`` on changes to a lower-power mode;
+   ``hold_s``, time hysteresis ``hysteresis_s`` on changes to a lower-power mode; a track
+   that jumps (re-acquisition) into a region needing less light is not followed for
+   ``hold_s`` (people walk, fingerprint ambiguities jump);
 6. fades: a change of target powers is a linear ramp over ``fade_up_s`` (more total power)
    or ``fade_down_s`` (less), DALI fade times (IEC 62386-102: 0.7, 1.0, 1.4, 2.0, 2.8 s...).
 """
@@ -116,6 +118,7 @@ class SafeController:
         self._acc_dr = None
         self._prev_y = None
         self._prev_k = -1
+        self._jump_hold = None
 
     @property
     def powers_w(self) -> np.ndarray:
@@ -139,6 +142,7 @@ class SafeController:
                 "last_detect_s": None if not math.isfinite(self.last_detect_s) else self.last_detect_s,
                 "t_prev_s": self.t_prev, "steps": self._nstep, "prev_powers_w": self._prev_p.tolist(),
                 "prev_fix_index": self._prev_k,
+                "jump_hold": None if self._jump_hold is None else list(self._jump_hold),
                 "prev_change_w": None if self._prev_y is None else [float(v) for v in self._prev_y],
                 "prev_residual_w": None if self._prev_res is None else
                 [None if not np.isfinite(v) else float(v) for v in self._prev_res],
@@ -164,6 +168,8 @@ class SafeController:
         self._nstep = int(c["steps"])
         self._prev_p = np.asarray(c["prev_powers_w"], float)
         self._prev_k = int(c["prev_fix_index"])
+        jh = c.get("jump_hold")
+        self._jump_hold = None if jh is None else (jh[0], float(jh[1]))
         self._prev_y = None if c["prev_change_w"] is None else np.asarray(c["prev_change_w"], float)
         self._acc_p0 = self._acc_dr = None
         pr = c["prev_residual_w"]
@@ -367,6 +373,18 @@ class SafeController:
             region = self.region_of(float(xt[0]), float(xt[1]), self.region)
         else:
             region = self.region if self.region != "none" else "outside"
+        # a re-acquisition jump of the track to a region needing less light (an ambiguity of
+        # the fingerprints, not a walk: people do not jump) is not followed for hold_s, unless
+        # the track comes back or nobody is detected any more
+        if (self.cfg.tracker == "alpha-beta" and self.tracker.jumped and present
+                and _RANK[MODE_OF_REGION[region]] < _RANK[MODE_OF_REGION[self.region]]):
+            self._jump_hold = (self.region, float(t_s) + self.cfg.hold_s)
+        if self._jump_hold is not None:
+            held, until = self._jump_hold
+            if not present or t_s >= until or _RANK[MODE_OF_REGION[region]] >= _RANK[MODE_OF_REGION[held]]:
+                self._jump_hold = None
+            else:
+                region = held
         self.region = region
         want = MODE_OF_REGION[region]
         if region == "outside" and present and self.mode != "no_user" and not detected:

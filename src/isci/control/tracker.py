@@ -12,7 +12,7 @@ about ``v dt (1 - alpha) / alpha`` = 5 cm at 0.1 s steps). ``reacquire_steps`` c
 outliers that lie within ``gate_m`` of each other re-initialise the track at the newest
 (the person really is there, e.g. after an ambiguity of the fingerprints), so a single
 multi-metre outlier never moves the lights, and a real jump costs ``reacquire_steps``
-steps. A missed fix coasts the track with the velocity decayed by half per second.
+steps (``jumped`` is True on the step that re-initialises the track). A missed fix coasts the track with the velocity decayed by half per second.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ class AlphaBetaTracker:
         self.reset()
 
     def reset(self) -> None:
+        self.jumped = False
         self.x = np.full(2, np.nan)
         self.v = np.zeros(2)
         self.outliers: list[list[float]] = []
@@ -48,6 +49,7 @@ class AlphaBetaTracker:
     def update(self, z, dt: float) -> np.ndarray:
         """One step with fix ``z`` (2,) m (NaN = no fix); returns the tracked position (2,) m."""
         z = np.asarray(z, float)
+        self.jumped = False
         if not self.active:
             if np.isfinite(z).all():
                 self.x = z.copy()
@@ -65,6 +67,7 @@ class AlphaBetaTracker:
                 self.outliers = []
             self.outliers.append([float(z[0]), float(z[1])])
             if len(self.outliers) >= self.reacquire_steps:
+                self.jumped = True
                 self.x = z.copy()
                 self.v[:] = 0.0
                 self.outliers = []

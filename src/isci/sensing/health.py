@@ -16,8 +16,8 @@
   after ``confirm`` consecutive suspicions. Class: ``noisy`` when its residual's
   sample-to-sample std exceeds 3 x sqrt(2) noise std and its mean is below its std,
   else ``drift`` (gain or offset: indistinguishable at constant power, both a wrong level);
-* vacant only (the whole window): the std of the differences of the innovation above
-  3 x sqrt(2) noise std and above 3 x the median over the PDs -> ``noisy`` (extra noise and
+* vacant only (the whole window): the robust spread (1.4826 MAD) of the differences of the
+  innovation above 6 x sqrt(2) noise std and above 4 x the median over the PDs -> ``noisy`` (extra noise and
   bursts while nobody is there; a transient every PD sees is not a PD fault).
 
 A flagged PD stays excluded (latched) until :meth:`reset`, i.e. until maintenance.
@@ -79,6 +79,7 @@ class PDHealthMonitor:
         self.r = np.zeros((self.W, self.N))      # raw readings, W
         self.e = np.zeros((self.W, self.N))      # whitened residuals (innovation or post-match)
         self.n = 0
+        self._t_last = None
         self.vacant_run = 0
         self.flagged = np.zeros(self.N, bool)
         self.kind = [""] * self.N
@@ -115,7 +116,8 @@ class PDHealthMonitor:
             return "stuck"
         e = self.e[-5:, j]  # the samples since the onset (the outlier test confirms within a few)
         de = np.diff(e)
-        if np.std(de) / np.sqrt(2.0) > max(3.0, abs(np.mean(e))):
+        spread = 1.4826 * np.median(np.abs(de - np.median(de)))
+        if spread / np.sqrt(2.0) > max(6.0, abs(np.median(e))):
             return "noisy"
         return "drift"
 
@@ -127,12 +129,14 @@ class PDHealthMonitor:
         detected, post-match residual otherwise; NaN on excluded PDs); ``vacant``: the
         room is judged vacant (the vacancy test for noise runs only then).
         """
-        self.r = np.roll(self.r, -1, axis=0)
-        self.e = np.roll(self.e, -1, axis=0)
+        if t_s != self._t_last:  # a re-match within one sample replaces it, it does not add one
+            self.r = np.roll(self.r, -1, axis=0)
+            self.e = np.roll(self.e, -1, axis=0)
+            self.n += 1
+            self.vacant_run = self.vacant_run + 1 if vacant else 0
+            self._t_last = t_s
         self.r[-1] = reading
         self.e[-1] = np.where(np.isfinite(e_w), e_w, 0.0)
-        self.n += 1
-        self.vacant_run = self.vacant_run + 1 if vacant else 0
         new: list[int] = []
         if self.n < 3:
             return new
@@ -149,8 +153,10 @@ class PDHealthMonitor:
                 new.append(int(j))
             if vacant and self.vacant_run >= self.W:
                 live = ~self.flagged
-                sd = np.std(np.diff(self.e, axis=0), axis=0)
-                noisy = live & (sd > 3.0 * np.sqrt(2.0)) & (sd > 3.0 * np.median(sd[live]))
+                # robust spread of the differences (1.4826 MAD): a single step is not noise
+                de = np.diff(self.e, axis=0)
+                sd = 1.4826 * np.median(np.abs(de - np.median(de, axis=0)), axis=0)
+                noisy = live & (sd > 6.0 * np.sqrt(2.0)) & (sd > 4.0 * np.median(sd[live]))
                 for j in np.flatnonzero(noisy):
                     self._flag(j, "noisy", t_s)
                     new.append(int(j))
