@@ -318,8 +318,14 @@ class SafeController:
                     led_done = True
                     continue
             new = []
-            if dr_w is not None:
-                new = health.step_update(t_s, dr_w, keep, res / sig, sig, expected)
+            if self._prev_y is not None:
+                # the step test on the innovation itself (a match that jumps to absorb the fault
+                # would hide it in the post-match residual), the person's signature change under
+                # a power change removed
+                body = self.sensing.D[self._prev_k] if self._prev_k >= 0 else np.zeros_like(ref.G)
+                dy = (y - self._prev_y) - (a - ref.actual(self._prev_p)) @ body
+                dy_w = np.where(keep, dy / (sig * math.sqrt(2.0)), np.nan)
+                new = health.step_update(t_s, dy_w, keep, y / sig, sig, expected)
             # vacant: no person (explained detection) for VACANT_CONFIRM_S; the noise test then
             # looks at the innovation itself
             vacant = (t_s - self.last_detect_s) >= VACANT_CONFIRM_S and (

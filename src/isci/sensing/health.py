@@ -190,9 +190,9 @@ class PDHealthMonitor:
         return new
 
     def step_update(self, t_s: float, dr_w, keep, e_w, sigma, expected) -> list[int]:
-        """Temporal step test: ``dr_w`` (N,) whitened residual of the sample-to-sample change
-        (after the modelled power and matched-signature changes; NaN on excluded PDs),
-        ``e_w`` (N,) whitened post-match residual. A change concentrated on one PD (97 % of
+        """Temporal step test: ``dr_w`` (N,) whitened sample-to-sample change of the
+        innovation (after the modelled change of the person's signature under a power change;
+        NaN on excluded PDs), ``e_w`` (N,) whitened innovation. A change concentrated on one PD (97 % of
         an energy above (5 threshold)^2) starts a suspicion; it is flagged when the PD's
         residual level stays shifted by at least half the step for ``confirm`` samples
         (a persistent step: gain, offset, dead, stuck at another value), cancelled otherwise
