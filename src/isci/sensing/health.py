@@ -177,13 +177,15 @@ class PDHealthMonitor:
         loo = np.asarray(loo, float)
         j = int(np.argmin(loo))
         second = np.partition(loo, 1)[1] if loo.size > 1 else np.inf
-        ok = bool(np.isfinite(loo[j]) and loo[j] < 0.1 * full_loss_per_dof and loo[j] < 0.25 * second)
+        stepped = self._step is not None and self._step[0] == j  # a step on this PD just before
+        share = 0.2 if stepped else 0.1
+        ok = bool(np.isfinite(loo[j]) and loo[j] < share * full_loss_per_dof and loo[j] < 0.25 * second)
         new: list[int] = []
         if not ok:
             self.suspect = np.maximum(self.suspect - 1, 0)  # leaky: an intermittent fault still builds up
             return new
         self.suspect[np.arange(self.N) != j] = 0
-        self.suspect[j] += 2
+        self.suspect[j] += 3 if stepped else 2
         if self.suspect[j] >= 2 * self.confirm:
             self._flag(j, self._classify(j, float(sigma[j]), float(expected[j])), t_s)
             new.append(j)
@@ -197,30 +199,18 @@ class PDHealthMonitor:
         residual level stays shifted by at least half the step for ``confirm`` samples
         (a persistent step: gain, offset, dead, stuck at another value), cancelled otherwise
         (a spike)."""
-        new: list[int] = []
         d = np.where(keep & np.isfinite(dr_w), dr_w, 0.0)
-        e = np.where(np.isfinite(e_w), e_w, 0.0)
         if self._step is not None:
             j, delta, base, count = self._step
-            shift = e[j] - base
-            if keep[j] and np.sign(shift) == np.sign(delta) and abs(shift) > 0.5 * abs(delta):
-                count += 1
-                self._step = (j, delta, base, count)
-                if count >= self.confirm:
-                    self._step = None
-                    self._flag(j, self._classify(j, float(sigma[j]), float(expected[j])), t_s)
-                    new.append(j)
-            else:
-                self._step = None
-            return new
+            count += 1
+            self._step = None if count > 2 * self.confirm else (j, delta, base, count)
+            return []
         E = float(d @ d)
         if E > (5.0 * self.threshold) ** 2:
             j = int(np.argmax(d * d))
             if d[j] * d[j] > 0.97 * E:
-                n = min(self.n, self.W) - 1
-                base = float(np.mean(self.e[-1 - n:-1, j])) if n > 0 else 0.0
-                self._step = (j, float(d[j]) * np.sqrt(2.0), base, 0)
-        return new
+                self._step = (j, float(d[j]) * np.sqrt(2.0), 0.0, 0)
+        return []
 
     def clear_suspicion(self) -> None:
         self.suspect = np.maximum(self.suspect - 1, 0)
