@@ -271,7 +271,7 @@ class SafeController:
             m = self.matcher.match(y, a, keep)
             if not self.cfg.health:
                 break
-            sig = self.matcher.sigma0(a)
+            sig = m.sigma
             expected = a @ ref.G + ref.b
             res = m.residual  # signed post-match residual (N,) W, NaN on excluded PDs
             dr_w = None if self._prev_res is None else (res - self._prev_res) / (sig * math.sqrt(2.0))
@@ -279,15 +279,14 @@ class SafeController:
                 led_done = True
             # ---- LED test: the sample-to-sample change has one LED's pattern (incl. its share
             # of the person's signature), not a smooth common-mode one
-            if self.cfg.led_monitor and dr_w is not None and keep.sum() >= 3 and not led_done:
-                w = 1.0 / sig[keep]
-                # the person's signature at the previous (trusted) fix, under the old and new powers
-                body = self.sensing.D[self._prev_k] if self._prev_k >= 0 else np.zeros_like(ref.G)
-                H_w = (ref.G + body)[:, keep] * w[None, :]
-                C_w = self.matcher.C[keep, :1] * w[:, None]  # uniform light change only
+            if self._prev_y is not None:
+                # sample-to-sample change of the innovation, the person's signature at the
+                # previous (trusted) fix under the old and new powers removed
+                body = self.sensing.D[self._prev_k] if self._prev_k >= 0 else None
                 a_p = ref.actual(self._prev_p)
-                dy = (y - self._prev_y) - (a - a_p) @ body
-                dy_w = dy / sig  # whitened by one sample's std: delta comes out in W
+                dy = (y - self._prev_y) if body is None else (y - self._prev_y) - (a - a_p) @ body
+                dy_w = dy / sig  # whitened by one sample's std: an LED's delta comes out in W
+            if self.cfg.led_monitor and dr_w is not None and keep.sum() >= 3 and not led_done:
                 dr_k = np.where(np.isfinite(dy_w[keep]), dy_w[keep], 0.0)
                 # during a command change (fade) the per-sample changes are summed, so an LED
                 # that follows its command only partly shows its whole error
@@ -301,7 +300,12 @@ class SafeController:
                 else:
                     p_from = self._prev_p
                 a_prev = ref.actual(p_from)
-                ev = led.update(t_s, dr_k, H_w, C_w, p, a, a - a_prev, p - p_from)
+                ev = None
+                if float(dr_k @ dr_k) >= led.min_energy:  # only then the patterns are needed
+                    w = 1.0 / sig[keep]
+                    H_w = (ref.G if body is None else ref.G + body)[:, keep] * w[None, :]
+                    C_w = self.matcher.C[keep, :1] * w[:, None]  # uniform light change only
+                    ev = led.update(t_s, dr_k, H_w, C_w, p, a, a - a_prev, p - p_from)
                 if not changing or ev is not None or self._fade is None:
                     self._acc_p0 = None
                 if ev is not None:
@@ -320,18 +324,15 @@ class SafeController:
             new = []
             if self._prev_y is not None:
                 # the step test on the innovation itself (a match that jumps to absorb the fault
-                # would hide it in the post-match residual), the person's signature change under
-                # a power change removed
-                body = self.sensing.D[self._prev_k] if self._prev_k >= 0 else np.zeros_like(ref.G)
-                dy = (y - self._prev_y) - (a - ref.actual(self._prev_p)) @ body
-                dy_w = np.where(keep, dy / (sig * math.sqrt(2.0)), np.nan)
-                new = health.step_update(t_s, dy_w, keep, y / sig, sig, expected)
+                # would hide it in the post-match residual)
+                new = health.step_update(t_s, np.where(keep, dy_w / math.sqrt(2.0), np.nan), keep, y / sig, sig,
+                                         expected)
             # vacant: no person (explained detection) for VACANT_CONFIRM_S; the noise test then
             # looks at the innovation itself
             vacant = (t_s - self.last_detect_s) >= VACANT_CONFIRM_S and (
                 not m.detected or health.unexplained(m.stat, m.loss))
             new += health.update(t_s, r, sig, expected, (y / sig) if vacant else (res / sig), vacant)
-            dof = self.matcher._prepared(a, keep)[6]
+            dof = m.dof
             # leave-one-out only while it leaves >= 4 degrees of freedom (with fewer, a person's
             # table mismatch is too easily "explained" by dropping a PD)
             if not new and m.detected and dof >= 5 and (health.needs_outlier_test(m.stat, m.loss)

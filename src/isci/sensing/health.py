@@ -12,13 +12,18 @@
   leaves more than ``residual_share`` of the (whitened, common-mode-free) energy
   unexplained, and stronger than ``threshold^2``, triggers a leave-one-out match; when
   leaving out PD j explains the measurement (loss per degree of freedom below a tenth of
-  the full loss and below a quarter of the next-best PD's), PD j is suspected. It is flagged
-  after ``confirm`` consecutive suspicions. Class: ``noisy`` when its residual's
-  sample-to-sample std exceeds 3 x sqrt(2) noise std and its mean is below its std,
-  else ``drift`` (gain or offset: indistinguishable at constant power, both a wrong level);
+  the full loss and below a quarter of the next-best PD's), PD j's leaky counter grows by 2
+  (falls by 1 otherwise); flagged at ``2 confirm``. The controller runs it only while one
+  more exclusion leaves >= 4 degrees of freedom. Class from the last 5 residuals: ``noisy``
+  when the robust spread of their differences / sqrt(2) exceeds max(6, |median|), else
+  ``drift`` (gain or offset: indistinguishable at constant power, both a wrong level);
+* step: a sample-to-sample change of the innovation concentrated on one PD marks it for
+  ``2 confirm`` samples, during which the leave-one-out test runs on every detection and a
+  confirmation of that PD counts 3 (walking under a PD is also a step, so it never flags
+  alone);
 * vacant only (the whole window): the robust spread (1.4826 MAD) of the differences of the
-  innovation above 6 x sqrt(2) noise std and above 4 x the median over the PDs -> ``noisy`` (extra noise and
-  bursts while nobody is there; a transient every PD sees is not a PD fault).
+  innovation above 6 x sqrt(2) noise std and above 4 x the median over the PDs -> ``noisy``
+  (extra noise and bursts while nobody is there; a transient every PD sees is not a PD fault).
 
 A flagged PD stays excluded (latched) until :meth:`reset`, i.e. until maintenance.
 
@@ -76,8 +81,9 @@ class PDHealthMonitor:
         self.reset()
 
     def reset(self) -> None:
-        self.r = np.zeros((self.W, self.N))      # raw readings, W
-        self.e = np.zeros((self.W, self.N))      # whitened residuals (innovation or post-match)
+        self._rr = np.zeros((self.W, self.N))    # ring buffer: raw readings, W
+        self._ee = np.zeros((self.W, self.N))    # ring buffer: whitened residuals (innovation or post-match)
+        self._i = self.W - 1                     # index of the newest sample
         self.n = 0
         self._t_last = None
         self.vacant_run = 0
@@ -87,6 +93,16 @@ class PDHealthMonitor:
         self.suspect = np.zeros(self.N, int)
         self._step = None
         self.events: list[dict] = []
+
+    @property
+    def r(self) -> np.ndarray:
+        """(window, N) raw readings, oldest first, W."""
+        return np.roll(self._rr, -(self._i + 1), axis=0)
+
+    @property
+    def e(self) -> np.ndarray:
+        """(window, N) whitened residuals, oldest first."""
+        return np.roll(self._ee, -(self._i + 1), axis=0)
 
     @property
     def keep(self) -> np.ndarray:
@@ -130,22 +146,23 @@ class PDHealthMonitor:
         room is judged vacant (the vacancy test for noise runs only then).
         """
         if t_s != self._t_last:  # a re-match within one sample replaces it, it does not add one
-            self.r = np.roll(self.r, -1, axis=0)
-            self.e = np.roll(self.e, -1, axis=0)
+            self._i = (self._i + 1) % self.W
             self.n += 1
             self.vacant_run = self.vacant_run + 1 if vacant else 0
             self._t_last = t_s
-        self.r[-1] = reading
-        self.e[-1] = np.where(np.isfinite(e_w), e_w, 0.0)
+        self._rr[self._i] = reading
+        self._ee[self._i] = np.where(np.isfinite(e_w), e_w, 0.0)
         new: list[int] = []
         if self.n < 3:
             return new
         live = ~self.flagged
-        dead = live & np.all(self.r[-3:] < 0.1 * np.asarray(expected)[None, :], axis=0)
+        last3 = self._rr[[(self._i - 2) % self.W, (self._i - 1) % self.W, self._i]]
+        dead = live & np.all(last3 < 0.1 * np.asarray(expected)[None, :], axis=0)
         for j in np.flatnonzero(dead):
             self._flag(j, "dead", t_s)
             new.append(int(j))
-        if self.n >= self.W:
+        # the window tests run every half window (detection within ~1.5 windows)
+        if self.n >= self.W and self.n % max(1, self.W // 2) == 0:
             live = ~self.flagged
             stuck = live & (np.std(np.diff(self.r, axis=0), axis=0) < 0.05 * np.asarray(sigma))
             for j in np.flatnonzero(stuck):
@@ -229,8 +246,9 @@ class PDHealthMonitor:
         self.kind = list(d["kind"])
         self.since_s = np.array([np.nan if x is None else x for x in d["since_s"]], float)
         self.events = list(d["events"])
-        self.r = np.asarray(d["readings_w"], float).reshape(self.W, self.N)
-        self.e = np.asarray(d["residuals"], float).reshape(self.W, self.N)
+        self._rr = np.asarray(d["readings_w"], float).reshape(self.W, self.N)
+        self._ee = np.asarray(d["residuals"], float).reshape(self.W, self.N)
+        self._i = self.W - 1
         self.n = int(d["samples"])
         self.suspect = np.asarray(d["suspect"], int)
         self.vacant_run = int(d.get("vacant_run", 0))
@@ -272,6 +290,11 @@ class LEDMonitor:
     def pending(self) -> bool:
         return bool(self.suspect.any())
 
+    @property
+    def min_energy(self) -> float:
+        """Smallest whitened energy of a sample-to-sample change the LED test considers."""
+        return (500.0 * self.threshold) ** 2
+
     def clear_suspicion(self) -> None:
         self.suspect[:] = 0
         self._acc[:] = 0.0
@@ -296,7 +319,7 @@ class LEDMonitor:
         event must not cascade into others.
         """
         E = float(dr_w @ dr_w)
-        if E < (500.0 * self.threshold) ** 2:  # far above a walking person's sample-to-sample change
+        if E < self.min_energy:  # far above a walking person's sample-to-sample change
             return None
         hh = np.einsum("mn,mn->m", H_w, H_w)
         proj = H_w @ dr_w

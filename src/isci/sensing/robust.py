@@ -49,11 +49,12 @@ class MatchResult:
     ``loss`` (whitened, dimensionless), ``stat`` (detection statistic), ``residual`` (N,) W
     (``y - F_k*`` on every PD, NaN on excluded PDs; ``y`` itself when nobody is detected)."""
 
-    __slots__ = ("detected", "index", "xy", "loss", "stat", "residual", "signature")
+    __slots__ = ("detected", "index", "xy", "loss", "stat", "residual", "signature", "sigma", "dof")
 
-    def __init__(self, detected, index, xy, loss, stat, residual, signature):
+    def __init__(self, detected, index, xy, loss, stat, residual, signature, sigma=None, dof=0):
         self.detected, self.index, self.xy = detected, index, xy
         self.loss, self.stat, self.residual, self.signature = loss, stat, residual, signature
+        self.sigma, self.dof = sigma, dof
 
 
 class RobustMatcher:
@@ -97,7 +98,8 @@ class RobustMatcher:
         if hit is not None:
             self._cache.move_to_end(key)
             return hit
-        sig = self.sigma0(a)[keep]
+        sig_all = self.sigma0(a)
+        sig = sig_all[keep]
         w = 1.0 / sig
         F = self.signatures(a)
         n = int(keep.sum())
@@ -111,7 +113,7 @@ class RobustMatcher:
         Tw = (F[:, keep] * w[None, :]) @ P  # (K, n) whitened, projected
         t2 = np.einsum("kn,kn->k", Tw, Tw)
         thr = float(chdtri(max(n - r, 1), self.alpha))
-        hit = (F, w, P, Tw, t2, thr, n - r)
+        hit = (F, w, P, Tw, t2, thr, n - r, sig_all)
         self._cache[key] = hit
         if len(self._cache) > 6:
             self._cache.popitem(last=False)
@@ -121,18 +123,18 @@ class RobustMatcher:
         """Presence and position from signed changes ``y`` (N,) W at actual outputs ``a`` (M,) W,
         using the PDs where ``keep`` (N,) bool is True."""
         keep = np.asarray(keep, bool)
-        F, w, P, Tw, t2, thr, dof = self._prepared(a, keep)
+        F, w, P, Tw, t2, thr, dof, sig = self._prepared(a, keep)
         yw = (np.asarray(y, float)[keep] * w) @ P
         stat = float(yw @ yw)
         det = stat > thr
         res = np.full(self.N, np.nan)
         if not det:
             res[keep] = np.asarray(y, float)[keep]
-            return MatchResult(False, -1, np.full(2, np.nan), np.nan, stat, res, None)
+            return MatchResult(False, -1, np.full(2, np.nan), np.nan, stat, res, None, sig, dof)
         L = t2 - 2.0 * (Tw @ yw)
         k = int(np.argmin(L))
         res[keep] = np.asarray(y, float)[keep] - F[k, keep]
-        return MatchResult(True, k, self.candidates_xy[k], float(L[k] + stat), stat, res, F[k])
+        return MatchResult(True, k, self.candidates_xy[k], float(L[k] + stat), stat, res, F[k], sig, dof)
 
     def loo_losses(self, y, a, keep) -> np.ndarray:
         """Best loss with each kept PD left out in turn (N,) (inf for PDs already excluded);
@@ -144,7 +146,7 @@ class RobustMatcher:
             kj[j] = False
             if kj.sum() < 2:
                 continue
-            F, w, P, Tw, t2, thr, dof = self._prepared(a, kj)
+            F, w, P, Tw, t2, thr, dof, _ = self._prepared(a, kj)
             yw = (np.asarray(y, float)[kj] * w) @ P
             L = t2 - 2.0 * (Tw @ yw)
             out[j] = float(L.min() + yw @ yw) / max(dof, 1)
