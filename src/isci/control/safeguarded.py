@@ -332,13 +332,14 @@ class SafeController:
             vacant = (t_s - self.last_detect_s) >= VACANT_CONFIRM_S and (
                 not m.detected or health.unexplained(m.stat, m.loss))
             new += health.update(t_s, r, sig, expected, (y / sig) if vacant else (res / sig), vacant)
-            dof = m.dof
-            # leave-one-out only while it leaves >= 4 degrees of freedom (with fewer, a person's
-            # table mismatch is too easily "explained" by dropping a PD)
-            if not new and m.detected and dof >= 5 and (health.needs_outlier_test(m.stat, m.loss)
+            # leave-one-out only while one more exclusion leaves >= 4 degrees of freedom with the
+            # planar patterns (with fewer, a person's table mismatch is too easily "explained" by
+            # dropping a PD): with 8 PDs it flags one PD; others by the readings' statistics
+            loo_ok = int(keep.sum()) - 1 - self.matcher.C.shape[1] >= 4
+            if not new and m.detected and loo_ok and (health.needs_outlier_test(m.stat, m.loss)
                                                         or health.suspect.any() or health._step is not None):
                 loo = self.matcher.loo_losses(y, a, keep)
-                new = health.outlier_update(t_s, loo, m.loss / max(dof, 1), sig, expected)
+                new = health.outlier_update(t_s, loo, m.loss / max(m.dof, 1), sig, expected)
             elif not new and not m.detected:
                 health.clear_suspicion()
             if new:

@@ -14,7 +14,8 @@ gradients of the floor illuminance), the loss is
     L_k = || P (y - F_k) / sigma0 ||^2,    P = I - Q Q^T,   Q = orth(C / sigma0)
 
 over the PDs not excluded by the health monitor (the rows of excluded PDs are dropped and
-P is rebuilt for the remaining ones). The argmin is a brute-force match over the K
+P is rebuilt for the remaining ones; ``planar`` falls back to ``uniform`` with fewer than 8
+kept PDs, so that an exclusion leaves the localiser 6 dimensions instead of 4). The argmin is a brute-force match over the K
 candidates: one (K, n) x (n,) product per step (the whitened, projected table is cached per
 (power vector, mask); a fade recomputes it, (K*N, M) x (M,) + (K, n) x (n, n), ~50 us at
 K = 2,500). Presence: ``||P y / sigma0||^2 > chi2.isf(alpha, n - r)`` (chi-square with the
@@ -92,8 +93,21 @@ class RobustMatcher:
         """Signed fingerprints F(a) (K, N) W at actual LED outputs a (M,) W."""
         return (self.Dt @ np.asarray(a, float)).reshape(self.K, self.N)
 
-    def _prepared(self, a, keep: np.ndarray):
-        key = (np.asarray(a, float).tobytes(), keep.tobytes())
+    def patterns_for(self, n_kept: int, r: int | None = None) -> int:
+        """Number of common-mode patterns used with ``n_kept`` PDs: ``planar`` (3) needs at
+        least :attr:`PLANAR_MIN_PDS` kept PDs (5 dimensions left), else it falls back to the
+        uniform pattern (1), so that excluding a PD does not starve the localiser."""
+        if r is not None:
+            return min(r, self.C.shape[1], max(n_kept - 1, 0))
+        r = self.C.shape[1]
+        if r > 1 and n_kept < self.PLANAR_MIN_PDS:
+            r = 1
+        return min(r, max(n_kept - 1, 0))
+
+    PLANAR_MIN_PDS = 8
+
+    def _prepared(self, a, keep: np.ndarray, r_force: int | None = None):
+        key = (np.asarray(a, float).tobytes(), keep.tobytes(), r_force)
         hit = self._cache.get(key)
         if hit is not None:
             self._cache.move_to_end(key)
@@ -104,7 +118,7 @@ class RobustMatcher:
         F = self.signatures(a)
         n = int(keep.sum())
         Cw = self.C[keep] * w[:, None]
-        r = min(Cw.shape[1], max(n - 1, 0))
+        r = self.patterns_for(n, r_force)
         if r:
             Q, _ = np.linalg.qr(Cw[:, :r])
             P = np.eye(n) - Q @ Q.T
@@ -113,9 +127,9 @@ class RobustMatcher:
         Tw = (F[:, keep] * w[None, :]) @ P  # (K, n) whitened, projected
         t2 = np.einsum("kn,kn->k", Tw, Tw)
         thr = float(chdtri(max(n - r, 1), self.alpha))
-        hit = (F, w, P, Tw, t2, thr, n - r, sig_all)
+        hit = (F, w, P, Tw, t2, thr, n - r, sig_all, r)
         self._cache[key] = hit
-        if len(self._cache) > 6:
+        if len(self._cache) > 12:
             self._cache.popitem(last=False)
         return hit
 
@@ -123,7 +137,7 @@ class RobustMatcher:
         """Presence and position from signed changes ``y`` (N,) W at actual outputs ``a`` (M,) W,
         using the PDs where ``keep`` (N,) bool is True."""
         keep = np.asarray(keep, bool)
-        F, w, P, Tw, t2, thr, dof, sig = self._prepared(a, keep)
+        F, w, P, Tw, t2, thr, dof, sig, _ = self._prepared(a, keep)
         yw = (np.asarray(y, float)[keep] * w) @ P
         stat = float(yw @ yw)
         det = stat > thr
@@ -141,12 +155,13 @@ class RobustMatcher:
         the health monitor's outlier test (run only when a residual is anomalous)."""
         keep = np.asarray(keep, bool)
         out = np.full(self.N, np.inf)
+        r_full = self._prepared(a, keep)[8]  # the same patterns as the full match
         for j in np.flatnonzero(keep):
             kj = keep.copy()
             kj[j] = False
             if kj.sum() < 2:
                 continue
-            F, w, P, Tw, t2, thr, dof, _ = self._prepared(a, kj)
+            F, w, P, Tw, t2, thr, dof, _, _ = self._prepared(a, kj, r_full)
             yw = (np.asarray(y, float)[kj] * w) @ P
             L = t2 - 2.0 * (Tw @ yw)
             out[j] = float(L.min() + yw @ yw) / max(dof, 1)
