@@ -62,6 +62,7 @@ class ReferenceTracker:
         self.led_factor = np.ones(self.M)
         self.led_fixed = np.full(self.M, np.nan)  # stuck / dead LEDs: constant output, W
         self.frozen = np.zeros(self.N, bool)
+        self._nominal = True
 
     @property
     def extra_var(self) -> float:
@@ -72,6 +73,8 @@ class ReferenceTracker:
     # ------------------------------------------------------------------ model
     def actual(self, p) -> np.ndarray:
         """Modelled actual LED output (M,) W for commanded powers p (M,) W."""
+        if self._nominal:  # no LED modelled off its command (the common case): a = p
+            return np.asarray(p, float)
         a = np.asarray(p, float) * self.led_factor
         return np.where(np.isfinite(self.led_fixed), self.led_fixed, a)
 
@@ -102,6 +105,7 @@ class ReferenceTracker:
         else:
             self.led_fixed[i] = np.nan
             self.led_factor[i] = float(factor if factor is not None else 1.0)
+        self._nominal = bool(np.all(self.led_factor == 1.0) and not np.isfinite(self.led_fixed).any())
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
@@ -116,3 +120,4 @@ class ReferenceTracker:
         self.led_factor = np.asarray(d["led_factor"], float)
         self.led_fixed = np.array([np.nan if x is None else x for x in d["led_fixed_w"]], float)
         self.frozen = np.asarray(d["frozen"], bool)
+        self._nominal = bool(np.all(self.led_factor == 1.0) and not np.isfinite(self.led_fixed).any())
