@@ -28,7 +28,7 @@ from .. import progress
 from ..errors import InputError, IsciError, IsciIOError, Terminated, raise_terminated
 from ._common import GLOBAL_OPTIONS, HelpFormatter, add_global_options, progress_mode
 
-COMMANDS = ["evaluate", "scenario", "locate", "reproduce", "fit_layout", "sweep", "channel", "day"]
+COMMANDS = ["evaluate", "scenario", "locate", "reproduce", "fit_layout", "sweep", "channel", "day", "faults"]
 
 #: Exit status of an unexpected exception (a bug): one line, ``--debug`` for the traceback.
 INTERNAL_ERROR = 1

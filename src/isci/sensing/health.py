@@ -1,0 +1,378 @@
+"""Per-PD health monitoring and detection of LEDs that do not follow their command (issue 10).
+
+**PD health** (:class:`PDHealthMonitor`), from the readings' statistics over a window of
+``window`` samples and from the residuals of the fingerprint match (docs/robustness.md):
+
+* ``dead``: the last 3 readings are all below 10 % of the PD's expected empty-room level
+  (a healthy PD always sees the floor-reflected light, ~1e-4 W against a noise std of
+  ~2e-9 W in the paper room);
+* ``stuck``: the std of the consecutive differences of the last ``window`` readings is
+  below 5 % of the noise std (a live PD always carries shot noise);
+* ``outlier`` -> classified as ``noisy`` or ``drift``: a detection whose best fingerprint
+  leaves more than ``residual_share`` of the (whitened, common-mode-free) energy
+  unexplained, and stronger than ``threshold^2``, triggers a leave-one-out match; when
+  leaving out PD j explains the measurement (loss per degree of freedom below a tenth of
+  the full loss and below a quarter of the next-best PD's), PD j's leaky counter grows by 2
+  (falls by 1 otherwise); flagged at ``2 confirm``. The controller runs it only while one
+  more exclusion leaves >= 4 degrees of freedom. Class from the last 5 residuals: ``noisy``
+  when the robust spread of their differences / sqrt(2) exceeds max(6, |median|), else
+  ``drift`` (gain or offset: indistinguishable at constant power, both a wrong level);
+* step: a sample-to-sample change of the innovation concentrated on one PD marks it for
+  ``2 confirm`` samples, during which the leave-one-out test runs on every detection and a
+  confirmation of that PD counts 3 (walking under a PD is also a step, so it never flags
+  alone);
+* vacant only (the whole window): the robust spread (1.4826 MAD) of the differences of the
+  innovation above 6 x sqrt(2) noise std and above 4 x the median over the PDs -> ``noisy``
+  (extra noise and bursts while nobody is there; a transient every PD sees is not a PD fault).
+
+A flagged PD stays excluded (latched) until :meth:`reset`, i.e. until maintenance.
+
+**LED monitor** (:class:`LEDMonitor`): the post-match residual ``e`` (whitened, common
+mode removed) is regressed on each LED's empty-room pattern ``g_i = P G_i / sigma`` (the
+change a 1 W output error of LED i causes at the PDs): ``delta_i = g_i.e / g_i.g_i``
+(W), explained energy ``(g_i.e)^2 / g_i.g_i``. When the best LED explains more than 80 %
+of an energy above ``threshold^2``, for ``confirm`` consecutive steps, LED i is flagged
+with its estimated actual output ``a_i = a_model_i + delta_i``: ``dead`` if below 5 % of its
+command, else ``stuck`` (modelled as a constant output) until a second estimate at another
+command shows a constant output ratio, then ``depreciated`` (modelled as ``f p_i``).
+Slow depreciation is absorbed by the reference tracker at constant power and shows as an
+LED error at the next power change.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["PDHealthMonitor", "LEDMonitor", "PD_CLASS_OF_FAULT", "LED_CLASS_OF_FAULT"]
+
+#: health class the monitor should report for each PD fault kind of the scenario schema
+PD_CLASS_OF_FAULT = {"pd_dead": "dead", "pd_stuck": "stuck", "pd_gain": "drift", "pd_offset": "drift",
+                     "pd_noise": "noisy"}
+LED_CLASS_OF_FAULT = {"led_dead": "dead", "led_stuck": "stuck", "led_depreciation": "depreciated"}
+
+
+class PDHealthMonitor:
+    """Health of the N sensing PDs.
+
+    Parameters
+    ----------
+    n_pd : int
+    window : int
+        Samples of the readings' statistics (``health_window_s / dt``, >= 4).
+    threshold : float
+        Test threshold in noise standard deviations.
+    confirm : int
+        Consecutive suspicions before a PD is flagged by the outlier test.
+    residual_share : float
+        Share of the detection energy left unexplained by the best fingerprint that triggers
+        the leave-one-out test.
+    unexplained_share : float
+        Share above which a detection is not a person (:meth:`unexplained`).
+    """
+
+    def __init__(self, n_pd: int, window: int = 10, threshold: float = 8.0, confirm: int = 5,
+                 residual_share: float = 0.25, unexplained_share: float = 0.8):
+        self.N = int(n_pd)
+        self.W = max(4, int(window))
+        self.threshold = float(threshold)
+        self.confirm = int(confirm)
+        self.residual_share = float(residual_share)
+        self.unexplained_share = float(unexplained_share)
+        self.reset()
+
+    def reset(self) -> None:
+        self._rr = np.zeros((self.W, self.N))    # ring buffer: raw readings, W
+        self._ee = np.zeros((self.W, self.N))    # ring buffer: whitened residuals (innovation or post-match)
+        self._i = self.W - 1                     # index of the newest sample
+        self.n = 0
+        self._t_last = None
+        self.vacant_run = 0
+        self.flagged = np.zeros(self.N, bool)
+        self.kind = [""] * self.N
+        self.since_s = np.full(self.N, np.nan)
+        self.suspect = np.zeros(self.N, int)
+        self._step = None
+        self.events: list[dict] = []
+
+    @property
+    def r(self) -> np.ndarray:
+        """(window, N) raw readings, oldest first, W."""
+        return np.roll(self._rr, -(self._i + 1), axis=0)
+
+    @property
+    def e(self) -> np.ndarray:
+        """(window, N) whitened residuals, oldest first."""
+        return np.roll(self._ee, -(self._i + 1), axis=0)
+
+    @property
+    def keep(self) -> np.ndarray:
+        return ~self.flagged
+
+    @property
+    def pending(self) -> bool:
+        """A PD is suspected but not yet flagged (the reference is not updated meanwhile)."""
+        return bool(self.suspect.any()) or self._step is not None
+
+    def _flag(self, j: int, kind: str, t_s: float) -> None:
+        if self.flagged[j]:
+            return
+        self.flagged[j] = True
+        self.kind[j] = kind
+        self.since_s[j] = t_s
+        self.suspect[j] = 0
+        self.events.append({"pd": int(j), "class": kind, "t_s": float(t_s)})
+
+    def _classify(self, j: int, sigma_j: float, expected_j: float) -> str:
+        n = min(self.n, self.W)
+        r = self.r[-n:, j]
+        if np.all(r[-3:] < 0.1 * expected_j):
+            return "dead"
+        d = np.diff(r)
+        if d.size >= 3 and np.std(d) < 0.05 * sigma_j:
+            return "stuck"
+        e = self.e[-5:, j]  # the samples since the onset (the outlier test confirms within a few)
+        de = np.diff(e)
+        spread = 1.4826 * np.median(np.abs(de - np.median(de)))
+        if spread / np.sqrt(2.0) > max(6.0, abs(np.median(e))):
+            return "noisy"
+        return "drift"
+
+    def update(self, t_s: float, reading, sigma, expected, e_w, vacant: bool) -> list[int]:
+        """Push one sample; run the statistic tests; return the PDs newly flagged.
+
+        ``reading`` (N,) W raw; ``sigma`` (N,) W noise std; ``expected`` (N,) W modelled
+        empty-room level; ``e_w`` (N,) whitened residual (innovation when nobody is
+        detected, post-match residual otherwise; NaN on excluded PDs); ``vacant``: the
+        room is judged vacant (the vacancy test for noise runs only then).
+        """
+        if t_s != self._t_last:  # a re-match within one sample replaces it, it does not add one
+            self._i = (self._i + 1) % self.W
+            self.n += 1
+            self.vacant_run = self.vacant_run + 1 if vacant else 0
+            self._t_last = t_s
+        self._rr[self._i] = reading
+        self._ee[self._i] = np.where(np.isfinite(e_w), e_w, 0.0)
+        new: list[int] = []
+        if self.n < 3:
+            return new
+        live = ~self.flagged
+        last3 = self._rr[[(self._i - 2) % self.W, (self._i - 1) % self.W, self._i]]
+        dead = live & np.all(last3 < 0.1 * np.asarray(expected)[None, :], axis=0)
+        for j in np.flatnonzero(dead):
+            self._flag(j, "dead", t_s)
+            new.append(int(j))
+        # the window tests run every half window (detection within ~1.5 windows)
+        if self.n >= self.W and self.n % max(1, self.W // 2) == 0:
+            live = ~self.flagged
+            stuck = live & (np.std(np.diff(self.r, axis=0), axis=0) < 0.05 * np.asarray(sigma))
+            for j in np.flatnonzero(stuck):
+                self._flag(j, "stuck", t_s)
+                new.append(int(j))
+            if vacant and self.vacant_run >= self.W:
+                live = ~self.flagged
+                # robust spread of the differences (1.4826 MAD): a single step is not noise
+                de = np.diff(self.e, axis=0)
+                sd = 1.4826 * np.median(np.abs(de - np.median(de, axis=0)), axis=0)
+                noisy = live & (sd > 6.0 * np.sqrt(2.0)) & (sd > 4.0 * np.median(sd[live]))
+                for j in np.flatnonzero(noisy):
+                    self._flag(j, "noisy", t_s)
+                    new.append(int(j))
+        return new
+
+    def needs_outlier_test(self, stat: float, loss: float) -> bool:
+        """Does a detection with statistic ``stat`` and match loss ``loss`` (both whitened) call
+        for the leave-one-out test?"""
+        return stat > self.threshold ** 2 and loss > self.residual_share * stat
+
+    def unexplained(self, stat: float, loss: float) -> bool:
+        """A detection the fingerprints do not explain (loss above ``unexplained_share`` of the
+        energy): not a person."""
+        return loss > self.unexplained_share * stat
+
+    def outlier_update(self, t_s: float, loo, full_loss_per_dof: float, sigma, expected) -> list[int]:
+        """Leave-one-out losses per dof (N,) -> suspicion counters; flag after ``confirm``."""
+        loo = np.asarray(loo, float)
+        j = int(np.argmin(loo))
+        second = np.partition(loo, 1)[1] if loo.size > 1 else np.inf
+        stepped = self._step is not None and self._step[0] == j  # a step on this PD just before
+        share = 0.2 if stepped else 0.1
+        ok = bool(np.isfinite(loo[j]) and loo[j] < share * full_loss_per_dof and loo[j] < 0.25 * second)
+        new: list[int] = []
+        if not ok:
+            self.suspect = np.maximum(self.suspect - 1, 0)  # leaky: an intermittent fault still builds up
+            return new
+        self.suspect[np.arange(self.N) != j] = 0
+        self.suspect[j] += 3 if stepped else 2
+        if self.suspect[j] >= 2 * self.confirm:
+            self._flag(j, self._classify(j, float(sigma[j]), float(expected[j])), t_s)
+            new.append(j)
+        return new
+
+    def step_update(self, t_s: float, dr_w, keep, e_w, sigma, expected) -> list[int]:
+        """Temporal step test: ``dr_w`` (N,) whitened sample-to-sample change of the
+        innovation (after the modelled change of the person's signature under a power change;
+        NaN on excluded PDs), ``e_w`` (N,) whitened innovation. A change concentrated on one PD (97 % of
+        an energy above (5 threshold)^2) starts a suspicion; it is flagged when the PD's
+        residual level stays shifted by at least half the step for ``confirm`` samples
+        (a persistent step: gain, offset, dead, stuck at another value), cancelled otherwise
+        (a spike)."""
+        d = np.where(keep & np.isfinite(dr_w), dr_w, 0.0)
+        if self._step is not None:
+            j, delta, base, count = self._step
+            count += 1
+            self._step = None if count > 2 * self.confirm else (j, delta, base, count)
+            return []
+        E = float(d @ d)
+        if E > (5.0 * self.threshold) ** 2:
+            j = int(np.argmax(d * d))
+            if d[j] * d[j] > 0.97 * E:
+                self._step = (j, float(d[j]) * np.sqrt(2.0), 0.0, 0)
+        return []
+
+    def clear_suspicion(self) -> None:
+        self.suspect = np.maximum(self.suspect - 1, 0)
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict:
+        return {"flagged": self.flagged.tolist(), "kind": list(self.kind),
+                "since_s": [None if not np.isfinite(x) else float(x) for x in self.since_s],
+                "events": list(self.events), "readings_w": self.r.tolist(), "residuals": self.e.tolist(),
+                "samples": int(self.n), "suspect": self.suspect.tolist(), "vacant_run": int(self.vacant_run),
+                "step": None if self._step is None else [int(self._step[0]), float(self._step[1]),
+                                                          float(self._step[2]), int(self._step[3])]}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.flagged = np.asarray(d["flagged"], bool)
+        self.kind = list(d["kind"])
+        self.since_s = np.array([np.nan if x is None else x for x in d["since_s"]], float)
+        self.events = list(d["events"])
+        self._rr = np.asarray(d["readings_w"], float).reshape(self.W, self.N)
+        self._ee = np.asarray(d["residuals"], float).reshape(self.W, self.N)
+        self._i = self.W - 1
+        self.n = int(d["samples"])
+        self.suspect = np.asarray(d["suspect"], int)
+        self.vacant_run = int(d.get("vacant_run", 0))
+        st = d.get("step")
+        self._step = None if st is None else (int(st[0]), float(st[1]), float(st[2]), int(st[3]))
+
+
+class LEDMonitor:
+    """Detects LEDs whose output differs from the modelled one (see module docstring).
+
+    Parameters
+    ----------
+    empty_gain : ndarray (M, N)
+        ``G``, W at the PDs per W of each LED.
+    threshold : float
+        In noise standard deviations (whitened units).
+    confirm : int
+        Consecutive suspicions before a flag.
+    """
+
+    def __init__(self, empty_gain, threshold: float = 8.0, confirm: int = 3, cooldown_s: float = 10.0):
+        self.G = np.asarray(empty_gain, float)
+        self.cooldown_s = float(cooldown_s)
+        self.M, self.N = self.G.shape
+        self.threshold = float(threshold)
+        self.confirm = int(confirm)
+        self.reset()
+
+    def reset(self) -> None:
+        self.flagged = np.zeros(self.M, bool)
+        self.kind = [""] * self.M
+        self.since_s = np.full(self.M, np.nan)
+        self.suspect = np.zeros(self.M, int)
+        self.estimates: list[list[tuple[float, float]]] = [[] for _ in range(self.M)]  # (command, actual) W
+        self._acc = np.zeros(self.M)
+        self.events: list[dict] = []
+
+    @property
+    def pending(self) -> bool:
+        return bool(self.suspect.any())
+
+    @property
+    def min_energy(self) -> float:
+        """Smallest whitened energy of a sample-to-sample change the LED test considers."""
+        return (500.0 * self.threshold) ** 2
+
+    def clear_suspicion(self) -> None:
+        self.suspect[:] = 0
+        self._acc[:] = 0.0
+
+    def update(self, t_s: float, dr_w, H_w, C_w, p_cmd, a_model, da_model, dp_cmd=None) -> dict | None:
+        """One step of the temporal LED test.
+
+        ``dr_w`` (n,) whitened residual of the sample-to-sample change over the kept PDs
+        (the modelled change ``da_model @ (G + D_k*)`` and the matched signature change
+        removed), ``H_w`` (M, n) whitened per-LED patterns ``G_i + D[k*, i]``, ``C_w`` (n, r)
+        whitened common-mode basis, ``p_cmd``/``a_model``/``da_model`` (M,) W commanded,
+        modelled actual output and its modelled change since the previous sample, ``dp_cmd``
+        (M,) W the commanded change (default ``da_model``).
+
+        LED i is the cause when the change's energy exceeds ``(500 threshold)^2`` (a walking
+        person changes the readings by ~1,000 noise std per sample at most), its pattern
+        leaves less than 2 % of that energy unexplained and less than the uniform
+        (ambient) pattern leaves. Returns the event dict (``led``,
+        ``class``: dead / stuck / depreciated, ``actual_w``, ``factor``, ``command_change``,
+        ``delta_w``) or None. After an event, another LED is not blamed for ``cooldown_s``
+        (10 s): the LED patterns are nearly collinear, and a model error left by the first
+        event must not cascade into others.
+        """
+        E = float(dr_w @ dr_w)
+        if E < self.min_energy:  # far above a walking person's sample-to-sample change
+            return None
+        hh = np.einsum("mn,mn->m", H_w, H_w)
+        proj = H_w @ dr_w
+        with np.errstate(divide="ignore", invalid="ignore"):
+            expl = np.where(hh > 0, proj * proj / hh, 0.0)
+        i = int(np.argmax(expl))
+        res_i = E - expl[i]
+        if C_w.shape[1]:
+            Q, _ = np.linalg.qr(C_w)
+            res_c = E - float(np.sum((Q.T @ dr_w) ** 2))
+        else:
+            res_c = E
+        if not (res_i < 0.02 * E and res_i < res_c):
+            return None
+        if self.events and self.events[-1]["led"] != i and t_s - self.events[-1]["t_s"] < self.cooldown_s:
+            return None  # one LED decision at a time: the patterns are nearly collinear
+        delta = float(proj[i] / hh[i])  # W: actual change minus modelled change
+        cmd, am, dam = float(p_cmd[i]), float(a_model[i]), float(da_model[i])
+        dp = dam if dp_cmd is None else float(dp_cmd[i])
+        actual = max(0.0, am + delta)
+        changed = abs(dp) > 1e-3 * max(abs(cmd), 1e-9)
+        factor = None
+        if actual < 0.05 * max(cmd, 1e-9):
+            kind, actual = "dead", 0.0
+        elif not changed:
+            kind = "stuck"  # the output moved without a command
+        else:
+            rho = (dam + delta) / dp  # actual change / commanded change
+            if 0.2 <= rho <= 1.5:
+                kind, factor = "depreciated", rho
+            else:
+                kind = "stuck"
+        first = not self.flagged[i]
+        self.flagged[i] = True
+        self.kind[i] = kind
+        if first:
+            self.since_s[i] = t_s
+        self.estimates[i].append((cmd, actual))
+        ev = {"led": i, "class": kind, "actual_w": actual, "factor": factor, "t_s": float(t_s),
+              "command_change": bool(changed), "delta_w": delta}
+        self.events.append(ev)
+        return ev
+
+    def state_dict(self) -> dict:
+        return {"flagged": self.flagged.tolist(), "kind": list(self.kind),
+                "since_s": [None if not np.isfinite(x) else float(x) for x in self.since_s],
+                "estimates": [[list(e) for e in es] for es in self.estimates], "events": list(self.events)}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.flagged = np.asarray(d["flagged"], bool)
+        self.kind = list(d["kind"])
+        self.since_s = np.array([np.nan if x is None else x for x in d["since_s"]], float)
+        self.estimates = [[tuple(e) for e in es] for es in d["estimates"]]
+        self.events = list(d["events"])
+        self.suspect = np.zeros(self.M, int)
+        self._acc = np.zeros(self.M)
