@@ -18,8 +18,8 @@ Per step (docs/robustness.md):
    and LED monitor (an LED not following its command); a new LED flag re-solves the modes
    with that LED's actual output fixed (:func:`isci.optimize.solve_problem` on the mode's
    :class:`GridProblem` with changed power bounds);
-3. the reference is re-learned while vacant, and only the post-match residual is tracked
-   while occupied;
+3. the reference is re-learned while vacant; nothing is learned while occupied (a person is
+   never absorbed), and a detection no fingerprint explains is not a person;
 4. alpha-beta tracker with gating (:class:`isci.control.tracker.AlphaBetaTracker`);
 5. region with distance hysteresis ``hysteresis_m`` at the MEC and MIC, vacancy hold
    ``hold_s``, time hysteresis ``hysteresis_s`` on changes to a lower-power mode; a track
@@ -46,7 +46,7 @@ from .tracker import AlphaBetaTracker
 __all__ = ["SafeController", "SafeDecision", "VACANT_CONFIRM_S", "TAU_OCCUPIED_S"]
 
 VACANT_CONFIRM_S = 1.0   #: nobody detected this long before the reference is re-learned, s
-TAU_OCCUPIED_S = 60.0    #: time constant of the post-match residual tracking while occupied, s
+TAU_OCCUPIED_S = 60.0    #: decay time of the reference trend while occupied (nothing is learned then), s
 
 
 @dataclass(frozen=True)
