@@ -77,9 +77,10 @@ def run(args) -> int:
     M, N = len(sc.led_xy()), len(sc.pd_xy())
     faults = [parse_fault_arg(t, k) for k, t in enumerate(args.fault)]
     for k, f in enumerate(faults):
-        n = N if f.kind in PD_FAULT_KINDS else M
+        is_pd = f.kind in PD_FAULT_KINDS
+        n = N if is_pd else M
         if f.target is not None and f.target >= n:
-            raise InputError(f"--fault[{k}].target", f.target, f"no {'sensing PD' if n == N else 'LED'} with this "
+            raise InputError(f"--fault[{k}].target", f.target, f"no {'sensing PD' if is_pd else 'LED'} with this "
                              f"index (0..{n - 1})")
         if f.target is None and f.kind in PD_FAULT_KINDS + ("led_dead", "led_stuck"):
             raise InputError(f"--fault[{k}].target", None, f"kind {f.kind!r} needs a target index")

@@ -148,9 +148,10 @@ class FaultSet:
         for k, f in enumerate(self.faults):
             if f.kind not in FAULT_KINDS:  # pragma: no cover - the scenario schema forbids it
                 raise InputError(f"{field}[{k}].kind", f.kind, f"must be one of {FAULT_KINDS}")
-            n = self.N if f.kind in PD_FAULT_KINDS else self.M
+            is_pd = f.kind in PD_FAULT_KINDS
+            n = self.N if is_pd else self.M
             if f.target is not None and f.target >= n:
-                raise InputError(f"{field}[{k}].target", f.target, f"no {'sensing PD' if n == self.N else 'LED'} "
+                raise InputError(f"{field}[{k}].target", f.target, f"no {'sensing PD' if is_pd else 'LED'} "
                                  f"with this index (0..{n - 1})")
             if f.kind not in AMBIENT_FAULT_KINDS and f.target is None and f.kind != "led_depreciation":
                 raise InputError(f"{field}[{k}].target", None, f"kind {f.kind!r} needs a target index")
