@@ -37,7 +37,7 @@ from ..errors import InputError
 from ..physics.photometry import illuminance_per_watt
 from .trajectory import TrajectoryData, generate_trajectory
 
-__all__ = ["simulate", "SimulationResult", "energy_summary", "timeline_json"]
+__all__ = ["simulate", "account", "SimulationResult", "energy_summary", "timeline_json"]
 
 # relative tolerance on an illuminance bound (floating-point round-off only)
 _BOUND_RTOL = 1e-9
@@ -204,9 +204,43 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
         region[k] = d.region
         fallback[k] = d.fallback
 
-    # -------------------------------------------------------------- vectorised accounting
     mode = np.asarray(MODES)[mode_idx]
     powers = np.stack([ctl.mode_powers(m) for m in MODES])[mode_idx]  # (T, M) W
+    return account(system, traj, detected=detected, est_xy=est, mode=mode, region=region,
+                   fallback=fallback, powers_w=powers, energy_window=energy_window)
+
+
+def account(system, traj: TrajectoryData, *, detected, est_xy, mode, region, fallback, powers_w,
+            energy_window: str = "entry_to_exit") -> SimulationResult:
+    """Energy and quality accounting of a closed-loop run (vectorised; used by :func:`simulate`
+    and by any other loop that produced the decisions, e.g. a run over an MQTT broker).
+
+    Parameters
+    ----------
+    system : isci.system.System
+    traj : TrajectoryData
+        The true trajectory (T steps).
+    detected : (T,) bool
+    est_xy : (T, 2) m, NaN where not detected
+    mode, region : (T,) str
+        Chosen mode and region of the estimate per step.
+    fallback : (T,) bool
+    powers_w : (T, M) W
+        Powers applied during each step (the decision of that step).
+    energy_window : {"entry_to_exit", "all"}
+    """
+    if energy_window not in ("entry_to_exit", "all"):
+        raise InputError("energy_window", energy_window, "must be 'entry_to_exit' or 'all'")
+    sc = system.scenario
+    T, M = len(traj), system.n_leds
+    occ = traj.occupied
+    xy = traj.xy
+    detected = np.asarray(detected, bool)
+    est = np.asarray(est_xy, float)
+    mode = np.asarray(mode, dtype=str)
+    region = np.asarray(region, dtype=str)
+    fallback = np.asarray(fallback, bool)
+    powers = np.asarray(powers_w, float)
     total = powers.sum(axis=1)
     true_region = classify_regions(system.regions, np.where(occ[:, None], xy, np.nan))
     true_mode = mode_of_region(true_region)
