@@ -17,7 +17,7 @@ LAYER = {
     "sensing": 4, "optimize": 4,
     "control": 5,
     "reporting": 6,
-    "sweep": 7,
+    "sweep": 7, "live": 7,
     "cli": 8,
 }
 ROOT = Path(isci.__file__).resolve().parent

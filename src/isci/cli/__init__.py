@@ -15,7 +15,7 @@ import sys
 
 from ..errors import InputError, IsciError
 
-COMMANDS = ["evaluate", "scenario", "locate", "reproduce", "fit_layout", "sweep"]
+COMMANDS = ["evaluate", "scenario", "locate", "reproduce", "fit_layout", "sweep", "serve", "replay"]
 
 
 class _Parser(argparse.ArgumentParser):

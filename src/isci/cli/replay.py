@@ -1,0 +1,56 @@
+"""``isci replay [SCENARIO] --broker URL [--room NAME] [--json FILE]``: a virtual room over MQTT;
+prints the same trajectory summary as ``isci reproduce``."""
+
+from __future__ import annotations
+
+from ._common import add_scenario_argument, check_output_path, fmt, scenario_from_args, write_json
+from ._live import add_broker_arguments, positive, spec_from_args
+
+
+def register(sub) -> None:
+    p = sub.add_parser("replay", help="simulate the room's sensing PDs against isci serve over MQTT")
+    add_scenario_argument(p)
+    add_broker_arguments(p)
+    p.add_argument("--json", metavar="FILE", help='write {"trajectory": {...}} (the fields of isci reproduce)')
+    p.add_argument("--realtime", action="store_true", help="pace the readings at the trajectory's time step")
+    p.add_argument("--step-timeout-s", type=float, default=0.5, metavar="S",
+                   help="resend a reading not answered within S seconds (default 0.5)")
+    p.add_argument("--max-wait-s", type=float, default=30.0, metavar="S",
+                   help="give up (exit 5) when a reading is not answered within S seconds (default 30)")
+    p.add_argument("--wait-serve-s", type=float, default=10.0, metavar="S",
+                   help="wait up to S seconds for isci serve to announce the room (default 10)")
+    p.set_defaults(handler=run)
+
+
+def render_trajectory(t: dict) -> str:
+    """The trajectory lines of ``isci reproduce`` (same wording and rounding)."""
+    e = t["error_m"]
+    return "\n".join([
+        f"trajectory ({t['kind']}): {t['steps']} steps, {fmt(t['duration_s'], 1)} s; energy {fmt(t['energy_j'], 1)} J "
+        f"vs fixed {fmt(t['fixed_energy_j'], 1)} J ({t['energy_window']}); saving {fmt(t['energy_saving_pct'])} % "
+        f"(all steps: {fmt(t['energy_all']['energy_saving_pct'])} %)",
+        f"localisation error [m]: mean {fmt(e['mean'], 3)}, median {fmt(e['median'], 3)}, p95 {fmt(e['p95'], 3)}, "
+        f"max {fmt(e['max'], 3)}; missed detections {t['missed_detections']}, false alarms {t['false_alarms']}",
+        f"mode accuracy {fmt(t['mode_accuracy_pct'])} %, illumination compliance {fmt(t['compliance_pct'])} % "
+        f"(bounded steps: {fmt(t['compliance_bounded_pct'])} %), fallback steps {t['fallback_steps']}",
+    ])
+
+
+def run(args) -> int:
+    from ..live.replay import run_replay
+
+    spec = spec_from_args(args)
+    for name in ("step_timeout_s", "max_wait_s", "wait_serve_s"):
+        positive("--" + name.replace("_", "-"), getattr(args, name))
+    js = check_output_path(args.json) if args.json else None
+    sc = scenario_from_args(args)
+    res, stats = run_replay(sc, spec, args.room, prefix=args.prefix, step_timeout_s=args.step_timeout_s,
+                            max_wait_s=args.max_wait_s, wait_serve_s=args.wait_serve_s,
+                            connect_timeout_s=args.connect_timeout_s, realtime=args.realtime)
+    print(render_trajectory(res.summary))
+    gaps = stats.get("broker_gaps") or []
+    print(f"replay: {res.summary['steps']} readings, {stats['resent']} resent, broker gaps {len(gaps)}"
+          + (" (" + ", ".join("%.2f s" % g["duration_s"] for g in gaps) + ")" if gaps else ""))
+    if js is not None:
+        write_json(js, {"trajectory": res.summary})
+    return 0
