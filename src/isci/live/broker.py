@@ -84,7 +84,12 @@ class LocalBroker:
     def _write_config(self) -> None:
         d = Path(self._dir.name)
         if self.kind == "mosquitto":
-            lines = [f"listener {self.port} 127.0.0.1", "persistence false", "log_dest stderr",
+            import pwd
+
+            # run as the current user: started as root, mosquitto would otherwise drop to
+            # user "mosquitto", which cannot read the private temporary folder
+            lines = [f"user {pwd.getpwuid(os.getuid()).pw_name}",
+                     f"listener {self.port} 127.0.0.1", "persistence false", "log_dest stderr",
                      "log_type error", "max_queued_messages 100000"]
             if self.users:
                 pw = d / "passwd"

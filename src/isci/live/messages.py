@@ -137,8 +137,11 @@ def parse_reading(payload: bytes, n_features: int, room: str) -> tuple[Reading |
         return None, "values_length"
     if not all(_is_num(x) for x in v):
         return None, "value_type"
-    a = np.asarray(v, dtype=float)
-    if not np.isfinite(a).all():  # ints too large for a float, e.g. 10**400
+    try:
+        a = np.asarray(v, dtype=float)
+    except OverflowError:  # an integer too large for a float, e.g. 10**400
+        return None, "value_nonfinite"
+    if not np.isfinite(a).all():
         return None, "value_nonfinite"
     if (a < 0).any() or (a > MAX_DELTA_P_W).any():
         return None, "value_range"
@@ -154,4 +157,4 @@ def reading_payload(room: str, seq: int, t_s: float, delta_p_w) -> bytes:
 
 def load_schema(name: str) -> dict:
     """The JSON Schema document ``isci/live/schemas/<name>.json``."""
-    return json.loads(resources.files(__package__).joinpath("schemas", f"{name}.json").read_text())
+    return json.loads(resources.files(__package__).joinpath("schemas").joinpath(f"{name}.json").read_text())
