@@ -1,0 +1,161 @@
+"""The live view in a real headless browser (Chromium over the DevTools protocol).
+
+Skipped with the reason when Chromium, a broker or the websockets package is missing.
+Set ``ISCI_LIVE_SCREENSHOT=path.png`` to keep the screenshot (docs/img/live.png is made so).
+"""
+
+from __future__ import annotations
+
+import base64
+import itertools
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import time
+import urllib.request
+
+import numpy as np
+import pytest
+
+from isci.live.broker import LocalBroker, available_brokers, free_port
+from isci.live.messages import reading_payload
+from isci.live.mqtt import broker_spec
+from isci.live.serve import Server, build_room
+from isci.live.view import LiveView
+from isci.scenario import default_scenario
+
+CHROME = next((shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome") if shutil.which(n)), None)
+pytestmark = [
+    pytest.mark.skipif(CHROME is None, reason="no headless browser: install Chromium (apt-get install chromium)"),
+    pytest.mark.skipif(not available_brokers(), reason="no MQTT broker: neither mosquitto nor amqtt"),
+]
+
+
+class CDP:
+    """A minimal DevTools-protocol client over one page's WebSocket."""
+
+    def __init__(self, ws_url: str):
+        from websockets.sync.client import connect
+
+        self.ws = connect(ws_url, max_size=2 ** 26, open_timeout=10)
+        self._ids = itertools.count(1)
+
+    def call(self, method: str, timeout_s: float = 10.0, **params) -> dict:
+        i = next(self._ids)
+        self.ws.send(json.dumps({"id": i, "method": method, "params": params}))
+        deadline = time.monotonic() + timeout_s
+        while True:
+            msg = json.loads(self.ws.recv(timeout=max(0.01, deadline - time.monotonic())))
+            if msg.get("id") == i:
+                if "error" in msg:
+                    raise RuntimeError(f"{method}: {msg['error']}")
+                return msg.get("result", {})
+
+    def js(self, expr: str):
+        r = self.call("Runtime.evaluate", expression=expr, returnByValue=True)
+        return r.get("result", {}).get("value")
+
+    def wait_for(self, expr: str, timeout_s: float = 15.0):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            v = self.js(expr)
+            if v:
+                return v
+            time.sleep(0.1)
+        raise AssertionError(f"timed out waiting for {expr}")
+
+    def close(self):
+        self.ws.close()
+
+
+@pytest.fixture
+def browser():
+    pytest.importorskip("websockets", reason="the websockets package drives the DevTools protocol")
+    port = free_port()
+    prof = tempfile.TemporaryDirectory(prefix="isci-chrome-")
+    proc = subprocess.Popen([CHROME, "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                             "--disable-dev-shm-usage", "--hide-scrollbars", f"--remote-debugging-port={port}",
+                             "--remote-debugging-address=127.0.0.1", f"--user-data-dir={prof.name}",
+                             "--window-size=900,620", "about:blank"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    try:
+        deadline, targets = time.monotonic() + 30, None
+        while time.monotonic() < deadline and proc.poll() is None:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=1) as r:
+                    targets = [t for t in json.load(r) if t.get("type") == "page"]
+                if targets:
+                    break
+            except OSError:
+                time.sleep(0.2)
+        if not targets:
+            pytest.skip(f"{CHROME} did not open its DevTools port within 30 s")
+        cdp = CDP(targets[0]["webSocketDebuggerUrl"])
+        yield cdp
+        cdp.close()
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+        prof.cleanup()
+
+
+def test_live_view_loads_shows_the_room_and_updates(browser, tmp_path):
+    import paho.mqtt.client as mqtt
+
+    sc = default_scenario()
+    built = build_room(sc)
+    system, sensing, _ = built
+    with LocalBroker() as b:
+        srv = Server(sc, broker_spec(b.url), "lab", built=built, log=lambda line: None)
+        srv.view = LiveView(srv, "127.0.0.1", 0)
+        stop = threading.Event()
+        srv.start()
+        th = threading.Thread(target=srv.run, args=(stop,), daemon=True)
+        th.start()
+        c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="isci-test-view")
+        c.connect("127.0.0.1", b.port)
+        c.loop_start()
+        try:
+            browser.call("Page.enable")
+            browser.call("Page.navigate", url=srv.view.url)
+            assert browser.wait_for("document.getElementById('room').textContent === 'lab'")
+            assert browser.js("document.querySelectorAll('#room-svg .led').length") == system.n_leds
+            assert browser.js("document.querySelectorAll('#room-svg .pd').length") == len(sc.pd_xy())
+            assert browser.js("document.getElementById('seq').textContent") == "-"
+            # a person walks from the door side into the activity area: noise-free readings
+            # (the change tensor of a body at each point) under the powers in force
+            end = np.asarray(srv.system.regions.mic.center, float)
+            path = np.linspace([1.0, 0.8], end, 12)
+            for k, xy in enumerate(path):
+                meas = sensing.features_of(sensing.change_tensor(xy[None, :]), srv.engine.ctl.powers_w)[0]
+                c.publish("isci/lab/readings", reading_payload("lab", k, 0.1 * k, meas), qos=1)
+                deadline = time.monotonic() + 10
+                while srv.engine.last_seq != k and time.monotonic() < deadline:
+                    time.sleep(0.01)
+            last = len(path) - 1
+            assert browser.wait_for(f"document.getElementById('seq').textContent === '{last}'")
+            mode = browser.js("document.getElementById('mode').textContent")
+            assert mode == srv.engine.last_decision["mode"] and mode != "no_user"
+            assert browser.js("document.getElementById('estimate-dot').getAttribute('cx')") != "-100"
+            assert browser.js("document.querySelector('#room-svg polyline').getAttribute('points').length") > 0
+            browser.call("Emulation.setDeviceMetricsOverride", width=980, height=560, deviceScaleFactor=1,
+                         mobile=False)
+            time.sleep(0.3)
+            shot = base64.b64decode(browser.call("Page.captureScreenshot", format="png")["data"])
+            assert shot[:8] == b"\x89PNG\r\n\x1a\n"
+            (tmp_path / "live.png").write_bytes(shot)
+            if os.environ.get("ISCI_LIVE_SCREENSHOT"):
+                with open(os.environ["ISCI_LIVE_SCREENSHOT"], "wb") as f:
+                    f.write(shot)
+        finally:
+            c.loop_stop()
+            c.disconnect()
+            stop.set()
+            th.join(timeout=20)
