@@ -7,7 +7,7 @@ import signal
 import threading
 
 from ..errors import InputError
-from ._common import add_scenario_argument, scenario_from_args
+from ._common import add_scenario_argument, check_output_path, scenario_from_args
 from ._live import add_broker_arguments, check_topic_segment, spec_from_args
 
 
@@ -46,17 +46,25 @@ def run(args) -> int:
     if not (args.transition_s == args.transition_s and 0 <= args.transition_s <= 90.5):
         raise InputError("--transition-s", args.transition_s, "must be in [0, 90.5] (the DALI fade-time range)")
     view = parse_view(args.view) if args.view else None
-    sc = scenario_from_args(args)
+    if args.state:
+        check_output_path(args.state, "--state")
     stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):  # from here on a signal stops cleanly (exit 0)
+        signal.signal(sig, lambda *_: stop.set())
+    sc = scenario_from_args(args)
     server = Server(sc, spec, args.room, state_path=args.state, prefix=args.prefix,
                     discovery_prefix=args.discovery_prefix, transition_s=args.transition_s,
                     connect_timeout_s=args.connect_timeout_s)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
     if view is not None:
         from ..live.view import LiveView
 
-        server.view = LiveView(server, *view)
+        try:
+            server.view = LiveView(server, *view)
+        except OSError as err:
+            raise InputError("--view", args.view, f"cannot listen there ({err.strerror or err})") from None
         server.log(f"isci serve: live view at {server.view.url}")
+    if stop.is_set():
+        server.shutdown()
+        return 0
     server.start()
     return server.run(stop)

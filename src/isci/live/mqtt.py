@@ -135,7 +135,10 @@ class Link:
         if spec.username is not None:
             c.username_pw_set(spec.username, spec.password)
         if spec.tls:
-            c.tls_set(ca_certs=spec.ca_file)
+            try:
+                c.tls_set(ca_certs=spec.ca_file)
+            except (OSError, ValueError) as err:  # ssl.SSLError is an OSError
+                raise InputError("--ca-file", spec.ca_file, f"cannot be used for TLS ({err})") from None
         if will is not None:
             c.will_set(will[0], will[1], qos=1, retain=True)
         c.reconnect_delay_set(min_backoff_s, max_backoff_s)
