@@ -131,7 +131,7 @@ def _malformed(F):
         (bad(seq=-1), "seq_range"), (drop("t_s"), "t_missing"), (bad(t_s=True), "t_type"),
         (bad(t_s=-3.0), "t_range"), (drop("delta_p_w"), "values_missing"), (bad(delta_p_w="1,2"), "values_type"),
         (bad(delta_p_w=[0.0] * (F + 1)), "values_length"), (bad(delta_p_w=[None] * F), "value_type"),
-        (json.dumps(ok).replace("1e-06]", "NaN]").encode(), "not_json"),  # JSON has no NaN token
+        (json.dumps({**ok, "delta_p_w": [10 ** 400] * F}).encode(), "value_nonfinite"),  # > float max
         (bad(delta_p_w=[-1e-6] + [0.0] * (F - 1)), "value_range"), (bad(unit="lx"), "unit_unknown"),
     ]
 
@@ -143,11 +143,14 @@ def test_twenty_kinds_of_malformed_readings_are_rejected_by_kind():
     for payload, reason in cases:
         r, why = parse_reading(payload, F, "lab")
         assert r is None and why == reason, (payload[:60], why, reason)
-    assert set(r for _, r in cases) <= set(REJECT_REASONS)
+    assert sorted(r for _, r in cases) == sorted(REJECT_REASONS)  # one kind per reason
+    nan = json.dumps({"schema": "isci.reading/1", "seq": 1, "t_s": 0, "delta_p_w": [0.0] * F}).replace("0.0]", "NaN]")
+    assert parse_reading(nan.encode(), F, "lab") == (None, "not_json")  # JSON has no NaN token
+    raw = reading_payload("lab", 1, 0.1, [1e-6] * F, field="received_w")
+    assert parse_reading(raw, F, "lab") == (None, "values_missing")
+    assert parse_reading(raw, F, "lab", field="received_w")[0].values_w.tolist() == [1e-6] * F
     r, why = parse_reading(reading_payload("lab", 3, 0.3, [2e-7] * F), F, "lab")
-    assert why is None and r.seq == 3 and r.delta_p_w.tolist() == [2e-7] * F
-    huge = json.dumps({"schema": "isci.reading/1", "seq": 1, "t_s": 0, "delta_p_w": [10 ** 400] * F}).encode()
-    assert parse_reading(huge, F, "lab") == (None, "value_nonfinite")
+    assert why is None and r.seq == 3 and r.values_w.tolist() == [2e-7] * F
 
 
 def test_reading_and_decision_payloads_follow_their_schemas(short):
@@ -388,6 +391,16 @@ def _cli(*args, **kw):
                             stderr=subprocess.PIPE, text=True, **kw)
 
 
+def _finish(p, timeout_s=60):
+    """communicate() with a bound; the process is killed if it overruns."""
+    try:
+        return p.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.communicate()
+        raise
+
+
 @pytest.fixture(scope="module")
 def short_toml(short, tmp_path_factory):
     p = tmp_path_factory.mktemp("live") / "short.toml"
@@ -396,6 +409,7 @@ def short_toml(short, tmp_path_factory):
 
 
 @needs_broker
+@pytest.mark.parametrize("broker", BROKERS[:1], indirect=True)  # the CLI path once; the loop is tested per broker
 def test_cli_serve_replay_json_and_sigterm(short_toml, reference, broker, tmp_path):
     """Must-hold 6: replay --json has reproduce's trajectory fields; serve exits 0 on SIGTERM
     after writing its state."""
@@ -404,7 +418,7 @@ def test_cli_serve_replay_json_and_sigterm(short_toml, reference, broker, tmp_pa
     try:
         rep = _cli("replay", str(short_toml), "--broker", broker.url, "--room", "lab", "--json", str(out),
                    "--wait-serve-s", "30")
-        so, se = rep.communicate(timeout=120)
+        so, se = _finish(rep, 120)
         assert rep.returncode == 0, se
         assert "trajectory (representative)" in so and "mode accuracy" in so
         serve.send_signal(signal.SIGTERM)
@@ -423,7 +437,7 @@ def test_cli_serve_replay_json_and_sigterm(short_toml, reference, broker, tmp_pa
 
 def test_cli_unreachable_broker_exit_5_one_line():
     p = _cli("serve", "--broker", f"mqtt://127.0.0.1:{free_port()}", "--connect-timeout-s", "1")
-    out, err = p.communicate(timeout=60)
+    out, err = _finish(p)
     assert p.returncode == 5
     assert len(err.strip().splitlines()) == 1 and "unreachable" in err and "Traceback" not in err
 
@@ -435,8 +449,41 @@ def test_cli_bad_credentials_exit_2_one_line_password_never_shown(tmp_path):
     with LocalBroker("mosquitto", users={"alice": "right-pw"}) as b:
         p = _cli("serve", "--broker", b.url, "--username", "alice", "--password-file", str(pw),
                  "--connect-timeout-s", "5")
-        out, err = p.communicate(timeout=60)
+        out, err = _finish(p)
     assert p.returncode == 2, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "refused the credentials" in lines[0] and "alice" in lines[0]
     assert "wrong-s3cret" not in out + err
+
+
+def test_an_internal_error_on_one_reading_is_counted_not_fatal(short):
+    sc, built = short
+    lines = []
+    srv = Server(sc, broker_spec("mqtt://127.0.0.1:1"), "lab", built=built, log=lines.append)
+
+    def boom(*a):
+        raise ValueError("injected")
+
+    srv.engine.ctl.step = boom
+    pl = reading_payload("lab", 0, 0.0, np.zeros(built[1].n_features))
+    srv._on_message("isci/lab/readings", pl)
+    srv._on_message("isci/lab/readings", pl)
+    assert srv.engine.counters["internal_error"] == 2
+    assert len(lines) == 1 and "injected" in lines[0]  # rate-limited: one line
+
+
+def test_state_file_of_another_scenario_is_refused(short, tmp_path):
+    sc, built = short
+    st = tmp_path / "s.json"
+    srv = Server(sc, broker_spec("mqtt://127.0.0.1:1"), "lab", built=built, state_path=st, log=lambda line: None)
+    srv.write_state()
+    d = json.loads(st.read_text())
+    assert d["schema"] == "isci.state/1" and d["engine"]["controller"]["mode"] == "no_user"
+    with pytest.raises(InputError, match="belongs to room 'lab'"):
+        Server(sc, broker_spec("mqtt://127.0.0.1:1"), "kitchen", built=built, state_path=st)
+    other = sc.with_overrides({"trajectory.dwell_s": 9.0})
+    with pytest.raises(InputError, match="another scenario"):
+        Server(other, broker_spec("mqtt://127.0.0.1:1"), "lab", built=built, state_path=st)
+    st.write_text("{half")
+    with pytest.raises(InputError, match="state file"):
+        Server(sc, broker_spec("mqtt://127.0.0.1:1"), "lab", built=built, state_path=st)

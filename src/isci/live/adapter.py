@@ -25,6 +25,11 @@ class LiveController:
         As for :class:`isci.control.controller.Controller`.
     """
 
+    #: the reading field this controller consumes (``isci.reading/1``): measured changes
+    #: Delta P against the empty-room reference; a controller that tracks its own references
+    #: takes ``"received_w"`` (raw PD powers) instead
+    input_field = "delta_p_w"
+
     def __init__(self, system, sensing, modes: dict):
         self._ctl = Controller(system, sensing, modes)
         self.n_leds = int(system.n_leds)
@@ -39,8 +44,9 @@ class LiveController:
     def mode(self) -> str:
         return self._ctl.mode
 
-    def step(self, measurement) -> Decision:
-        """One measurement (F,) W taken under :attr:`powers_w` -> the decision to apply."""
+    def step(self, measurement, t_s: float) -> Decision:
+        """One measurement (F,) W taken under :attr:`powers_w` at time ``t_s`` (s) -> the
+        decision to apply (today's controller does not use the time)."""
         return self._ctl.step(measurement)
 
     def state_dict(self) -> dict:

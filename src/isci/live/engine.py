@@ -95,7 +95,7 @@ class LiveEngine:
     """
 
     COUNTERS = ("received", "processed", "duplicate", "out_of_order", "time_backwards",
-                "missed_samples", "rejected") + tuple(f"rejected_{r}" for r in REJECT_REASONS)
+                "missed_samples", "internal_error", "rejected") + tuple(f"rejected_{r}" for r in REJECT_REASONS)
 
     def __init__(self, controller, topics: Topics, p_max_w: float, transition_s: float = 0.0,
                  log=None, track_len: int = 200, latency_samples: int = 100_000):
@@ -137,7 +137,7 @@ class LiveEngine:
         t0 = time.perf_counter()
         c = self.counters
         c["received"] += 1
-        reading, reason = parse_reading(payload, self.ctl.n_features, self.topics.room)
+        reading, reason = parse_reading(payload, self.ctl.n_features, self.topics.room, self.ctl.input_field)
         if reading is None:
             c["rejected"] += 1
             c[f"rejected_{reason}"] += 1
@@ -169,9 +169,9 @@ class LiveEngine:
         return out
 
     def _step(self, reading) -> list[tuple[str, bytes, bool]]:
-        d = self.ctl.step(reading.delta_p_w)
+        d = self.ctl.step(reading.values_w, reading.t_s)
         self.last_seq, self.last_t_s = reading.seq, reading.t_s
-        self.last_values, self.last_values_t = reading.delta_p_w, time.monotonic()
+        self.last_values, self.last_values_t = reading.values_w, time.monotonic()
         p = d.powers_w
         bri = self.brightness(p)
         lvl = self.dali_levels(p)

@@ -59,11 +59,11 @@ REJECT_REASONS = (
 
 @dataclass(frozen=True)
 class Reading:
-    """One validated sample: sequence number, time (s), measured changes (F,) W."""
+    """One validated sample: sequence number, time (s), values (F,) W of the reading's field."""
 
     seq: int
     t_s: float
-    delta_p_w: np.ndarray
+    values_w: np.ndarray
 
 
 def _reject_constant(name):  # JSON NaN / Infinity tokens
@@ -78,7 +78,8 @@ def _is_num(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def parse_reading(payload: bytes, n_features: int, room: str) -> tuple[Reading | None, str | None]:
+def parse_reading(payload: bytes, n_features: int, room: str,
+                  field: str = "delta_p_w") -> tuple[Reading | None, str | None]:
     """Validate one reading message (:data:`READING_SCHEMA`); never raises.
 
     Parameters
@@ -89,6 +90,10 @@ def parse_reading(payload: bytes, n_features: int, room: str) -> tuple[Reading |
         F, the number of sensing features the controller expects.
     room : str
         The room served; a message naming another room is rejected.
+    field : {"delta_p_w", "received_w"}
+        The values the controller consumes: measured changes against the empty-room
+        reference (today's controller) or raw received PD powers (a controller that tracks
+        its own references); announced in the room's ``info``.
 
     Returns
     -------
@@ -128,9 +133,9 @@ def parse_reading(payload: bytes, n_features: int, room: str) -> tuple[Reading |
         return None, "t_type"
     if not (math.isfinite(t) and 0 <= t < 1e12):
         return None, "t_range"
-    if "delta_p_w" not in d:
+    if field not in d:
         return None, "values_missing"
-    v = d["delta_p_w"]
+    v = d[field]
     if not isinstance(v, list):
         return None, "values_type"
     if len(v) != n_features:
@@ -148,10 +153,10 @@ def parse_reading(payload: bytes, n_features: int, room: str) -> tuple[Reading |
     return Reading(int(seq), float(t), a), None
 
 
-def reading_payload(room: str, seq: int, t_s: float, delta_p_w) -> bytes:
+def reading_payload(room: str, seq: int, t_s: float, values_w, field: str = "delta_p_w") -> bytes:
     """Serialise one reading (floats as ``repr``: the round trip is exact)."""
     return json.dumps({"schema": READING_SCHEMA, "room": room, "seq": int(seq), "t_s": float(t_s),
-                       "unit": "W", "delta_p_w": [float(x) for x in np.asarray(delta_p_w, float)]},
+                       "unit": "W", field: [float(x) for x in np.asarray(values_w, float)]},
                       allow_nan=False).encode()
 
 

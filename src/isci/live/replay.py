@@ -100,8 +100,11 @@ def run_replay(scenario, spec, room: str = "room", *, prefix: str = "isci", traj
                         link.publish(topics.readings, payload)
                     stats["resent"] += 1
                     continue
-                d = json.loads(raw)
-                if d.get("seq") == k:
+                try:
+                    d = json.loads(raw)
+                except ValueError:
+                    d = None
+                if isinstance(d, dict) and d.get("seq") == k and isinstance(d.get("powers_w"), list):
                     dec = d
                 else:
                     stats["stale_decisions"] += 1
@@ -137,6 +140,9 @@ def _check_info(info, avail, topics, system, sensing, scenario, wait_s) -> None:
     if mine != theirs:
         raise InputError("scenario", mine, f"does not match the room served as {topics.room!r}: isci serve has "
                          f"{theirs}; run serve and replay on the same scenario")
+    if got.get("input_field", "delta_p_w") != "delta_p_w":
+        raise InputError("--room", topics.room, f"isci serve for this room consumes {got.get('input_field')!r} "
+                         "readings; this virtual room produces 'delta_p_w'")
     if got.get("scenario_digest") != scenario_digest(scenario):
         print(f"isci replay: warning: the served scenario differs from this one (digest "
               f"{got.get('scenario_digest')} != {scenario_digest(scenario)}); the loop runs but need not "

@@ -129,7 +129,7 @@ class Server:
         sc = self.scenario
         return {"schema": INFO_SCHEMA, "room": self.room, "n_leds": int(self.system.n_leds),
                 "n_pds": int(len(sc.pd_xy())), "n_features": int(self.engine.ctl.n_features),
-                "features": sc.sensing.features, "scenario_digest": self.digest, "p_max_w": sc.leds.p_max_w}
+                "features": sc.sensing.features, "input_field": self.engine.ctl.input_field, "scenario_digest": self.digest, "p_max_w": sc.leds.p_max_w}
 
     def status(self) -> dict:
         with self._lock:
@@ -147,7 +147,13 @@ class Server:
         with self._lock:
             if self._stopping:
                 return
-            out = self.engine.handle(payload)
+            try:
+                out = self.engine.handle(payload)
+            except Exception as err:  # a bug must not stop the room: count, log, go on
+                self.engine.counters["internal_error"] += 1
+                self.engine.log("internal_error", f"isci serve: internal error on a reading "
+                                f"({type(err).__name__}: {err}); reading skipped")
+                return
             if out:
                 self._dirty = True
             for t, p, retain in out:
