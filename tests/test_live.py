@@ -211,6 +211,9 @@ def test_engine_orders_duplicates_gaps_and_maps_levels(short):
     assert eng.counters["missed_samples"] == 3 and eng.counters["processed"] == 2
     # unchanged lights are not re-sent (only the decision)
     assert [t for t, _, _ in eng.handle(reading_payload("lab", 15, 1.5, np.zeros(F)))] == ["isci/lab/decision"]
+    # seq 0 after a larger one: the sender restarted (a new stream, even with an earlier time)
+    assert eng.handle(reading_payload("lab", 0, 0.0, np.zeros(F))) and eng.counters["stream_restarts"] == 1
+    assert eng.last_seq == 0 and eng.counters["processed"] == 4
 
 
 def test_rate_limited_log_counts_suppressed_lines():

@@ -15,6 +15,8 @@ counted and the last decision is published again (so a sender that retries after
 decision is answered, and the controller does not step twice); a smaller ``seq`` is
 **out of order** and is dropped; a larger ``seq`` with a gap counts the missed samples.
 A reading whose time goes backwards with a larger ``seq`` is rejected (``time_backwards``).
+``seq = 0`` after a larger one starts a new stream (the sender restarted; ``stream_restarts``);
+the controller keeps its state (the lights in force do not change when a sender restarts).
 Nothing here raises on bad input.
 """
 
@@ -95,7 +97,7 @@ class LiveEngine:
     """
 
     COUNTERS = ("received", "processed", "duplicate", "out_of_order", "time_backwards",
-                "missed_samples", "internal_error", "rejected") + tuple(f"rejected_{r}" for r in REJECT_REASONS)
+                "missed_samples", "stream_restarts", "internal_error", "rejected") + tuple(f"rejected_{r}" for r in REJECT_REASONS)
 
     def __init__(self, controller, topics: Topics, p_max_w: float, transition_s: float = 0.0,
                  log=None, track_len: int = 200, latency_samples: int = 100_000):
@@ -144,6 +146,12 @@ class LiveEngine:
             self.log(f"reject:{reason}", f"isci serve: rejected a reading ({reason}); "
                      f"{c['rejected']} rejected so far")
             return []
+        if self.last_seq is not None and reading.seq == 0 and self.last_seq > 0:
+            # the sender restarted its count (a new replay, a rebooted front end): a new stream
+            c["stream_restarts"] += 1
+            self.log("stream_restart", f"isci serve: reading seq 0 after seq {self.last_seq}: "
+                     "the sender restarted; a new stream begins (controller state kept)")
+            self.last_seq = self.last_t_s = None
         if self.last_seq is not None:
             if reading.seq == self.last_seq:
                 c["duplicate"] += 1

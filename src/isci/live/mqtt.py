@@ -130,6 +130,7 @@ class Link:
         self.reconnects = 0
         self._lost_at = None
         self._closing = False
+        self._ever = False
         c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=f"{client_id}-{uuid.uuid4().hex[:8]}",
                         protocol=mqtt.MQTTv311, clean_session=True)
         if spec.username is not None:
@@ -165,6 +166,7 @@ class Link:
             self.log(f"isci: reconnected to {self.spec.where} after a gap of {gap['duration_s']:.2f} s; "
                      "subscriptions renewed")
             self._lost_at = None
+        self._ever = True
         self.connected.set()
         self._first.set()
         if self._on_connect_cb is not None:
@@ -172,7 +174,7 @@ class Link:
 
     def _on_disconnect(self, client, userdata, flags, reason_code, properties):
         self.connected.clear()
-        if self._closing:
+        if self._closing or not self._ever:  # before the first connection start() reports
             return
         if self._lost_at is None:
             self._lost_at = time.monotonic()
