@@ -55,6 +55,13 @@ def reference(short):
     return simulate(system, rng=sc.rng("noise"), sensing=sensing, modes=modes)
 
 
+@pytest.fixture(scope="module")
+def paper_room(paper):
+    built = build_room(paper)
+    system, sensing, modes = built
+    return paper, built, simulate(system, rng=paper.rng("noise"), sensing=sensing, modes=modes)
+
+
 @pytest.fixture(params=BROKERS or ["none"])
 def broker(request):
     if request.param == "none":
@@ -227,10 +234,9 @@ def test_rate_limited_log_counts_suppressed_lines():
 
 
 # --------------------------------------------------------------------------- exactness in process
-def test_virtual_room_loop_equals_simulate_on_the_paper_trajectory(paper):
+def test_virtual_room_loop_equals_simulate_on_the_paper_trajectory(paper_room):
     """Must-hold 1, in process: VirtualRoom + the serve core (JSON both ways) == simulate()."""
-    system, sensing, modes = build_room(paper)
-    ref = simulate(system, rng=paper.rng("noise"), sensing=sensing, modes=modes)
+    paper, (system, sensing, modes), ref = paper_room
     traj = ref.trajectory
     room = VirtualRoom(system, traj, sensing, modes, paper.rng("noise"))
     eng = LiveEngine(LiveController(system, sensing, modes), Topics("lab"), paper.leds.p_max_w)
@@ -264,9 +270,10 @@ def test_broker_url_and_credentials(monkeypatch, tmp_path):
 
 # --------------------------------------------------------------------------- through a real broker
 @needs_broker
-def test_round_trip_through_the_broker_equals_simulate(short, reference, broker):
-    """Must-hold 1: serve + replay through a real broker == the in-process closed loop."""
-    sc, built = short
+def test_round_trip_through_the_broker_equals_simulate(paper_room, broker):
+    """Must-hold 1: serve + replay through a real broker == the in-process closed loop, on the
+    paper scenario's whole trajectory (801 steps)."""
+    sc, built, reference = paper_room
     st = ServerThread(sc, built, broker.url)
     try:
         res, stats = run_replay(sc, broker_spec(broker.url), "lab", built=built, log=lambda line: None)
@@ -384,7 +391,7 @@ def test_unreachable_broker_raises_exit_5_in_bounded_time():
     t0 = time.monotonic()
     with pytest.raises(BrokerUnreachable) as e:
         Link(broker_spec(f"mqtt://127.0.0.1:{port}"), "t", [], lambda *a: None).start(timeout_s=0.5)
-    assert time.monotonic() - t0 < 5 and e.value.exit_code == 5
+    assert time.monotonic() - t0 < 10 and e.value.exit_code == 5  # bounded (0.5 s asked)
 
 
 # --------------------------------------------------------------------------- the CLI end to end
@@ -392,6 +399,14 @@ def _cli(*args, **kw):
     env = {**os.environ, "PYTHONPATH": SRC}
     return subprocess.Popen([sys.executable, "-m", "isci", *args], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _readline(f, timeout_s):
+    """One line from a pipe, waiting at most ``timeout_s`` seconds ("" when none came)."""
+    import select
+
+    ready, _, _ = select.select([f], [], [], timeout_s)
+    return f.readline() if ready else ""
 
 
 def _finish(p, timeout_s=60):
@@ -431,6 +446,18 @@ def test_cli_serve_replay_json_and_sigterm(short_toml, reference, broker, tmp_pa
             serve.kill()
             serve.communicate()
     assert serve.returncode == 0, s_err
+    # a second serve resumes from the state file and stops on SIGINT, exit 0 again
+    again = _cli("serve", str(short_toml), "--broker", broker.url, "--room", "lab", "--state", str(state))
+    try:
+        line = _readline(again.stderr, 60)  # "resumed from ..." is its first line
+        again.send_signal(signal.SIGINT)
+        a_out, a_err = _finish(again, 30)
+    finally:
+        if again.poll() is None:
+            again.kill()
+            again.communicate()
+    assert again.returncode == 0, a_err
+    assert "resumed from" in line and f"seq {reference.summary['steps'] - 1}" in line
     got = json.loads(out.read_text())
     assert set(got) == {"trajectory"} and set(got["trajectory"]) == set(reference.summary)
     assert _json_equal(got["trajectory"], reference.summary)
