@@ -134,8 +134,12 @@ class LiveEngine:
         return arc_level_of_share(np.asarray(powers_w, float) / self.p_max_w)
 
     # ------------------------------------------------------------------ one message
-    def handle(self, payload: bytes) -> list[tuple[str, bytes, bool]]:
-        """Process one raw reading payload; return ``[(topic, payload, retain), ...]`` to publish."""
+    def handle(self, payload: bytes, record: bool = True) -> list[tuple[str, bytes, bool]]:
+        """Process one raw reading payload; return ``[(topic, payload, retain), ...]`` to publish.
+
+        With ``record`` the processing time of a processed reading is recorded (a caller that
+        also publishes records the whole time itself with :meth:`record_latency`).
+        """
         t0 = time.perf_counter()
         c = self.counters
         c["received"] += 1
@@ -172,9 +176,14 @@ class LiveEngine:
                 c["missed_samples"] += reading.seq - self.last_seq - 1
         out = self._step(reading)
         c["processed"] += 1
-        self._lat[self._lat_n % len(self._lat)] = time.perf_counter() - t0
-        self._lat_n += 1
+        if record:
+            self.record_latency(time.perf_counter() - t0)
         return out
+
+    def record_latency(self, seconds: float) -> None:
+        """Record the processing time of one processed reading, s."""
+        self._lat[self._lat_n % len(self._lat)] = seconds
+        self._lat_n += 1
 
     def _step(self, reading) -> list[tuple[str, bytes, bool]]:
         d = self.ctl.step(reading.values_w, reading.t_s)

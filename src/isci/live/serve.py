@@ -144,11 +144,13 @@ class Server:
     def _on_message(self, topic: str, payload: bytes) -> None:
         if self._stopping:
             return
+        t0 = time.perf_counter()
         with self._lock:
             if self._stopping:
                 return
             try:
-                out = self.engine.handle(payload)
+                n_done = self.engine.counters["processed"]
+                out = self.engine.handle(payload, record=False)
             except Exception as err:  # a bug must not stop the room: count, log, go on
                 self.engine.counters["internal_error"] += 1
                 self.engine.log("internal_error", f"isci serve: internal error on a reading "
@@ -158,6 +160,8 @@ class Server:
                 self._dirty = True
             for t, p, retain in out:
                 self.link.publish(t, p, retain=retain)
+            if self.engine.counters["processed"] > n_done:  # validation + step + mapping + publishing
+                self.engine.record_latency(time.perf_counter() - t0)
         if self.view is not None and out:
             self.view.notify()
 
