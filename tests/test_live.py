@@ -517,3 +517,50 @@ def test_state_file_of_another_scenario_is_refused(short, tmp_path):
     st.write_text("{half")
     with pytest.raises(InputError, match="state file"):
         Server(sc, broker_spec("mqtt://127.0.0.1:1"), "lab", built=built, state_path=st)
+
+
+@needs_broker
+def test_discovery_retained_and_last_will_marks_the_room_offline(short, broker):
+    """HA sees the configs (retained) and the room goes unavailable when serve dies uncleanly."""
+    import paho.mqtt.client as mqtt
+
+    sc, built = short
+    st = ServerThread(sc, built, broker.url)
+    seen, lock = {}, threading.Lock()
+
+    def on_msg(c, u, msg):
+        with lock:
+            seen[msg.topic] = msg.payload
+
+    c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="isci-test-ha")
+    c.on_message = on_msg
+    c.connect("127.0.0.1", broker.port)
+    c.subscribe("homeassistant/#")
+    c.subscribe("isci/lab/availability")
+    c.loop_start()
+    try:
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline:
+            with lock:
+                n = sum(t.startswith("homeassistant/") for t in seen)
+                if n == 13 and seen.get("isci/lab/availability") == b"online":
+                    break
+            time.sleep(0.05)
+        assert n == 13 and seen["isci/lab/availability"] == b"online"
+        # die without a clean disconnect: stop the network thread, drop the socket
+        link = st.server.link
+        link._closing = True
+        link.client.loop_stop()
+        link.client.socket().close()
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            with lock:
+                if seen.get("isci/lab/availability") == b"offline":
+                    break
+            time.sleep(0.05)
+        assert seen["isci/lab/availability"] == b"offline"  # the broker published the last will
+    finally:
+        c.loop_stop()
+        c.disconnect()
+        st.stop.set()
+        st.thread.join(timeout=20)
