@@ -156,6 +156,9 @@ def test_twenty_kinds_of_malformed_readings_are_rejected_by_kind():
     raw = reading_payload("lab", 1, 0.1, [1e-6] * F, field="received_w")
     assert parse_reading(raw, F, "lab") == (None, "values_missing")
     assert parse_reading(raw, F, "lab", field="received_w")[0].values_w.tolist() == [1e-6] * F
+    dark = reading_payload("lab", 1, 0.1, [-1e-9] * F, field="received_w")  # noise around a dead PD
+    assert parse_reading(dark, F, "lab", field="received_w")[1] is None
+    assert parse_reading(reading_payload("lab", 1, 0.1, [-1e-9] * F), F, "lab")[1] == "value_range"
     r, why = parse_reading(reading_payload("lab", 3, 0.3, [2e-7] * F), F, "lab")
     assert why is None and r.seq == 3 and r.values_w.tolist() == [2e-7] * F
 
@@ -564,3 +567,20 @@ def test_discovery_retained_and_last_will_marks_the_room_offline(short, broker):
         c.disconnect()
         st.stop.set()
         st.thread.join(timeout=20)
+
+
+def test_virtual_room_loop_equals_simulate_with_per_led_pilot_features(short):
+    """The same exactness with M x N per-LED pilot features (F = 64) and relative noise."""
+    sc = short[0].with_overrides({"sensing.features": "per-led", "sensing.relative_noise": 0.02})
+    system, sensing, modes = build_room(sc)
+    assert sensing.n_features == system.n_leds * len(sc.pd_xy())
+    ref = simulate(system, rng=sc.rng("noise"), sensing=sensing, modes=modes)
+    traj = ref.trajectory
+    room = VirtualRoom(system, traj, sensing, modes, sc.rng("noise"))
+    eng = LiveEngine(LiveController(system, sensing, modes), Topics("lab"), sc.leds.p_max_w)
+    log = DecisionLog(len(traj), system.n_leds)
+    p = room.initial_powers_w
+    for k in range(len(traj)):
+        out = eng.handle(reading_payload("lab", k, traj.t_s[k], room.measure(k, p)))
+        p = log.record(k, json.loads(out[0][1]))
+    assert room.fresh_draws == 0 and log.result(system, traj).summary == ref.summary

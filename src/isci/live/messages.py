@@ -148,7 +148,10 @@ def parse_reading(payload: bytes, n_features: int, room: str,
         return None, "value_nonfinite"
     if not np.isfinite(a).all():
         return None, "value_nonfinite"
-    if (a < 0).any() or (a > MAX_DELTA_P_W).any():
+    # |Delta P| is >= 0 by construction; a raw reading near zero (a dark or dead PD) may be
+    # slightly negative from the receiver noise, so raw values only need |r| <= 1 W
+    lo = 0.0 if field == "delta_p_w" else -MAX_DELTA_P_W
+    if (a < lo).any() or (a > MAX_DELTA_P_W).any():
         return None, "value_range"
     return Reading(int(seq), float(t), a), None
 
