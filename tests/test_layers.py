@@ -18,7 +18,7 @@ LAYER = {
     "faults": 4,
     "control": 5, "building": 5,
     "reporting": 6,
-    "sweep": 7,
+    "sweep": 7, "live": 7,
     "cli": 8,
 }
 ROOT = Path(isci.__file__).resolve().parent

@@ -36,7 +36,7 @@ from .controller import MODES, Controller, classify_regions, mode_of_region
 from ..errors import InputError
 from .trajectory import TrajectoryData, generate_trajectory
 
-__all__ = ["simulate", "SimulationResult", "energy_summary", "timeline_json"]
+__all__ = ["simulate", "account", "SimulationResult", "energy_summary", "timeline_json"]
 
 # relative tolerance on an illuminance bound (floating-point round-off only)
 _BOUND_RTOL = 1e-9
@@ -224,10 +224,39 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
         region[k] = d.region
         fallback[k] = d.fallback
 
-    # -------------------------------------------------------------- vectorised accounting
     mode = np.asarray(MODES)[mode_idx]
     powers = np.stack([ctl.mode_powers(m) for m in MODES])[mode_idx]  # (T, M) W
     summary, timeline = _account(system, traj, detected, est, region, mode, fallback, powers, energy_window)
+    return SimulationResult(timeline=timeline, summary=summary, trajectory=traj)
+
+
+def account(system, traj: TrajectoryData, *, detected, est_xy, mode, region, fallback, powers_w,
+            energy_window: str = "entry_to_exit", ambient_lx=None) -> SimulationResult:
+    """Energy and quality accounting of a closed-loop run, for any loop that produced the
+    decisions (:func:`simulate`, or a run over an MQTT broker, :mod:`isci.live`).
+
+    Parameters
+    ----------
+    system : isci.system.System
+    traj : TrajectoryData
+        The true trajectory (T steps).
+    detected : (T,) bool
+    est_xy : (T, 2) m, NaN where not detected
+    mode, region : (T,) str
+        Chosen mode and region of the estimate per step.
+    fallback : (T,) bool
+    powers_w : (T, M) W
+        Powers applied during each step (the decision of that step).
+    energy_window : {"entry_to_exit", "all"}
+    ambient_lx : (T,) lx, optional
+        Extra illuminance at the true position (ambient-light faults).
+    """
+    if energy_window not in ("entry_to_exit", "all"):
+        raise InputError("energy_window", energy_window, "must be 'entry_to_exit' or 'all'")
+    summary, timeline = _account(system, traj, np.asarray(detected, bool), np.asarray(est_xy, float),
+                                 np.asarray(region, dtype=str), np.asarray(mode, dtype=str),
+                                 np.asarray(fallback, bool), np.asarray(powers_w, float), energy_window,
+                                 ambient_lx)
     return SimulationResult(timeline=timeline, summary=summary, trajectory=traj)
 
 
