@@ -28,3 +28,17 @@ def test_readme_links_point_at_files_in_the_repository():
         if "://" in target:
             continue
         assert (ROOT / target).exists(), f"README.md links to {target}, which is not in the repository"
+
+
+def test_readme_library_example_runs():
+    """The README's Python example runs as printed (its output is not pinned: it is an example)."""
+    import contextlib
+    import io
+    import re
+
+    text = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert blocks, "README.md has no Python example"
+    with contextlib.redirect_stdout(io.StringIO()):
+        for code in blocks:
+            exec(compile(code, "README.md", "exec"), {})
