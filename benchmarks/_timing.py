@@ -13,3 +13,13 @@ def timings(fn, repeats: int) -> list[float]:
         fn()
         out.append(time.perf_counter() - t0)
     return out
+
+
+def cpu_timings(fn, repeats: int) -> list[float]:
+    """Process CPU seconds of ``repeats`` calls of ``fn()`` (``time.process_time``; all threads)."""
+    out = []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        fn()
+        out.append(time.process_time() - c0)
+    return out

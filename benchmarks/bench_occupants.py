@@ -16,22 +16,12 @@ shared 2-core machine the wall time is inflated by the load average (recorded).
 
 from __future__ import annotations
 
-from _timing import timings
+from _timing import cpu_timings, timings
 
 import statistics
 import time
 
 import numpy as np
-
-
-def cpu_timings(fn, repeats: int) -> list[float]:
-    """Process CPU seconds of ``repeats`` calls of ``fn()`` (``time.process_time``; all threads)."""
-    out = []
-    for _ in range(repeats):
-        c0 = time.process_time()
-        fn()
-        out.append(time.process_time() - c0)
-    return out
 
 
 def run() -> dict:
