@@ -4,8 +4,9 @@
   1e-10 tail): surfaces, exact Toeplitz form factors, LED -> patch flux (6 x 6 Gauss points),
   solve, exact reflected irradiance at the 10,000 work-plane points and the FOV-limited gain
   at the 8 sensing PDs. Target <= 5 s.
-* ``steady_peak_rss_mb``: peak resident memory of a fresh process doing the same (ru_maxrss
-  of the child, includes the interpreter and NumPy, ~60 MB). Target <= 2 GB.
+* ``steady_peak_rss_mb``: peak resident memory of a fresh process doing the same (VmHWM of
+  the child, includes the interpreter and NumPy, ~60 MB; not ru_maxrss, which Linux carries
+  over from the forked parent across exec). Target <= 2 GB.
 * ``impulse_one_rx_s``: one receiver, all 8 LEDs, 3 bounces, 0.5 ns bins, 0.25 m time patches
   (1,760): coarse grid, dense F, B^(1), B^(2), the receiver's W^(2) and orders 0-3. Target <= 1 s.
 * ``sensing_build_reflections_s``: the sensing table (K = 2,500) with every reflection term
@@ -36,7 +37,11 @@ rl = s.room_light
 se = sc.sensing
 pd = rl.pd_gain(s.pd_xyz, se.area_m2, math.radians(se.fov_deg), se.refractive_index, se.filter_gain, (0, 0, -1.0))
 dt = time.perf_counter() - t
-print(json.dumps({"s": dt, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+# peak RSS of this process image: VmHWM (reset by exec), not ru_maxrss, which Linux carries over
+# from the forked parent (run.py, gigabytes after the office benchmark) across execve
+hwm = [int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:")]
+rss = hwm[0] / 1024 if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(json.dumps({"s": dt, "rss_mb": rss,
                   "patches": rl.surfaces.n, "iterations": rl.result.iterations, "points": int(len(s.xy))}))
 """
 
