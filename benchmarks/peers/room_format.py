@@ -58,6 +58,15 @@ def read_room(path: str) -> dict:
 
 
 def peak_rss_mb() -> float:
+    """Peak resident memory of this process image, MB: VmHWM (reset by exec). ru_maxrss is the
+    fallback; on Linux it carries the forked parent's peak over across execve."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0  # KiB
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
 
 
