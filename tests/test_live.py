@@ -30,7 +30,7 @@ from isci.live.record import DecisionLog
 from isci.live.replay import run_replay
 from isci.live.room import VirtualRoom
 from isci.live.serve import Server, build_room
-from isci.scenario import default_scenario
+from isci.scenario import Fault, default_scenario
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 BROKERS = available_brokers()
@@ -60,6 +60,20 @@ def paper_room(paper):
     built = build_room(paper)
     system, sensing, modes = built
     return paper, built, simulate(system, rng=paper.rng("noise"), sensing=sensing, modes=modes)
+
+
+@pytest.fixture(scope="module")
+def reference_safe(short):
+    sc, (system, sensing, modes) = short
+    return simulate(system, rng=sc.rng("noise"), sensing=sensing, modes=modes, policy="safeguarded")
+
+
+@pytest.fixture(scope="module")
+def paper_room_safe(paper_room):
+    paper, built, _ = paper_room
+    system, sensing, modes = built
+    return paper, built, simulate(system, rng=paper.rng("noise"), sensing=sensing, modes=modes,
+                                  policy="safeguarded")
 
 
 @pytest.fixture(params=BROKERS or ["none"])
@@ -431,12 +445,19 @@ def short_toml(short, tmp_path_factory):
 
 @needs_broker
 @pytest.mark.parametrize("broker", BROKERS[:1], indirect=True)  # the CLI path once; the loop is tested per broker
-def test_cli_serve_replay_json_and_sigterm(short_toml, reference, broker, tmp_path):
+def test_cli_serve_replay_json_and_sigterm(short_toml, reference_safe, broker, tmp_path):
     """Must-hold 6: replay --json has reproduce's trajectory fields; serve exits 0 on SIGTERM
-    after writing its state."""
+    after writing its state. serve runs its default policy, the safeguarded one; replay
+    follows it, and refuses another one with one line, exit 2."""
+    reference = reference_safe
     state, out = tmp_path / "state.json", tmp_path / "replay.json"
     serve = _cli("serve", str(short_toml), "--broker", broker.url, "--room", "lab", "--state", str(state))
     try:
+        bad = _cli("replay", str(short_toml), "--broker", broker.url, "--room", "lab", "--policy", "paper",
+                   "--wait-serve-s", "30")
+        b_out, b_err = _finish(bad, 120)
+        assert bad.returncode == 2, b_err
+        assert len(b_err.strip().splitlines()) == 1 and "--policy" in b_err and "safeguarded" in b_err, b_err
         rep = _cli("replay", str(short_toml), "--broker", broker.url, "--room", "lab", "--json", str(out),
                    "--wait-serve-s", "30")
         so, se = _finish(rep, 120)
@@ -461,6 +482,7 @@ def test_cli_serve_replay_json_and_sigterm(short_toml, reference, broker, tmp_pa
             again.communicate()
     assert again.returncode == 0, a_err
     assert "resumed from" in line and f"seq {reference.summary['steps'] - 1}" in line
+    assert "policy safeguarded" in line and "policy safeguarded" in so
     got = json.loads(out.read_text())
     assert set(got) == {"trajectory"} and set(got["trajectory"]) == set(reference.summary)
     assert _json_equal(got["trajectory"], reference.summary)
@@ -584,3 +606,159 @@ def test_virtual_room_loop_equals_simulate_with_per_led_pilot_features(short):
         out = eng.handle(reading_payload("lab", k, traj.t_s[k], room.measure(k, p)))
         p = log.record(k, json.loads(out[0][1]))
     assert room.fresh_draws == 0 and log.result(system, traj).summary == ref.summary
+
+
+# --------------------------------------------------------------------------- the safeguarded policy
+def _inprocess(system, sensing, modes, sc, traj, policy, faults=None):
+    """VirtualRoom + the serve core (JSON both ways), as run_replay does, without a broker."""
+    room = VirtualRoom(system, traj, sensing, modes, sc.rng("noise"), policy=policy, faults=faults)
+    eng = LiveEngine(LiveController(system, sensing, modes, policy), Topics("lab"), sc.leds.p_max_w)
+    log = DecisionLog(len(traj), system.n_leds, sensing.N)
+    p = room.initial_powers_w
+    decs = []
+    for k in range(len(traj)):
+        out = eng.handle(reading_payload("lab", k, traj.t_s[k], room.measure(k, p), field=room.field))
+        dec = json.loads(out[0][1])
+        decs.append(dec)
+        p = log.record(k, dec, room.output(k, dec["powers_w"]))
+    return log.result(system, traj, fault_set=room.fault_set, policy=policy), room, eng, decs
+
+
+def test_virtual_room_loop_equals_simulate_safeguarded_on_the_paper_trajectory(paper_room_safe):
+    """Must-hold 1 for the safeguarded policy, in process: raw readings under the powers
+    actually applied (fades included) == simulate(policy="safeguarded"), field by field."""
+    paper, (system, sensing, modes), ref = paper_room_safe
+    traj = ref.trajectory
+    res, room, eng, decs = _inprocess(system, sensing, modes, paper, traj, "safeguarded")
+    assert room.field == "received_w" and eng.ctl.input_field == "received_w"
+    assert eng.counters["processed"] == len(traj) and eng.counters["rejected"] == 0
+    assert res.summary == ref.summary and res.summary["policy"] == "safeguarded"
+    for key in ("mode", "region", "detected", "present"):
+        assert np.array_equal(res.timeline[key], ref.timeline[key]), key
+    for key in ("est_xy", "fix_xy", "powers_w", "commanded_w"):
+        assert np.array_equal(res.timeline[key], ref.timeline[key], equal_nan=True), key
+    # fades: the safeguarded controller ramps, so powers that are none of the three mode
+    # vectors are applied (and the room measured under them)
+    assert sum(room.mode_of(d["powers_w"]) is None for d in decs) > 0
+
+
+def test_virtual_room_safeguarded_with_faults_equals_simulate_and_reports_health(short):
+    """Faults in the virtual room (a dead PD, a noisy PD drawing from the fault stream, a
+    dead LED): the loop still equals simulate, and the decisions name the excluded PD."""
+    sc, (system, sensing, modes) = short
+    faults = [Fault(kind="pd_dead", target=3, start_s=4.0), Fault(kind="led_dead", target=5, start_s=9.0),
+              Fault(kind="pd_noise", target=6, start_s=2.0, noise_factor=3.0, burst_s=0.5, period_s=2.0)]
+    ref = simulate(system, rng=sc.rng("noise"), sensing=sensing, modes=modes, policy="safeguarded", faults=faults)
+    res, room, eng, decs = _inprocess(system, sensing, modes, sc, ref.trajectory, "safeguarded", faults)
+    assert res.summary == ref.summary
+    assert np.array_equal(res.timeline["powers_w"], ref.timeline["powers_w"])  # actual outputs (LED dead)
+    assert np.array_equal(res.timeline["excluded_pds"], ref.timeline["excluded_pds"])
+    assert 3 in decs[-1]["excluded_pds"], decs[-1]["excluded_pds"]
+    assert any(ev.get("pd") == 3 for ev in res.summary["events"])
+    assert res.timeline["powers_w"][-1][5] == 0.0
+
+
+def test_paper_policy_with_faults_in_the_virtual_room_equals_simulate(short):
+    """The paper controller on raw readings with faults (its fixed references) is also exact."""
+    sc, (system, sensing, modes) = short
+    faults = [Fault(kind="pd_gain", target=2, start_s=3.0, gain_pct=-30.0)]
+    ref = simulate(system, rng=sc.rng("noise"), sensing=sensing, modes=modes, policy="paper", faults=faults)
+    res, room, _, _ = _inprocess(system, sensing, modes, sc, ref.trajectory, "paper", faults)
+    assert room.fresh_draws == 0 and res.summary == ref.summary
+
+
+def test_live_controller_state_survives_json_and_refuses_the_other_policy(short):
+    sc, (system, sensing, modes) = short
+    a = LiveController(system, sensing, modes, "safeguarded")
+    s = a.state_dict()
+    assert s["policy"] == "safeguarded"
+    assert {"reference", "health", "led_monitor", "tracker", "controller"} <= set(s["state"])
+    b = LiveController(system, sensing, modes, "safeguarded")
+    b.load_state_dict(json.loads(json.dumps(s)))
+    assert b.state_dict() == s
+    with pytest.raises(InputError) as e:
+        LiveController(system, sensing, modes, "paper").load_state_dict(s)
+    assert "safeguarded" in str(e.value)
+    with pytest.raises(InputError):
+        LiveController(system, sensing, modes, "safeguarded").load_state_dict({"kind": "isci.control.Controller",
+                                                                              "mode": "no_user"})
+    with pytest.raises(InputError):
+        LiveController(system, sensing, modes, "nope")
+    per_led = short[0].with_overrides({"sensing.features": "per-led"})
+    s2, se2, m2 = build_room(per_led)
+    with pytest.raises(InputError) as e:
+        LiveController(s2, se2, m2, "safeguarded")
+    assert "aggregate" in str(e.value)
+
+
+@needs_broker
+def test_round_trip_through_the_broker_equals_simulate_safeguarded(paper_room_safe, broker):
+    """Must-hold 1 with the safeguarded policy: serve + replay through a real broker ==
+    simulate(policy="safeguarded") on the paper scenario's whole trajectory."""
+    sc, built, reference = paper_room_safe
+    st = ServerThread(sc, built, broker.url, policy="safeguarded")
+    try:
+        res, stats = run_replay(sc, broker_spec(broker.url), "lab", built=built, log=lambda line: None)
+    finally:
+        st.close()
+    assert stats["policy"] == "safeguarded"
+    assert res.summary == reference.summary
+    assert st.server.engine.counters["processed"] == reference.summary["steps"]
+    assert st.server.info()["policy"] == "safeguarded" and st.server.info()["input_field"] == "received_w"
+
+
+@needs_broker
+def test_safeguarded_controller_restarted_mid_run_resumes_from_its_state_file(short, reference_safe, broker,
+                                                                              tmp_path):
+    """Must-hold 2 with the safeguarded policy: serve is stopped at step 100 (mid-fade or
+    vacancy hold included) and a new one resumes from the state file -- references, fault
+    flags, tracker, holds -- and the run still equals the uninterrupted one."""
+    sc, built = short
+    state = tmp_path / "state.json"
+    holder = {"st": ServerThread(sc, built, broker.url, state_path=state, policy="safeguarded")}
+    seen = {}
+
+    def restart(k):
+        if k == 100:
+            live = holder["st"].server.engine.ctl.state_dict()
+            holder["st"].close()
+            d = json.loads(state.read_text())
+            assert d["engine"]["last_seq"] == 100
+            ctl = d["engine"]["controller"]
+            assert ctl["policy"] == "safeguarded" and ctl == json.loads(json.dumps(live))
+            seen["state"] = ctl["state"]
+            holder["st"] = ServerThread(sc, built, broker.url, state_path=state, policy="safeguarded")
+            assert holder["st"].server.resumed_from == 100
+
+    try:
+        res, _ = run_replay(sc, broker_spec(broker.url), "lab", built=built, log=lambda line: None,
+                            on_step=restart, policy="safeguarded")
+    finally:
+        holder["st"].close()
+    assert {"reference", "health", "led_monitor", "tracker"} <= set(seen["state"])
+    assert res.summary == reference_safe.summary
+
+
+@needs_broker
+def test_replay_refuses_a_policy_mismatch(short, broker):
+    sc, built = short
+    st = ServerThread(sc, built, broker.url, policy="paper")
+    try:
+        with pytest.raises(InputError) as e:
+            run_replay(sc, broker_spec(broker.url), "lab", built=built, log=lambda line: None,
+                       policy="safeguarded", wait_serve_s=10)
+    finally:
+        st.close()
+    assert e.value.field == "--policy" and "'paper'" in str(e.value)
+
+
+def test_state_file_of_the_other_policy_is_refused(short, tmp_path):
+    sc, built = short
+    state = tmp_path / "state.json"
+    srv = Server(sc, broker_spec("mqtt://127.0.0.1:1"), "lab", built=built, state_path=state, log=lambda line: None,
+                 policy="paper")
+    srv.write_state()
+    with pytest.raises(InputError) as e:
+        Server(sc, broker_spec("mqtt://127.0.0.1:1"), "lab", built=built, state_path=state, log=lambda line: None,
+               policy="safeguarded")
+    assert "paper" in str(e.value)

@@ -19,6 +19,10 @@ def register(sub) -> None:
                    help="give up (exit 5) when a reading is not answered within S seconds (default 30)")
     p.add_argument("--wait-serve-s", type=float, default=10.0, metavar="S",
                    help="wait up to S seconds for isci serve to announce the room (default 10)")
+    p.add_argument("--policy", choices=("paper", "safeguarded"), default=None,
+                   help="the policy isci serve must run (default: the one it announces); a mismatch is "
+                   "refused (exit 2). The readings follow it: raw PD powers for 'safeguarded', measured "
+                   "changes for 'paper'")
     p.set_defaults(handler=run)
 
 
@@ -46,10 +50,11 @@ def run(args) -> int:
     sc = scenario_from_args(args)
     res, stats = run_replay(sc, spec, args.room, prefix=args.prefix, step_timeout_s=args.step_timeout_s,
                             max_wait_s=args.max_wait_s, wait_serve_s=args.wait_serve_s,
-                            connect_timeout_s=args.connect_timeout_s, realtime=args.realtime)
+                            connect_timeout_s=args.connect_timeout_s, realtime=args.realtime,
+                            policy=args.policy)
     print(render_trajectory(res.summary))
     gaps = stats.get("broker_gaps") or []
-    print(f"replay: {res.summary['steps']} readings, {stats['resent']} resent, broker gaps {len(gaps)}"
+    print(f"replay: policy {stats['policy']}, {res.summary['steps']} readings, {stats['resent']} resent, broker gaps {len(gaps)}"
           + (" (" + ", ".join("%.2f s" % g["duration_s"] for g in gaps) + ")" if gaps else ""))
     if js is not None:
         write_json(js, {"trajectory": res.summary})

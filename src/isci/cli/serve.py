@@ -22,6 +22,12 @@ def register(sub) -> None:
                    "127.0.0.1)")
     p.add_argument("--transition-s", type=float, default=0.0, metavar="S",
                    help="transition (fade) time sent with every command, s (default 0: no fade)")
+    p.add_argument("--policy", choices=("paper", "safeguarded"), default="safeguarded",
+                   help="controller: 'safeguarded' (default: a real room needs the safeguards of "
+                   "docs/robustness.md -- its own empty-room reference, PD/LED health, tracker, vacancy hold, "
+                   "hysteresis, fades; readings are raw PD powers received_w) or 'paper' (the paper's "
+                   "instantaneous controller on measured changes delta_p_w). The scenario's [control] policy "
+                   "is not used here; the safeguards' settings are")
     p.set_defaults(handler=run)
 
 
@@ -54,7 +60,7 @@ def run(args) -> int:
     sc = scenario_from_args(args)
     server = Server(sc, spec, args.room, state_path=args.state, prefix=args.prefix,
                     discovery_prefix=args.discovery_prefix, transition_s=args.transition_s,
-                    connect_timeout_s=args.connect_timeout_s)
+                    connect_timeout_s=args.connect_timeout_s, policy=args.policy)
     if view is not None:
         from ..live.view import LiveView
 

@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import InputError
 from .controller import MODES, Controller
 
-__all__ = ["run_raw_loop"]
+__all__ = ["run_raw_loop", "RawRoom"]
 
 
 def _noise_consts(sensing):
@@ -38,22 +38,65 @@ def _noise_consts(sensing):
     return c0, c1, R
 
 
+class RawRoom:
+    """The physics of the raw-reading loop, one step at a time (module docstring).
+
+    Shared by :func:`run_raw_loop` and the live virtual room (:mod:`isci.live.room`), so that
+    a loop driven step by step -- in process or through an MQTT broker -- draws the same
+    random numbers in the same order as ``simulate``: the receiver noise ``z`` (T, N) is drawn
+    from ``rng`` at construction; the fault models draw from their own stream in
+    :meth:`reading` (PD noise bursts) and keep state in :meth:`reading` / :meth:`output`
+    (stuck values), so per step call :meth:`reading` (powers in force) then :meth:`output`
+    (powers decided), as the loop does.
+
+    Parameters
+    ----------
+    sensing : isci.sensing.SensingModel
+        Aggregate features (one per sensing PD).
+    traj : TrajectoryData
+    fault_set : isci.faults.FaultSet
+    rng : numpy.random.Generator
+        The measurement-noise stream (``scenario.rng("noise")`` in ``simulate``).
+    """
+
+    def __init__(self, sensing, traj, fault_set, rng):
+        if getattr(sensing, "features", "aggregate") != "aggregate":
+            raise InputError("sensing.features", sensing.features,
+                             "faults and the safeguarded controller need 'aggregate' features")
+        T, M, N = len(traj), sensing.M, sensing.N
+        self.T, self.M, self.N = T, M, N
+        occ, xy = traj.occupied, traj.xy
+        D = np.zeros((T, M, N))  # (T, M, N) W/W: 36,000 steps x 512 B = 18 MB for a one-hour run
+        if occ.any():
+            uniq, inv = np.unique(xy[occ], axis=0, return_inverse=True)
+            D[occ] = sensing.change_tensor(uniq)[inv.reshape(-1)]
+        self.D = D
+        self.G = sensing.empty_gain
+        self.c0, self.c1, self.R = _noise_consts(sensing)
+        self.z = rng.standard_normal((T, N))
+        self.fault_set = fault_set
+        self.amb = fault_set.ambient_pd_w
+
+    def reading(self, k: int, p_w) -> tuple[np.ndarray, np.ndarray]:
+        """Raw readings r (N,) W at step ``k`` under the commanded powers ``p_w`` (M,) W in
+        force, and the receiver noise std (N,) W: ``r = PD faults(a (G + D_k) + A_k + sigma z_k)``."""
+        a = self.fault_set.led_output(k, p_w)
+        rx = a @ (self.G + self.D[k]) + self.amb[k]
+        sig = np.sqrt(self.c0 + self.c1 * np.maximum(rx, 0.0)) * (1.0 / self.R)
+        return self.fault_set.pd_reading(k, rx + sig * self.z[k], sig), sig
+
+    def output(self, k: int, p_w) -> np.ndarray:
+        """Actual LED outputs (M,) W during step ``k`` for the decided powers ``p_w`` (M,) W."""
+        return self.fault_set.led_output(k, p_w)
+
+
 def run_raw_loop(system, traj, sensing, modes, fault_set, policy: str, rng, control=None) -> dict:
     """Run the loop; return per-step arrays (see :func:`isci.control.simulation.simulate`)."""
-    if getattr(sensing, "features", "aggregate") != "aggregate":
-        raise InputError("sensing.features", sensing.features,
-                         "faults and the safeguarded controller need 'aggregate' features")
+    room = RawRoom(sensing, traj, fault_set, rng)
     sc = system.scenario
     T, M, N = len(traj), sensing.M, sensing.N
-    occ, xy, t = traj.occupied, traj.xy, traj.t_s
-    D = np.zeros((T, M, N))  # (T, M, N) W/W: 36,000 steps x 512 B = 18 MB for a one-hour run
-    if occ.any():
-        uniq, inv = np.unique(xy[occ], axis=0, return_inverse=True)
-        D[occ] = sensing.change_tensor(uniq)[inv.reshape(-1)]
-    G = sensing.empty_gain
-    c0, c1, R = _noise_consts(sensing)
-    z = rng.standard_normal((T, N))
-    amb = fault_set.ambient_pd_w
+    t = traj.t_s
+    G, c0, c1, R = room.G, room.c0, room.c1, room.R
     if policy == "paper":
         ctl = Controller(system, sensing, modes)
         n_ref = sc.sensing.reference_samples
@@ -78,10 +121,7 @@ def run_raw_loop(system, traj, sensing, modes, fault_set, policy: str, rng, cont
     events: list[dict] = []
     for k in range(T):
         p = ctl.powers_w
-        a = fault_set.led_output(k, p)
-        rx = a @ (G + D[k]) + amb[k]
-        sig = np.sqrt(c0 + c1 * np.maximum(rx, 0.0)) * (1.0 / R)
-        r = fault_set.pd_reading(k, rx + sig * z[k], sig)
+        r, _ = room.reading(k, p)
         if policy == "paper":
             meas = np.abs(r - p @ G - sig_ref[ctl.mode] * zref[k])
             d = ctl.step(meas)
@@ -102,7 +142,7 @@ def run_raw_loop(system, traj, sensing, modes, fault_set, policy: str, rng, cont
         mode[k] = d.mode
         fallback[k] = d.fallback
         commanded[k] = d.powers_w
-        actual[k] = fault_set.led_output(k, d.powers_w)
+        actual[k] = room.output(k, d.powers_w)
     return {"detected": detected, "present": present, "est_xy": est, "fix_xy": fix, "region": region,
             "mode": mode, "fallback": fallback, "commanded_w": commanded, "powers_w": actual,
             "excluded_pds": excluded, "flagged_leds": led_flag, "events": events, "controller": ctl}

@@ -148,6 +148,10 @@ class SafeController:
                 [None if not np.isfinite(v) else float(v) for v in self._prev_res],
                 "mode_powers_w": {m: p.tolist() for m, p in self.mode_powers_w.items()},
                 "mode_fallback": dict(self.mode_fallback), "resolved": self.resolved,
+                # the LED test's sums over a command change in progress (a restart mid-fade
+                # resumes the same test)
+                "led_test_from_w": None if self._acc_p0 is None else self._acc_p0.tolist(),
+                "led_test_sum": None if self._acc_dr is None else [float(v) for v in self._acc_dr],
             },
         }
 
@@ -171,7 +175,9 @@ class SafeController:
         jh = c.get("jump_hold")
         self._jump_hold = None if jh is None else (jh[0], float(jh[1]))
         self._prev_y = None if c["prev_change_w"] is None else np.asarray(c["prev_change_w"], float)
-        self._acc_p0 = self._acc_dr = None
+        a0, ad = c.get("led_test_from_w"), c.get("led_test_sum")
+        self._acc_p0 = None if a0 is None else np.asarray(a0, float)
+        self._acc_dr = None if ad is None else np.asarray(ad, float)
         pr = c["prev_residual_w"]
         self._prev_res = None if pr is None else np.array([np.nan if v is None else v for v in pr], float)
         self.mode_powers_w = {m: np.asarray(p, float) for m, p in c["mode_powers_w"].items()}

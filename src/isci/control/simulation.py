@@ -36,7 +36,7 @@ from .controller import MODES, Controller, classify_regions, mode_of_region
 from ..errors import InputError
 from .trajectory import TrajectoryData, generate_trajectory
 
-__all__ = ["simulate", "account", "SimulationResult", "energy_summary", "timeline_json"]
+__all__ = ["simulate", "account", "account_raw", "SimulationResult", "energy_summary", "timeline_json"]
 
 # relative tolerance on an illuminance bound (floating-point round-off only)
 _BOUND_RTOL = 1e-9
@@ -340,12 +340,31 @@ def _account(system, traj, detected, est, region, mode, fallback, powers, energy
 
 def _simulate_raw(system, traj, sensing, modes, faults, policy, rng, control, fault_rng, energy_window):
     """The loop on raw PD readings with faults (:mod:`isci.control.raw_loop`) and its accounting."""
-    from ..faults import FaultSet, fault_label
+    from ..faults import FaultSet
     from .raw_loop import run_raw_loop
 
     sc = system.scenario
     fs = FaultSet(faults, sensing, traj.t_s, sc.rng("faults") if fault_rng is None else fault_rng)
     out = run_raw_loop(system, traj, sensing, modes, fs, policy, rng, control)
+    res = account_raw(system, traj, out, fs, policy, energy_window)
+    res.controller = out["controller"]
+    return res
+
+
+def account_raw(system, traj: TrajectoryData, out: dict, fault_set, policy: str,
+                energy_window: str = "entry_to_exit") -> SimulationResult:
+    """Accounting of a raw-reading loop (``simulate`` with faults or the safeguarded policy),
+    for any loop that produced the per-step arrays of :func:`isci.control.raw_loop.run_raw_loop`
+    (``detected``, ``present``, ``est_xy``, ``fix_xy``, ``region``, ``mode``, ``fallback``,
+    ``commanded_w``, ``powers_w`` = actual LED outputs (T, M) W, ``excluded_pds``,
+    ``flagged_leds``, ``events``): the in-process loop, or a run over an MQTT broker
+    (:mod:`isci.live`)."""
+    from ..faults import fault_label
+
+    if energy_window not in ("entry_to_exit", "all"):
+        raise InputError("energy_window", energy_window, "must be 'entry_to_exit' or 'all'")
+    fs = fault_set
+    faults = fs.faults
     amb = fs.ambient_lx_at(np.where(traj.occupied[:, None], traj.xy, np.nan)) if fs._amb else None
     summary, timeline = _account(system, traj, out["detected"], out["est_xy"], out["region"], out["mode"],
                                  out["fallback"], out["powers_w"], energy_window, amb)
@@ -358,9 +377,7 @@ def _simulate_raw(system, traj, sensing, modes, faults, policy, rng, control, fa
     summary["present_steps"] = int(out["present"].sum())
     timeline.update({"present": out["present"], "fix_xy": out["fix_xy"], "commanded_w": out["commanded_w"],
                      "excluded_pds": out["excluded_pds"], "flagged_leds": out["flagged_leds"]})
-    res = SimulationResult(timeline=timeline, summary=summary, trajectory=traj)
-    res.controller = out["controller"]
-    return res
+    return SimulationResult(timeline=timeline, summary=summary, trajectory=traj)
 
 
 def _col(a) -> list:

@@ -79,6 +79,18 @@ class RateLimitedLog:
         return True
 
 
+def _jsonable_event(ev: dict) -> dict:
+    """A fault flag raised by the safeguarded controller (``{"pd" | "led", "class", "t_s", ...}``)."""
+    def conv(v):
+        if isinstance(v, (np.integer,)):
+            return int(v)
+        if isinstance(v, (np.floating,)):
+            return float(v)
+        return v
+
+    return {k: conv(v) for k, v in ev.items()}
+
+
 class LiveEngine:
     """Per-sample processing of one room.
 
@@ -194,8 +206,10 @@ class LiveEngine:
         lvl = self.dali_levels(p)
         est = d.estimate_xy
         det = bool(d.detected)
-        if det:
-            self.track.append((float(est[0]), float(est[1])))
+        tracked = getattr(d, "tracked_xy", None)  # the safeguarded controller's track
+        shown = tracked if tracked is not None else est
+        if det and np.isfinite(shown).all():
+            self.track.append((float(shown[0]), float(shown[1])))
         dec = {
             "schema": DECISION_SCHEMA, "room": self.topics.room, "seq": reading.seq, "t_s": reading.t_s,
             "detected": det,
@@ -204,7 +218,16 @@ class LiveEngine:
             "powers_w": [float(x) for x in p], "total_power_w": float(p.sum()),
             "brightness": [int(b) for b in bri], "dali_level": [int(v) for v in lvl],
             "transition_s": self.transition_s, "fade_time_code": self.fade_code,
+            "policy": getattr(self.ctl, "policy", "paper"),
         }
+        if tracked is not None:  # SafeDecision: track, presence (vacancy hold), health of PDs and LEDs
+            ok = bool(np.isfinite(tracked).all())
+            dec.update({
+                "present": bool(d.present),
+                "tracked_x_m": float(tracked[0]) if ok else None, "tracked_y_m": float(tracked[1]) if ok else None,
+                "excluded_pds": [int(j) for j in d.excluded_pds], "flagged_leds": [int(i) for i in d.flagged_leds],
+                "events": [_jsonable_event(ev) for ev in d.events],
+            })
         self.last_decision = dec
         payload = json.dumps(dec, allow_nan=False).encode()
         self._last_payload = payload

@@ -20,6 +20,8 @@ import queue
 import sys
 import time
 
+import numpy as np
+
 from ..errors import InputError
 from .engine import Topics
 from .messages import INFO_SCHEMA, reading_payload
@@ -38,7 +40,7 @@ def _stderr(line: str) -> None:
 def run_replay(scenario, spec, room: str = "room", *, prefix: str = "isci", trajectory=None,
                step_timeout_s: float = 0.5, max_wait_s: float = 30.0, wait_serve_s: float = 10.0,
                connect_timeout_s: float = 10.0, realtime: bool = False, log=_stderr, built=None,
-               on_step=None):
+               on_step=None, policy: str | None = None):
     """Run the virtual room to the end of the trajectory; return ``(SimulationResult, stats)``.
 
     Parameters
@@ -49,12 +51,15 @@ def run_replay(scenario, spec, room: str = "room", *, prefix: str = "isci", traj
         Default: the scenario's trajectory (as ``simulate``).
     on_step : callable(k), optional
         Called after step ``k`` is answered (tests inject faults here).
+    policy : {"paper", "safeguarded"}, optional
+        The policy expected of ``isci serve`` (it decides the readings produced: raw PD
+        powers or measured changes). Default: the one serve announces in the room's
+        ``info``; a different one is refused (:class:`isci.errors.InputError`).
     """
     from ..control.trajectory import generate_trajectory
 
     system, sensing, modes = built if built is not None else build_room(scenario)
     traj = generate_trajectory(system) if trajectory is None else trajectory
-    vroom = VirtualRoom(system, traj, sensing, modes, scenario.rng("noise"))
     topics = Topics(room, prefix)
     decisions: queue.Queue = queue.Queue()
     info: queue.Queue = queue.Queue()
@@ -73,9 +78,10 @@ def run_replay(scenario, spec, room: str = "room", *, prefix: str = "isci", traj
     link.start(connect_timeout_s)
     stats = {"resent": 0, "stale_decisions": 0, "max_step_wait_s": 0.0}
     try:
-        _check_info(info, avail, topics, system, sensing, scenario, wait_serve_s)
+        served = _check_info(info, avail, topics, system, sensing, scenario, wait_serve_s, policy)
+        vroom = VirtualRoom(system, traj, sensing, modes, scenario.rng("noise"), policy=served)
         T, M = len(traj), system.n_leds
-        dlog = DecisionLog(T, M)
+        dlog = DecisionLog(T, M, sensing.N)
         powers = vroom.initial_powers_w
         t_start = time.monotonic()
         for k in range(T):
@@ -83,7 +89,7 @@ def run_replay(scenario, spec, room: str = "room", *, prefix: str = "isci", traj
                 delay = t_start + (traj.t_s[k] - traj.t_s[0]) - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
-            payload = reading_payload(room, k, traj.t_s[k], vroom.measure(k, powers))
+            payload = reading_payload(room, k, traj.t_s[k], vroom.measure(k, powers), field=vroom.field)
             t0 = time.monotonic()
             deadline = t0 + max_wait_s
             link.publish(topics.readings, payload)
@@ -109,17 +115,20 @@ def run_replay(scenario, spec, room: str = "room", *, prefix: str = "isci", traj
                 else:
                     stats["stale_decisions"] += 1
             stats["max_step_wait_s"] = max(stats["max_step_wait_s"], time.monotonic() - t0)
-            powers = dlog.record(k, dec)
+            p_dec = np.asarray(dec["powers_w"], dtype=float)
+            powers = dlog.record(k, dec, vroom.output(k, p_dec))
             if on_step is not None:
                 on_step(k)
         stats["fresh_draws"] = vroom.fresh_draws
         stats["broker_gaps"] = list(link.gaps)
-        return dlog.result(system, traj), stats
+        stats["policy"] = served
+        return dlog.result(system, traj, fault_set=vroom.fault_set, policy=served), stats
     finally:
         link.stop()
 
 
-def _check_info(info, avail, topics, system, sensing, scenario, wait_s) -> None:
+def _check_info(info, avail, topics, system, sensing, scenario, wait_s, policy=None) -> str:
+    """Check the served room against this one; return the policy served."""
     deadline = time.monotonic() + wait_s
     got = None
     while time.monotonic() < deadline:
@@ -140,9 +149,16 @@ def _check_info(info, avail, topics, system, sensing, scenario, wait_s) -> None:
     if mine != theirs:
         raise InputError("scenario", mine, f"does not match the room served as {topics.room!r}: isci serve has "
                          f"{theirs}; run serve and replay on the same scenario")
-    if got.get("input_field", "delta_p_w") != "delta_p_w":
+    served = got.get("policy", "paper")
+    if served not in ("paper", "safeguarded"):
+        raise InputError("--room", topics.room, f"isci serve for this room runs an unknown policy {served!r}")
+    if policy is not None and policy != served:
+        raise InputError("--policy", policy, f"isci serve runs the {served!r} policy for room {topics.room!r}; "
+                         f"replay with --policy {served} (or restart serve with --policy {policy})")
+    want_field = "received_w" if served == "safeguarded" else "delta_p_w"
+    if got.get("input_field", "delta_p_w") != want_field:
         raise InputError("--room", topics.room, f"isci serve for this room consumes {got.get('input_field')!r} "
-                         "readings; this virtual room produces 'delta_p_w'")
+                         f"readings; the {served!r} policy takes {want_field!r}")
     if got.get("scenario_digest") != scenario_digest(scenario):
         print(f"isci replay: warning: the served scenario differs from this one (digest "
               f"{got.get('scenario_digest')} != {scenario_digest(scenario)}); the loop runs but need not "
@@ -151,3 +167,4 @@ def _check_info(info, avail, topics, system, sensing, scenario, wait_s) -> None:
         time.sleep(0.05)
     if avail["state"] != "online":
         raise InputError("--room", topics.room, f"isci serve for this room is {avail['state'] or 'not online'}")
+    return served

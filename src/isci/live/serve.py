@@ -22,6 +22,8 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import InputError
 from ..io import write_json
 from .adapter import LiveController
@@ -69,18 +71,21 @@ class Server:
     state_path : path or None
     transition_s : float
         Fade / transition time sent with the commands, s.
+    policy : {"paper", "safeguarded"}, optional
+        The controller run (:class:`isci.live.adapter.LiveController`); default the
+        scenario's ``[control] policy`` (``isci serve`` defaults to ``"safeguarded"``).
     """
 
     def __init__(self, scenario, spec, room: str = "room", *, state_path=None, prefix: str = "isci",
                  discovery_prefix: str = "homeassistant", transition_s: float = 0.0,
                  status_every_s: float = 2.0, state_every_s: float = 1.0, connect_timeout_s: float = 10.0,
-                 log=_stderr, built=None):
+                 log=_stderr, built=None, policy: str | None = None):
         self.scenario, self.spec, self.room = scenario, spec, room
         self.log = log
         self.topics = Topics(room, prefix, discovery_prefix)
         self.system, self.sensing, self.modes = built if built is not None else build_room(scenario)
         self.digest = scenario_digest(scenario)
-        self.engine = LiveEngine(LiveController(self.system, self.sensing, self.modes), self.topics,
+        self.engine = LiveEngine(LiveController(self.system, self.sensing, self.modes, policy), self.topics,
                                  scenario.leds.p_max_w, transition_s, log=log)
         self.state_path = Path(state_path) if state_path else None
         self.status_every_s, self.state_every_s = float(status_every_s), float(state_every_s)
@@ -121,15 +126,22 @@ class Server:
                              f"{d.get('scenario_digest')} != {self.digest}); remove it to start afresh")
         self.engine.load_state_dict(d["engine"])
         self.resumed_from = self.engine.last_seq
+        ctl = self.engine.ctl
+        extra = ""
+        if ctl.policy == "safeguarded":
+            c = ctl.controller
+            extra = (f", excluded PDs {list(np.flatnonzero(c.health.flagged).tolist())}, flagged LEDs "
+                     f"{list(np.flatnonzero(c.led.flagged).tolist())}")
         self.log(f"isci serve: resumed from {p} (last reading seq {self.engine.last_seq}, "
-                 f"mode {self.engine.ctl.mode})")
+                 f"policy {ctl.policy}, mode {ctl.mode}{extra})")
 
     # ------------------------------------------------------------------ messages
     def info(self) -> dict:
         sc = self.scenario
         return {"schema": INFO_SCHEMA, "room": self.room, "n_leds": int(self.system.n_leds),
                 "n_pds": int(len(sc.pd_xy())), "n_features": int(self.engine.ctl.n_features),
-                "features": sc.sensing.features, "input_field": self.engine.ctl.input_field, "scenario_digest": self.digest, "p_max_w": sc.leds.p_max_w}
+                "features": sc.sensing.features, "input_field": self.engine.ctl.input_field,
+                "policy": self.engine.ctl.policy, "scenario_digest": self.digest, "p_max_w": sc.leds.p_max_w}
 
     def status(self) -> dict:
         with self._lock:
@@ -177,7 +189,8 @@ class Server:
         self.link = Link(self.spec, f"isci-serve-{self.room}", [self.topics.readings], self._on_message,
                          will=(self.topics.availability, b"offline"), on_connect=self._on_connect, log=self.log)
         self.link.start(self.connect_timeout_s)
-        self.log(f"isci serve: room {self.room!r} on {self.spec.where}; readings on {self.topics.readings}")
+        self.log(f"isci serve: room {self.room!r} on {self.spec.where}; policy {self.engine.ctl.policy}; "
+                 f"readings ({self.engine.ctl.input_field}) on {self.topics.readings}")
 
     def run(self, stop: threading.Event) -> int:
         """Serve until ``stop`` is set; then write the state, publish ``offline`` and return 0."""

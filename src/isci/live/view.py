@@ -88,30 +88,50 @@ class LiveView:
                 "p_max_w": float(sc.leds.p_max_w)}
 
     def snapshot(self) -> dict:
-        """Current state: decision, LED levels, PD values and health, track, counters."""
+        """Current state: decision, LED levels and health, PD values and health, track, counters.
+
+        PD health comes from the controller: with the safeguarded policy a PD the health
+        monitor excluded shows its fault class (``dead``, ``stuck``, ``noisy``, ``drift``,
+        ...) and an LED the LED monitor flagged shows its class; otherwise ``ok``. With the
+        paper policy (no health monitor) a PD is ``ok``. Either way a PD is ``stale`` when
+        no reading arrived for ``_STALE_S`` s and ``none`` before the first reading.
+        """
         srv = self.server
         eng = srv.engine
+        ctl = eng.ctl
+        n_pd = len(srv.scenario.pd_xy())
+        pd_kind = [""] * n_pd
+        led_kind = [""] * int(ctl.n_leds)
         with srv._lock:
             dec = dict(eng.last_decision) if eng.last_decision else None
             vals = np.asarray(eng.last_values, float)
             t_vals = eng.last_values_t
             track = list(eng.track)
             counters = dict(eng.counters)
-            powers = np.asarray(eng.ctl.powers_w, float)
-        n_pd = len(srv.scenario.pd_xy())
+            powers = np.asarray(ctl.powers_w, float)
+            if getattr(ctl, "policy", "paper") == "safeguarded":
+                c = ctl.controller
+                for j in np.flatnonzero(c.health.flagged):
+                    pd_kind[int(j)] = c.health.kind[int(j)] or "excluded"
+                for i in np.flatnonzero(c.led.flagged):
+                    led_kind[int(i)] = c.led.kind[int(i)] or "flagged"
         if vals.size != n_pd:  # per-LED pilots: M x N features -> sum over LEDs per PD
             vals = vals.reshape(-1, n_pd).sum(axis=0) if vals.size % n_pd == 0 else np.full(n_pd, np.nan)
         age = None if t_vals is None else time.monotonic() - t_vals
-        health = "none" if age is None else ("ok" if age < _STALE_S else "stale")
+        fresh = "none" if age is None else ("ok" if age < _STALE_S else "stale")
         link = srv.link
+        pmax = srv.scenario.leds.p_max_w
         return {
             "decision": dec,
-            "leds": [{"power_w": float(p), "share": float(p / srv.scenario.leds.p_max_w)} for p in powers],
-            "pds": [{"delta_p_w": None if not np.isfinite(v) else float(v), "health": health} for v in vals],
+            "policy": getattr(ctl, "policy", "paper"),
+            "leds": [{"power_w": float(p), "share": float(p / pmax), "health": led_kind[i] or "ok"}
+                     for i, p in enumerate(powers)],
+            "pds": [{"value_w": None if not np.isfinite(v) else float(v), "field": ctl.input_field,
+                     "health": pd_kind[j] or fresh} for j, v in enumerate(vals)],
             "track": track, "counters": counters,
             "connected": bool(link and link.connected.is_set()),
             "broker_gaps": len(link.gaps) if link else 0,
-            "mode": dec["mode"] if dec else srv.engine.ctl.mode,
+            "mode": dec["mode"] if dec else ctl.mode,
             "total_power_w": float(powers.sum()),
         }
 
