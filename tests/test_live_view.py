@@ -159,3 +159,58 @@ def test_live_view_loads_shows_the_room_and_updates(browser, tmp_path):
             c.disconnect()
             stop.set()
             th.join(timeout=20)
+
+
+def test_live_view_shows_pd_health_from_the_safeguarded_controller(browser):
+    """With the safeguarded policy the PD health shown is the controller's: a PD that dies
+    1 s into the run is excluded by the health monitor and shown as ``dead`` (red), the
+    others ``ok``; the LEDs are ``ok``."""
+    import paho.mqtt.client as mqtt
+
+    from isci.live.room import VirtualRoom
+    from isci.scenario import Fault
+    from isci.control.trajectory import generate_trajectory
+
+    sc = default_scenario()
+    built = build_room(sc)
+    system, sensing, modes = built
+    traj = generate_trajectory(system)
+    room = VirtualRoom(system, traj, sensing, modes, sc.rng("noise"), policy="safeguarded",
+                       faults=[Fault(kind="pd_dead", target=3, start_s=1.0)])
+    with LocalBroker() as b:
+        srv = Server(sc, broker_spec(b.url), "lab", built=built, log=lambda line: None, policy="safeguarded")
+        srv.view = LiveView(srv, "127.0.0.1", 0)
+        stop = threading.Event()
+        srv.start()
+        th = threading.Thread(target=srv.run, args=(stop,), daemon=True)
+        th.start()
+        c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="isci-test-view-health")
+        c.connect("127.0.0.1", b.port)
+        c.loop_start()
+        try:
+            browser.call("Page.enable")
+            browser.call("Page.navigate", url=srv.view.url)
+            assert browser.wait_for("document.getElementById('room').textContent === 'lab'")
+            assert browser.wait_for("document.getElementById('policy').textContent === 'safeguarded'")
+            n = 40
+            for k in range(n):
+                r = room.measure(k, srv.engine.ctl.powers_w)
+                c.publish("isci/lab/readings", reading_payload("lab", k, float(traj.t_s[k]), r, field="received_w"),
+                          qos=1)
+                deadline = time.monotonic() + 10
+                while srv.engine.last_seq != k and time.monotonic() < deadline:
+                    time.sleep(0.01)
+                room.output(k, srv.engine.ctl.powers_w)
+            assert srv.engine.counters["rejected"] == 0
+            assert srv.engine.last_decision["excluded_pds"] == [3]
+            assert browser.wait_for(f"document.getElementById('seq').textContent === '{n - 1}'")
+            health = browser.js("document.getElementById('health').textContent").split()
+            assert health[3] == "dead" and all(h == "ok" for j, h in enumerate(health) if j != 3), health
+            fills = browser.js("Array.from(document.querySelectorAll('#room-svg .pd')).map(e => e.getAttribute('fill'))")
+            assert fills[3] == "#e53935" and fills[0] == "#43a047"
+            assert set(browser.js("document.getElementById('led-health').textContent").split()) == {"ok"}
+        finally:
+            c.loop_stop()
+            c.disconnect()
+            stop.set()
+            th.join(timeout=20)
