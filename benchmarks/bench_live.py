@@ -1,8 +1,9 @@
 """Live-controller benchmark (issue 14, must-hold 3): ``isci serve`` over a loopback broker.
 
 For each broker available (mosquitto, amqtt; :class:`isci.live.broker.LocalBroker` on
-127.0.0.1) and each phase, ``isci serve`` (the paper room) runs as its own process and this
-process publishes the readings and receives the decisions:
+127.0.0.1), each policy (``safeguarded``, serve's default, and ``paper``) and each phase,
+``isci serve --policy P`` (the paper room) runs as its own process and this process publishes
+the readings and receives the decisions:
 
 * ``paced``: 6,000 readings published at 600 per second (above the 500/s target) by
   one client; a second client receives the decisions.
@@ -18,8 +19,12 @@ receiving its decision (both clients in this process, ``time.time``). Falling be
 show as a lag that grows with time: ``lag_last_tenth_p50_ms`` is the median lag of the last
 10 % of the readings. Targets: p50 <= 1 ms, p99 <= 5 ms, >= 500 readings/s sustained.
 
-The readings are the paper trajectory's measurements (:class:`isci.live.room.VirtualRoom`
-under the no-user powers), cycled with increasing sequence numbers.
+The readings are those of the closed loop on the paper trajectory for that policy
+(:class:`isci.live.room.VirtualRoom` under the powers each decision applied, in process:
+raw PD powers ``received_w`` for the safeguarded policy, measured changes ``delta_p_w`` for
+the paper one), cycled with increasing sequence numbers and times (``t_s`` of the trajectory
+plus the trajectory's duration per cycle), so serve does the work of a real run: presence,
+localisation, tracking, health tests, mode changes and fades.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ import time
 import numpy as np
 
 
-def _phase(kind, readings, n, rate_hz):
+def _phase(kind, readings, n, rate_hz, policy="safeguarded", field="received_w", times=None, period_s=0.0):
     import os
     import signal
     import subprocess
@@ -73,7 +78,8 @@ def _phase(kind, readings, n, rate_hz):
             sub.subscribe(t)
         sub.loop_start()
         env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
-        serve = subprocess.Popen([sys.executable, "-m", "isci", "serve", "--broker", b.url, "--room", "bench"],
+        serve = subprocess.Popen([sys.executable, "-m", "isci", "serve", "--broker", b.url, "--room", "bench",
+                                  "--policy", policy],
                                  env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         pub = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="bench-pub")
         pub.max_queued_messages_set(0)
@@ -90,7 +96,9 @@ def _phase(kind, readings, n, rate_hz):
                     if delay > 0:
                         time.sleep(delay)
                 sent_at[k] = time.time()
-                pub.publish("isci/bench/readings", reading_payload("bench", k, sent_at[k], readings[k % len(readings)]))
+                T = len(readings)
+                t_s = sent_at[k] if times is None else float(times[k % T] + (k // T) * period_s)
+                pub.publish("isci/bench/readings", reading_payload("bench", k, t_s, readings[k % T], field=field))
             t_sent = time.time()
             done.wait(timeout=120)
             status.clear()
@@ -124,21 +132,43 @@ def _phase(kind, readings, n, rate_hz):
 def run() -> dict:
     from isci.control.trajectory import generate_trajectory
     from isci.live.broker import available_brokers
-    from isci.live.room import VirtualRoom
     from isci.live.serve import build_room
     from isci.scenario import default_scenario
 
     sc = default_scenario()
     system, sensing, modes = build_room(sc)
     traj = generate_trajectory(system)
-    room = VirtualRoom(system, traj, sensing, modes, sc.rng("noise"))
-    readings = [room.measure(k, room.initial_powers_w) for k in range(len(traj))]
+    period_s = float(traj.durations_s.sum())
     res: dict = {"target_serve_p50_ms": 1.0, "target_serve_p99_ms": 5.0, "target_rate_per_s": 500,
                  "brokers": available_brokers(), "note": "measured on a shared 2-core machine under load"}
-    for kind in available_brokers():
-        res[kind] = {"paced_600_per_s": _phase(kind, readings, 6000, 600.0),
-                     "flood": _phase(kind, readings, 5000, None)}
+    for policy in ("safeguarded", "paper"):
+        readings = _closed_loop_readings(system, sensing, modes, sc, traj, policy)
+        field = "received_w" if policy == "safeguarded" else "delta_p_w"
+        for kind in available_brokers():
+            kw = dict(policy=policy, field=field, times=traj.t_s, period_s=period_s)
+            res.setdefault(policy, {})[kind] = {"paced_600_per_s": _phase(kind, readings, 6000, 600.0, **kw),
+                                                "flood": _phase(kind, readings, 5000, None, **kw)}
     return res
+
+
+def _closed_loop_readings(system, sensing, modes, sc, traj, policy):
+    """The readings (T, F) W of the in-process closed loop (VirtualRoom + the serve core)."""
+    from isci.live.adapter import LiveController
+    from isci.live.engine import LiveEngine, Topics
+    from isci.live.room import VirtualRoom
+    from isci.live.messages import reading_payload
+
+    room = VirtualRoom(system, traj, sensing, modes, sc.rng("noise"), policy=policy)
+    eng = LiveEngine(LiveController(system, sensing, modes, policy), Topics("bench"), sc.leds.p_max_w)
+    p = room.initial_powers_w
+    out = []
+    for k in range(len(traj)):
+        r = room.measure(k, p)
+        out.append(r)
+        dec = json.loads(eng.handle(reading_payload("bench", k, traj.t_s[k], r, field=room.field))[0][1])
+        p = dec["powers_w"]
+        room.output(k, p)
+    return out
 
 
 if __name__ == "__main__":

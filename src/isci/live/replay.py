@@ -2,12 +2,14 @@
 
 Per step ``k`` of the scenario's trajectory the replay measures the sensing PDs under the
 powers of the last decision received (:class:`isci.live.room.VirtualRoom`, the
-simulation's noise stream and order), publishes the reading ``seq = k`` and waits for the
-decision answering it. A reading that is not answered within ``step_timeout_s`` is sent
+simulation's noise streams and order: raw PD powers ``received_w`` for the safeguarded
+policy, measured changes ``delta_p_w`` for the paper one, as the served room's ``info``
+announces), publishes the reading ``seq = k`` and waits for the decision answering it. A reading that is not answered within ``step_timeout_s`` is sent
 again (the controller answers a duplicate with its last decision, so the loop never steps
 twice); after ``max_wait_s`` without an answer the replay gives up
 (:class:`isci.live.mqtt.BrokerUnreachable`, exit 5). At the end the decisions are summarised
-by the simulation's own accounting (:class:`isci.live.record.DecisionLog`).
+by the simulation's own accounting (:class:`isci.live.record.DecisionLog`), with the LEDs'
+actual outputs (LED faults) and the fault flags the decisions carry.
 
 Before the first step the replay waits for the room's retained ``info`` from a running
 ``isci serve`` and checks that both sides have the same room shape (LEDs, PDs, features).
