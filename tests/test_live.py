@@ -710,32 +710,35 @@ def test_round_trip_through_the_broker_equals_simulate_safeguarded(paper_room_sa
 @needs_broker
 def test_safeguarded_controller_restarted_mid_run_resumes_from_its_state_file(short, reference_safe, broker,
                                                                               tmp_path):
-    """Must-hold 2 with the safeguarded policy: serve is stopped at step 100 (mid-fade or
-    vacancy hold included) and a new one resumes from the state file -- references, fault
-    flags, tracker, holds -- and the run still equals the uninterrupted one."""
+    """Must-hold 2 with the safeguarded policy: serve is stopped twice and a new one resumes
+    from the state file each time -- at step 84 in the middle of a fade (the LED test's sums
+    running) and at step 145 with a change to a lower mode pending (time hysteresis) -- and the
+    run still equals the uninterrupted one."""
     sc, built = short
     state = tmp_path / "state.json"
     holder = {"st": ServerThread(sc, built, broker.url, state_path=state, policy="safeguarded")}
     seen = {}
 
     def restart(k):
-        if k == 100:
+        if k in (84, 145):
             live = holder["st"].server.engine.ctl.state_dict()
             holder["st"].close()
             d = json.loads(state.read_text())
-            assert d["engine"]["last_seq"] == 100
+            assert d["engine"]["last_seq"] == k
             ctl = d["engine"]["controller"]
             assert ctl["policy"] == "safeguarded" and ctl == json.loads(json.dumps(live))
-            seen["state"] = ctl["state"]
+            seen[k] = ctl["state"]
             holder["st"] = ServerThread(sc, built, broker.url, state_path=state, policy="safeguarded")
-            assert holder["st"].server.resumed_from == 100
+            assert holder["st"].server.resumed_from == k
 
     try:
         res, _ = run_replay(sc, broker_spec(broker.url), "lab", built=built, log=lambda line: None,
                             on_step=restart, policy="safeguarded")
     finally:
         holder["st"].close()
-    assert {"reference", "health", "led_monitor", "tracker"} <= set(seen["state"])
+    assert {"reference", "health", "led_monitor", "tracker"} <= set(seen[84])
+    assert seen[84]["controller"]["fade"] is not None and seen[84]["controller"]["led_test_sum"] is not None
+    assert seen[145]["controller"]["pending"] is not None
     assert res.summary == reference_safe.summary
 
 

@@ -1,7 +1,8 @@
 """The live view in a real headless browser (Chromium over the DevTools protocol).
 
 Skipped with the reason when Chromium, a broker or the websockets package is missing.
-Set ``ISCI_LIVE_SCREENSHOT=path.png`` to keep the screenshot (docs/img/live.png is made so).
+Set ``ISCI_LIVE_SCREENSHOT=path.png`` to keep the screenshot (docs/img/live.png is made so), and
+``ISCI_LIVE_SCREENSHOT_HEALTH=path.png`` for the safeguarded view with a dead PD (docs/img/live-health.png).
 """
 
 from __future__ import annotations
@@ -209,6 +210,12 @@ def test_live_view_shows_pd_health_from_the_safeguarded_controller(browser):
             fills = browser.js("Array.from(document.querySelectorAll('#room-svg .pd')).map(e => e.getAttribute('fill'))")
             assert fills[3] == "#e53935" and fills[0] == "#43a047"
             assert set(browser.js("document.getElementById('led-health').textContent").split()) == {"ok"}
+            if os.environ.get("ISCI_LIVE_SCREENSHOT_HEALTH"):  # docs/img/live-health.png is made so
+                browser.call("Emulation.setDeviceMetricsOverride", width=980, height=600, deviceScaleFactor=1,
+                             mobile=False)
+                time.sleep(0.3)
+                with open(os.environ["ISCI_LIVE_SCREENSHOT_HEALTH"], "wb") as f:
+                    f.write(base64.b64decode(browser.call("Page.captureScreenshot", format="png")["data"]))
         finally:
             c.loop_stop()
             c.disconnect()

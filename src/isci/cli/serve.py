@@ -27,7 +27,7 @@ def register(sub) -> None:
                    "docs/robustness.md -- its own empty-room reference, PD/LED health, tracker, vacancy hold, "
                    "hysteresis, fades; readings are raw PD powers received_w) or 'paper' (the paper's "
                    "instantaneous controller on measured changes delta_p_w). The scenario's [control] policy "
-                   "is not used here; the safeguards' settings are")
+                   "is not used here, its safeguard settings are")
     p.set_defaults(handler=run)
 
 
