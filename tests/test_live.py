@@ -616,8 +616,10 @@ def _inprocess(system, sensing, modes, sc, traj, policy, faults=None):
     log = DecisionLog(len(traj), system.n_leds, sensing.N)
     p = room.initial_powers_w
     decs = []
+    eng.occupancy_log = []  # (step, "ON" | "OFF") of every occupancy message
     for k in range(len(traj)):
         out = eng.handle(reading_payload("lab", k, traj.t_s[k], room.measure(k, p), field=room.field))
+        eng.occupancy_log += [(k, pl.decode()) for t, pl, _ in out if t == eng.topics.occupancy]
         dec = json.loads(out[0][1])
         decs.append(dec)
         p = log.record(k, dec, room.output(k, dec["powers_w"]))
@@ -637,6 +639,14 @@ def test_virtual_room_loop_equals_simulate_safeguarded_on_the_paper_trajectory(p
         assert np.array_equal(res.timeline[key], ref.timeline[key]), key
     for key in ("est_xy", "fix_xy", "powers_w", "commanded_w"):
         assert np.array_equal(res.timeline[key], ref.timeline[key], equal_nan=True), key
+    # occupancy (HA binary sensor) follows presence, the vacancy hold included
+    # (published on change: the state after step k is that of the last message up to k)
+    occ = dict(eng.occupancy_log)
+    assert set(occ.values()) == {"ON", "OFF"}
+    state = None
+    for k in range(len(traj)):
+        state = occ.get(k, state)
+        assert state == ("ON" if ref.timeline["present"][k] else "OFF"), k
     # fades: the safeguarded controller ramps, so powers that are none of the three mode
     # vectors are applied (and the room measured under them)
     assert sum(room.mode_of(d["powers_w"]) is None for d in decs) > 0

@@ -245,7 +245,9 @@ class LiveEngine:
                     {"arc_level": int(lvl[i]), "fade_time_code": self.fade_code,
                      "fade_time_s": fade_time_s(self.fade_code), "power_w": float(p[i]),
                      "share": float(p[i] / self.p_max_w)}).encode(), True))
-        occ = "ON" if det else "OFF"
+        # occupancy: someone detected (paper); with the safeguarded controller someone present,
+        # i.e. detected within the vacancy hold hold_s (what keeps the lights on)
+        occ = "ON" if (bool(d.present) if tracked is not None else det) else "OFF"
         if occ != self._occ_sent:
             self._occ_sent = occ
             out.append((self.topics.occupancy, occ.encode(), True))
