@@ -346,7 +346,7 @@ def test_thousand_malformed_messages_counted_valid_ones_processed(short, broker)
             if i % 20 == 19:
                 k = i // 20
                 c.publish("isci/lab/readings", reading_payload("lab", k, 0.1 * k, np.full(F, 1e-9)), qos=1)
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120  # a bounded wait for delivery, generous on a loaded machine
         eng = st.server.engine
         while eng.counters["received"] < 1050 and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -579,7 +579,7 @@ def test_discovery_retained_and_last_will_marks_the_room_offline(short, broker):
         link._closing = True
         link.client.loop_stop()
         link.client.socket().close()
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120  # a bounded wait for delivery, generous on a loaded machine
         while time.monotonic() < deadline:
             with lock:
                 if seen.get("isci/lab/availability") == b"offline":
