@@ -132,6 +132,7 @@ class LiveEngine:
         self.track = deque(maxlen=track_len)
         # per-sample processing time, s (ring buffer; 100k float64 = 0.8 MB)
         self._lat = np.zeros(latency_samples)
+        self._cpu = np.full(latency_samples, np.nan)  # CPU time of the processing thread, s
         self._lat_n = 0
 
     # ------------------------------------------------------------------ mapping
@@ -152,7 +153,7 @@ class LiveEngine:
         With ``record`` the processing time of a processed reading is recorded (a caller that
         also publishes records the whole time itself with :meth:`record_latency`).
         """
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         c = self.counters
         c["received"] += 1
         reading, reason = parse_reading(payload, self.ctl.n_features, self.topics.room, self.ctl.input_field)
@@ -189,12 +190,16 @@ class LiveEngine:
         out = self._step(reading)
         c["processed"] += 1
         if record:
-            self.record_latency(time.perf_counter() - t0)
+            self.record_latency(time.perf_counter() - t0, time.thread_time() - c0)
         return out
 
-    def record_latency(self, seconds: float) -> None:
-        """Record the processing time of one processed reading, s."""
-        self._lat[self._lat_n % len(self._lat)] = seconds
+    def record_latency(self, seconds: float, cpu_seconds: float | None = None) -> None:
+        """Record the processing time of one processed reading, s: wall time (what the room
+        sees, including any time the process was descheduled) and, when given, the CPU time of
+        the processing thread (``time.thread_time``: the work itself)."""
+        i = self._lat_n % len(self._lat)
+        self._lat[i] = seconds
+        self._cpu[i] = np.nan if cpu_seconds is None else cpu_seconds
         self._lat_n += 1
 
     def _step(self, reading) -> list[tuple[str, bytes, bool]]:
@@ -261,9 +266,14 @@ class LiveEngine:
     def latency_summary(self) -> dict:
         lat = self.latency_s()
         if lat.size == 0:
-            return {"samples": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}
+            return {"samples": 0, "p50_ms": None, "p99_ms": None, "max_ms": None,
+                    "cpu_p50_ms": None, "cpu_p99_ms": None}
+        cpu = self._cpu[: lat.size]
+        cpu = cpu[np.isfinite(cpu)]
         return {"samples": int(lat.size), "p50_ms": float(np.percentile(lat, 50) * 1e3),
-                "p99_ms": float(np.percentile(lat, 99) * 1e3), "max_ms": float(lat.max() * 1e3)}
+                "p99_ms": float(np.percentile(lat, 99) * 1e3), "max_ms": float(lat.max() * 1e3),
+                "cpu_p50_ms": float(np.percentile(cpu, 50) * 1e3) if cpu.size else None,
+                "cpu_p99_ms": float(np.percentile(cpu, 99) * 1e3) if cpu.size else None}
 
     def state_dict(self) -> dict:
         return {"controller": self.ctl.state_dict(), "last_seq": self.last_seq, "last_t_s": self.last_t_s,

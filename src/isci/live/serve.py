@@ -156,7 +156,7 @@ class Server:
     def _on_message(self, topic: str, payload: bytes) -> None:
         if self._stopping:
             return
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         with self._lock:
             if self._stopping:
                 return
@@ -173,7 +173,7 @@ class Server:
             for t, p, retain in out:
                 self.link.publish(t, p, retain=retain)
             if self.engine.counters["processed"] > n_done:  # validation + step + mapping + publishing
-                self.engine.record_latency(time.perf_counter() - t0)
+                self.engine.record_latency(time.perf_counter() - t0, time.thread_time() - c0)
         if self.view is not None and out:
             self.view.notify()
 
