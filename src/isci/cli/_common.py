@@ -211,3 +211,17 @@ def table(rows: list[list[str]], header: list[str]) -> str:
     w = [max(len(r[i]) for r in cols) for i in range(len(header))]
     line = lambda r: "  ".join(c.ljust(w[0]) if i == 0 else c.rjust(w[i]) for i, c in enumerate(r))  # noqa: E731
     return "\n".join([line(header), "  ".join("-" * x for x in w)] + [line(r) for r in rows])
+
+
+def render_trajectory(t: dict) -> str:
+    """The trajectory lines of ``isci reproduce`` and ``isci replay`` (one wording and rounding)."""
+    e = t["error_m"]
+    return "\n".join([
+        f"trajectory ({t['kind']}): {t['steps']} steps, {fmt(t['duration_s'], 1)} s; energy {fmt(t['energy_j'], 1)} J "
+        f"vs fixed {fmt(t['fixed_energy_j'], 1)} J ({t['energy_window']}); saving {fmt(t['energy_saving_pct'])} % "
+        f"(all steps: {fmt(t['energy_all']['energy_saving_pct'])} %)",
+        f"localisation error [m]: mean {fmt(e['mean'], 3)}, median {fmt(e['median'], 3)}, p95 {fmt(e['p95'], 3)}, "
+        f"max {fmt(e['max'], 3)}; missed detections {t['missed_detections']}, false alarms {t['false_alarms']}",
+        f"mode accuracy {fmt(t['mode_accuracy_pct'])} %, illumination compliance {fmt(t['compliance_pct'])} % "
+        f"(bounded steps: {fmt(t['compliance_bounded_pct'])} %), fallback steps {t['fallback_steps']}",
+    ])

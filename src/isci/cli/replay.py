@@ -3,7 +3,7 @@ prints the same trajectory summary as ``isci reproduce``."""
 
 from __future__ import annotations
 
-from ._common import add_scenario_argument, check_output_path, fmt, scenario_from_args, write_json
+from ._common import add_scenario_argument, check_output_path, render_trajectory, scenario_from_args, write_json
 from ._live import add_broker_arguments, positive, spec_from_args
 
 
@@ -24,20 +24,6 @@ def register(sub) -> None:
                    "refused (exit 2). The readings follow it: raw PD powers for 'safeguarded', measured "
                    "changes for 'paper'")
     p.set_defaults(handler=run)
-
-
-def render_trajectory(t: dict) -> str:
-    """The trajectory lines of ``isci reproduce`` (same wording and rounding)."""
-    e = t["error_m"]
-    return "\n".join([
-        f"trajectory ({t['kind']}): {t['steps']} steps, {fmt(t['duration_s'], 1)} s; energy {fmt(t['energy_j'], 1)} J "
-        f"vs fixed {fmt(t['fixed_energy_j'], 1)} J ({t['energy_window']}); saving {fmt(t['energy_saving_pct'])} % "
-        f"(all steps: {fmt(t['energy_all']['energy_saving_pct'])} %)",
-        f"localisation error [m]: mean {fmt(e['mean'], 3)}, median {fmt(e['median'], 3)}, p95 {fmt(e['p95'], 3)}, "
-        f"max {fmt(e['max'], 3)}; missed detections {t['missed_detections']}, false alarms {t['false_alarms']}",
-        f"mode accuracy {fmt(t['mode_accuracy_pct'])} %, illumination compliance {fmt(t['compliance_pct'])} % "
-        f"(bounded steps: {fmt(t['compliance_bounded_pct'])} %), fallback steps {t['fallback_steps']}",
-    ])
 
 
 def run(args) -> int:

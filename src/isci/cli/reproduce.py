@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from ._common import (add_scenario_argument, check_output_dir, check_output_path, fmt, int_arg, scenario_from_args,
-                      write_json)
+from ._common import (add_scenario_argument, check_output_dir, check_output_path, fmt, int_arg, render_trajectory,
+                      scenario_from_args, write_json)
 
 
 def register(sub) -> None:
@@ -27,20 +27,13 @@ def render(report: dict) -> str:
     from .evaluate import render as render_evaluate
 
     t = report["trajectory"]
-    e = t["error_m"]
     lines = [
         render_evaluate(report),  # regions of the baseline and the three modes
         "",
         "paper vs isci",
         render_table(report["paper_comparison"]),
         "",
-        f"trajectory ({t['kind']}): {t['steps']} steps, {fmt(t['duration_s'], 1)} s; energy {fmt(t['energy_j'], 1)} J "
-        f"vs fixed {fmt(t['fixed_energy_j'], 1)} J ({t['energy_window']}); saving {fmt(t['energy_saving_pct'])} % "
-        f"(all steps: {fmt(t['energy_all']['energy_saving_pct'])} %)",
-        f"localisation error [m]: mean {fmt(e['mean'], 3)}, median {fmt(e['median'], 3)}, p95 {fmt(e['p95'], 3)}, "
-        f"max {fmt(e['max'], 3)}; missed detections {t['missed_detections']}, false alarms {t['false_alarms']}",
-        f"mode accuracy {fmt(t['mode_accuracy_pct'])} %, illumination compliance {fmt(t['compliance_pct'])} % "
-        f"(bounded steps: {fmt(t['compliance_bounded_pct'])} %), fallback steps {t['fallback_steps']}",
+        render_trajectory(t),
     ]
     sg = report.get("trajectory_safeguarded")
     if sg:
