@@ -191,7 +191,10 @@ def test_fuzzed_scenarios_exit_cleanly(capsys, doc, command, positions):
 
 ARG_WORDS = ["evaluate", "locate", "scenario", "validate", "show", "--resolved", "--json", "--positions",
              "--seed", "--only-receiving", "--help-me", "-x", "0", "1", "-1", "2", "abc", "1e3", "nan", "",
-             "{scenario}", "{missing}", "{folder}", "{out}", "/dev/null"]
+             "{scenario}", "{missing}", "{folder}", "{out}", "/dev/null",
+             # --set NAME=VALUE (any command): valid, out of range, wrong type, unknown, malformed
+             "--set", "receiver.grid_spacing_m=0.3", "modes.snr_threshold_db=inf", "leds.p_max_w=true",
+             "nosuch.field=1", "room.length_m=", "=1", "sensing.refine='weighted'", "leds.count=[1,2]"]
 
 
 @given(words=st.lists(st.sampled_from(ARG_WORDS), min_size=0, max_size=6),
