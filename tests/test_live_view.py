@@ -8,6 +8,7 @@ Set ``ISCI_LIVE_SCREENSHOT=path.png`` to keep the screenshot (docs/img/live.png 
 from __future__ import annotations
 
 import base64
+import contextlib
 import itertools
 import json
 import os
@@ -107,54 +108,24 @@ def browser():
         prof.cleanup()
 
 
-def test_live_view_loads_shows_the_room_and_updates(browser, tmp_path):
+@contextlib.contextmanager
+def _served_view(sc, built, client_id: str, **server_kw):
+    """A local broker, ``isci serve`` with its live view on a free port, and an MQTT client
+    connected to the broker: yields ``(server, client)``; everything is stopped afterwards."""
     import paho.mqtt.client as mqtt
 
-    sc = default_scenario()
-    built = build_room(sc)
-    system, sensing, _ = built
     with LocalBroker() as b:
-        srv = Server(sc, broker_spec(b.url), "lab", built=built, log=lambda line: None)
+        srv = Server(sc, broker_spec(b.url), "lab", built=built, log=lambda line: None, **server_kw)
         srv.view = LiveView(srv, "127.0.0.1", 0)
         stop = threading.Event()
         srv.start()
         th = threading.Thread(target=srv.run, args=(stop,), daemon=True)
         th.start()
-        c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="isci-test-view")
+        c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=client_id)
         c.connect("127.0.0.1", b.port)
         c.loop_start()
         try:
-            browser.call("Page.enable")
-            browser.call("Page.navigate", url=srv.view.url)
-            assert browser.wait_for("document.getElementById('room').textContent === 'lab'")
-            assert browser.js("document.querySelectorAll('#room-svg .led').length") == system.n_leds
-            assert browser.js("document.querySelectorAll('#room-svg .pd').length") == len(sc.pd_xy())
-            assert browser.js("document.getElementById('seq').textContent") == "-"
-            # a person walks from the door side into the activity area: noise-free readings
-            # (the change tensor of a body at each point) under the powers in force
-            end = np.asarray(srv.system.regions.mic.center, float)
-            path = np.linspace([1.0, 0.8], end, 12)
-            for k, xy in enumerate(path):
-                meas = sensing.features_of(sensing.change_tensor(xy[None, :]), srv.engine.ctl.powers_w)[0]
-                c.publish("isci/lab/readings", reading_payload("lab", k, 0.1 * k, meas), qos=1)
-                deadline = time.monotonic() + 10
-                while srv.engine.last_seq != k and time.monotonic() < deadline:
-                    time.sleep(0.01)
-            last = len(path) - 1
-            assert browser.wait_for(f"document.getElementById('seq').textContent === '{last}'")
-            mode = browser.js("document.getElementById('mode').textContent")
-            assert mode == srv.engine.last_decision["mode"] and mode != "no_user"
-            assert browser.js("document.getElementById('estimate-dot').getAttribute('cx')") != "-100"
-            assert browser.js("document.querySelector('#room-svg polyline').getAttribute('points').length") > 0
-            browser.call("Emulation.setDeviceMetricsOverride", width=980, height=560, deviceScaleFactor=1,
-                         mobile=False)
-            time.sleep(0.3)
-            shot = base64.b64decode(browser.call("Page.captureScreenshot", format="png")["data"])
-            assert shot[:8] == b"\x89PNG\r\n\x1a\n"
-            (tmp_path / "live.png").write_bytes(shot)
-            if os.environ.get("ISCI_LIVE_SCREENSHOT"):
-                with open(os.environ["ISCI_LIVE_SCREENSHOT"], "wb") as f:
-                    f.write(shot)
+            yield srv, c
         finally:
             c.loop_stop()
             c.disconnect()
@@ -162,12 +133,48 @@ def test_live_view_loads_shows_the_room_and_updates(browser, tmp_path):
             th.join(timeout=20)
 
 
+def test_live_view_loads_shows_the_room_and_updates(browser, tmp_path):
+    sc = default_scenario()
+    built = build_room(sc)
+    system, sensing, _ = built
+    with _served_view(sc, built, "isci-test-view") as (srv, c):
+        browser.call("Page.enable")
+        browser.call("Page.navigate", url=srv.view.url)
+        assert browser.wait_for("document.getElementById('room').textContent === 'lab'")
+        assert browser.js("document.querySelectorAll('#room-svg .led').length") == system.n_leds
+        assert browser.js("document.querySelectorAll('#room-svg .pd').length") == len(sc.pd_xy())
+        assert browser.js("document.getElementById('seq').textContent") == "-"
+        # a person walks from the door side into the activity area: noise-free readings
+        # (the change tensor of a body at each point) under the powers in force
+        end = np.asarray(srv.system.regions.mic.center, float)
+        path = np.linspace([1.0, 0.8], end, 12)
+        for k, xy in enumerate(path):
+            meas = sensing.features_of(sensing.change_tensor(xy[None, :]), srv.engine.ctl.powers_w)[0]
+            c.publish("isci/lab/readings", reading_payload("lab", k, 0.1 * k, meas), qos=1)
+            deadline = time.monotonic() + 10
+            while srv.engine.last_seq != k and time.monotonic() < deadline:
+                time.sleep(0.01)
+        last = len(path) - 1
+        assert browser.wait_for(f"document.getElementById('seq').textContent === '{last}'")
+        mode = browser.js("document.getElementById('mode').textContent")
+        assert mode == srv.engine.last_decision["mode"] and mode != "no_user"
+        assert browser.js("document.getElementById('estimate-dot').getAttribute('cx')") != "-100"
+        assert browser.js("document.querySelector('#room-svg polyline').getAttribute('points').length") > 0
+        browser.call("Emulation.setDeviceMetricsOverride", width=980, height=560, deviceScaleFactor=1,
+                     mobile=False)
+        time.sleep(0.3)
+        shot = base64.b64decode(browser.call("Page.captureScreenshot", format="png")["data"])
+        assert shot[:8] == b"\x89PNG\r\n\x1a\n"
+        (tmp_path / "live.png").write_bytes(shot)
+        if os.environ.get("ISCI_LIVE_SCREENSHOT"):
+            with open(os.environ["ISCI_LIVE_SCREENSHOT"], "wb") as f:
+                f.write(shot)
+
+
 def test_live_view_shows_pd_health_from_the_safeguarded_controller(browser):
     """With the safeguarded policy the PD health shown is the controller's: a PD that dies
     1 s into the run is excluded by the health monitor and shown as ``dead`` (red), the
     others ``ok``; the LEDs are ``ok``."""
-    import paho.mqtt.client as mqtt
-
     from isci.live.room import VirtualRoom
     from isci.scenario import Fault
     from isci.control.trajectory import generate_trajectory
@@ -178,46 +185,31 @@ def test_live_view_shows_pd_health_from_the_safeguarded_controller(browser):
     traj = generate_trajectory(system)
     room = VirtualRoom(system, traj, sensing, modes, sc.rng("noise"), policy="safeguarded",
                        faults=[Fault(kind="pd_dead", target=3, start_s=1.0)])
-    with LocalBroker() as b:
-        srv = Server(sc, broker_spec(b.url), "lab", built=built, log=lambda line: None, policy="safeguarded")
-        srv.view = LiveView(srv, "127.0.0.1", 0)
-        stop = threading.Event()
-        srv.start()
-        th = threading.Thread(target=srv.run, args=(stop,), daemon=True)
-        th.start()
-        c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="isci-test-view-health")
-        c.connect("127.0.0.1", b.port)
-        c.loop_start()
-        try:
-            browser.call("Page.enable")
-            browser.call("Page.navigate", url=srv.view.url)
-            assert browser.wait_for("document.getElementById('room').textContent === 'lab'")
-            assert browser.wait_for("document.getElementById('policy').textContent === 'safeguarded'")
-            n = 40
-            for k in range(n):
-                r = room.measure(k, srv.engine.ctl.powers_w)
-                c.publish("isci/lab/readings", reading_payload("lab", k, float(traj.t_s[k]), r, field="received_w"),
-                          qos=1)
-                deadline = time.monotonic() + 10
-                while srv.engine.last_seq != k and time.monotonic() < deadline:
-                    time.sleep(0.01)
-                room.output(k, srv.engine.ctl.powers_w)
-            assert srv.engine.counters["rejected"] == 0
-            assert srv.engine.last_decision["excluded_pds"] == [3]
-            assert browser.wait_for(f"document.getElementById('seq').textContent === '{n - 1}'")
-            health = browser.js("document.getElementById('health').textContent").split()
-            assert health[3] == "dead" and all(h == "ok" for j, h in enumerate(health) if j != 3), health
-            fills = browser.js("Array.from(document.querySelectorAll('#room-svg .pd')).map(e => e.getAttribute('fill'))")
-            assert fills[3] == "#e53935" and fills[0] == "#43a047"
-            assert set(browser.js("document.getElementById('led-health').textContent").split()) == {"ok"}
-            if os.environ.get("ISCI_LIVE_SCREENSHOT_HEALTH"):  # docs/img/live-health.png is made so
-                browser.call("Emulation.setDeviceMetricsOverride", width=980, height=600, deviceScaleFactor=1,
-                             mobile=False)
-                time.sleep(0.3)
-                with open(os.environ["ISCI_LIVE_SCREENSHOT_HEALTH"], "wb") as f:
-                    f.write(base64.b64decode(browser.call("Page.captureScreenshot", format="png")["data"]))
-        finally:
-            c.loop_stop()
-            c.disconnect()
-            stop.set()
-            th.join(timeout=20)
+    with _served_view(sc, built, "isci-test-view-health", policy="safeguarded") as (srv, c):
+        browser.call("Page.enable")
+        browser.call("Page.navigate", url=srv.view.url)
+        assert browser.wait_for("document.getElementById('room').textContent === 'lab'")
+        assert browser.wait_for("document.getElementById('policy').textContent === 'safeguarded'")
+        n = 40
+        for k in range(n):
+            r = room.measure(k, srv.engine.ctl.powers_w)
+            c.publish("isci/lab/readings", reading_payload("lab", k, float(traj.t_s[k]), r, field="received_w"),
+                      qos=1)
+            deadline = time.monotonic() + 10
+            while srv.engine.last_seq != k and time.monotonic() < deadline:
+                time.sleep(0.01)
+            room.output(k, srv.engine.ctl.powers_w)
+        assert srv.engine.counters["rejected"] == 0
+        assert srv.engine.last_decision["excluded_pds"] == [3]
+        assert browser.wait_for(f"document.getElementById('seq').textContent === '{n - 1}'")
+        health = browser.js("document.getElementById('health').textContent").split()
+        assert health[3] == "dead" and all(h == "ok" for j, h in enumerate(health) if j != 3), health
+        fills = browser.js("Array.from(document.querySelectorAll('#room-svg .pd')).map(e => e.getAttribute('fill'))")
+        assert fills[3] == "#e53935" and fills[0] == "#43a047"
+        assert set(browser.js("document.getElementById('led-health').textContent").split()) == {"ok"}
+        if os.environ.get("ISCI_LIVE_SCREENSHOT_HEALTH"):  # docs/img/live-health.png is made so
+            browser.call("Emulation.setDeviceMetricsOverride", width=980, height=600, deviceScaleFactor=1,
+                         mobile=False)
+            time.sleep(0.3)
+            with open(os.environ["ISCI_LIVE_SCREENSHOT_HEALTH"], "wb") as f:
+                f.write(base64.b64decode(browser.call("Page.captureScreenshot", format="png")["data"]))
