@@ -139,6 +139,9 @@ def test_units_cover_every_field(paper):
         if hasattr(model.annotation, "model_fields"):
             for f in model.annotation.model_fields:
                 assert f"{sec}.{f}" in u
+    # the optional section and the list of tables are listed by their fields too
+    assert u["office.task_lx"] == "lx" and u["office.hold_s"] == "s" and "office" not in u
+    assert u["faults[].start_s"] == "s" and u["faults[].gain_pct"] == "%" and "faults" not in u
 
 
 @given(st.sampled_from(["room.length_m", "room.width_m", "leds.p_max_w", "receiver.area_m2",

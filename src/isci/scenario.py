@@ -21,6 +21,7 @@ import math
 import os
 import tomllib
 import warnings
+import typing
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -857,18 +858,32 @@ class Scenario(_Strict):
         return scenario_from_dict(apply_overrides(self.to_dict(), overrides))
 
     def units(self) -> dict[str, str]:
-        """Map of every dotted field name to its unit."""
+        """Map of every dotted field name to its unit.
+
+        Optional sections (``office``) are listed by their fields like any other; the fields of
+        a list of tables (``[[faults]]``) are named ``faults[].<field>``.
+        """
         out: dict[str, str] = {}
         for sec_name, sec_field in type(self).model_fields.items():
-            sec_cls = sec_field.annotation
-            if isinstance(sec_cls, type) and issubclass(sec_cls, BaseModel):
-                for fname, f in sec_cls.model_fields.items():
-                    extra = f.json_schema_extra or {}
-                    out[f"{sec_name}.{fname}"] = extra.get("unit", "-")  # type: ignore[union-attr]
-            else:
+            sec_cls, prefix = _annotation_model(sec_field.annotation), sec_name
+            if sec_cls is None:
                 extra = sec_field.json_schema_extra or {}
                 out[sec_name] = extra.get("unit", "-")  # type: ignore[union-attr]
+                continue
+            if typing.get_origin(sec_field.annotation) is list:
+                prefix = f"{sec_name}[]"
+            for fname, f in sec_cls.model_fields.items():
+                extra = f.json_schema_extra or {}
+                out[f"{prefix}.{fname}"] = extra.get("unit", "-")  # type: ignore[union-attr]
         return out
+
+
+def _annotation_model(annotation) -> type[BaseModel] | None:
+    """The section model behind ``Model``, ``Model | None`` or ``list[Model]``, else None."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    models = [a for a in typing.get_args(annotation) if isinstance(a, type) and issubclass(a, BaseModel)]
+    return models[0] if len(models) == 1 else None
 
 
 _TRACK_CACHE: dict = {}
