@@ -405,6 +405,7 @@ class MultiLocalizer:
         self._coarse_abs = None
         self._pair_base = None
         self.kappa = KAPPA
+        self.backward = True
 
     # -------------------------------------------------------------- pieces
     def _stat(self, m, pred_signed):
@@ -507,6 +508,23 @@ class MultiLocalizer:
             T[bad] = self._stat(m[bad], self.S[idx[bad]].sum(axis=1))
         return idx, T
 
+    def _drop_one(self, m, idx, n):
+        """Backward step: the best (n-1)-fit obtained by dropping one occupant of ``idx`` (A, n) and refining.
+
+        Returns the (A, n-1) indices and their losses (A,). Every occupant is dropped in turn
+        (n refinements of n - 1 occupants).
+        """
+        best, Lbest = None, None
+        for q in range(n):
+            cand = self._refine(m, np.delete(idx, q, axis=1), n - 1, sweeps=2)
+            Lc = self._loss(m, cand)
+            if best is None:
+                best, Lbest = cand, Lc
+            else:
+                b = Lc < Lbest
+                best[b], Lbest[b] = cand[b], Lc[b]
+        return best, Lbest
+
     def _pair_moves(self, m, idx, n, top: int = 8):
         """Fallback: move every pair of occupants jointly over the ~0.4 m grid.
 
@@ -587,6 +605,21 @@ class MultiLocalizer:
                 sub, T = self._fit_order(ma, fits[active, : n - 1], n)
                 stat[b0 + active, n] = T
                 L = self._loss(ma, sub)
+                if n > 1 and self.backward:  # a better (n-1)-fit inside the n-fit?  (forward-backward)
+                    back, Lb = self._drop_one(ma, sub, n)
+                    imp = Lb < loss_prev[active]
+                    if imp.any():
+                        ai = active[imp]
+                        fits[ai, : n - 1] = back[imp]
+                        loss_prev[ai] = Lb[imp]
+                        Tb = self._stat(ma[imp], self.S[back[imp]].sum(axis=1))
+                        stat[b0 + ai, n - 1] = Tb
+                        expl = Tb <= self.threshold  # the better (n-1)-fit is explained: n - 1
+                        n_out[ai[expl]] = n - 1
+                        keep = np.ones(len(active), bool)
+                        keep[np.flatnonzero(imp)[expl]] = False
+                        active, sub, T, L = active[keep], sub[keep], T[keep], L[keep]
+                        ma = m[active]
                 if n > 1:  # did the n-th occupant help?  If not, keep n - 1
                     no_gain = L >= kappa * loss_prev[active]
                     n_out[active[no_gain]] = n - 1
