@@ -126,3 +126,32 @@ def test_cli_reproduce_occupants(tmp_path):
     for r in occ["runs"].values():
         assert r["energy_j"] > 0 and "illuminance_compliance_pct" in r
     assert "trajectory" in rep  # the paper reproduction is still there
+
+
+def test_personal_zones_warm_start_equals_cold_solve(system):
+    """The warm-started constraint generation gives the cold solve_problem's optimum (and fallback).
+
+    A short walk of four people ending with one at the wall (0.2, 1.5) m, where the zones
+    cannot all be met (500 lx at the wall disc vs 1500 lx under the LEDs): the fallback's
+    minimum-violation s* and its total power must match the cold path as well.
+    """
+    from isci.optimize.modes import solve_problem
+    from isci.optimize.zones import PersonalZones
+
+    start = np.array([[1.5, 1.5], [2.4, 4.5], [2.8, 2.1], [3.4, 0.8]])
+    end = np.array([[0.2, 1.5], [2.4, 4.5], [2.8, 2.1], [3.4, 0.8]])
+    warm, cold = PersonalZones(system), PersonalZones(system, warm=False)
+    seen = set()
+    for f in np.linspace(0.0, 1.0, 6):
+        X = (1 - f) * start + f * end
+        a, b = warm.powers(X), cold.powers(X)
+        assert a.status == b.status
+        assert a.total_power_w == pytest.approx(b.total_power_w, rel=1e-7, abs=1e-6)
+        prob = personal_zone_problem(system, np.round(X / 0.1) * 0.1)
+        assert max_violation(prob, a.powers_w) <= b.max_violation + 1e-7
+        if a.fallback:
+            s_w = a.diagnosis["fallback"]["max_relative_violation"]
+            assert s_w == pytest.approx(b.diagnosis["fallback"]["max_relative_violation"], rel=1e-6, abs=1e-9)
+        seen.add(a.status)
+    assert seen == {"optimal", "infeasible"} and warm.warm_solves == 6
+    assert solve_problem(personal_zone_problem(system, end), "personal").status == "infeasible"

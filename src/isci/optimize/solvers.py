@@ -292,7 +292,10 @@ def _solve_daqp(prob: DenseProblem, x0: np.ndarray | None = None, **_) -> Solver
     dt = time.perf_counter() - t0
     iters = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
     if flag in (1, 2):  # 1 optimal, 2 soft-optimal
-        return SolverOutput("optimal", np.asarray(x, dtype=float), prob.objective(np.asarray(x)), "daqp", dt, iters)
+        # extra["lam"]: DAQP's multipliers of [box; rows] (< 0 at a lower bound, > 0 at an upper one)
+        lam = info.get("lam") if isinstance(info, dict) else None
+        return SolverOutput("optimal", np.asarray(x, dtype=float), prob.objective(np.asarray(x)), "daqp", dt, iters,
+                            extra={} if lam is None else {"lam": np.asarray(lam, dtype=float)})
     if flag == -1:
         return SolverOutput("infeasible", None, None, "daqp", dt, iters, "primal infeasible")
     return SolverOutput("error", None, None, "daqp", dt, iters, f"exitflag {flag}")

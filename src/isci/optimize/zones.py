@@ -36,6 +36,7 @@ from collections import OrderedDict
 
 import numpy as np
 
+from .constraint_generation import _per_cluster_extreme, dominant_led
 from .modes import ModeResult, solve_no_user, solve_problem, system_problems
 from .problems import GridProblem, RowBlock
 
@@ -76,6 +77,48 @@ def union_modes(system) -> dict[tuple[bool, bool], ModeResult]:
     return out
 
 
+def _dist2(xy, X) -> np.ndarray:
+    """Squared distance (L,) m^2 of each row point ``xy`` (L, 2) to the nearest of ``X`` (n, 2); inf if n = 0.
+
+    One in-place pass per occupant (4 x 10,000 rows at 0.05 m; no (L, n) temporaries).
+    """
+    xs, ys = xy[:, 0], xy[:, 1]
+    d2 = np.full(len(xs), np.inf)
+    t = np.empty_like(d2)
+    u = np.empty_like(d2)
+    for x, y in np.asarray(X, float).reshape(-1, 2):
+        np.subtract(xs, x, out=t)
+        np.multiply(t, t, out=t)
+        np.subtract(ys, y, out=u)
+        np.multiply(u, u, out=u)
+        np.add(t, u, out=t)
+        np.minimum(d2, t, out=d2)
+    return d2
+
+
+def _duality_gap(c, A, rlo, rhi, x_lo, x_hi, out) -> float:
+    """Upper bound of ``c.x - min c.x`` of the LP ``rlo <= A x <= rhi, x_lo <= x <= x_hi`` at DAQP's x.
+
+    Weak duality with DAQP's multipliers ``lam`` of ``C = [I; A]`` (lam_i <= 0 at a lower
+    bound b_i = lo_i, >= 0 at an upper b_i = hi_i): for every feasible x,
+    ``c.x >= -sum_i lam_i b_i + min_box (c + C^T lam).x``; the gap is ``c.x`` minus that bound
+    (inf without multipliers, or with a multiplier on an infinite bound).
+    """
+    lam = out.extra.get("lam")
+    if lam is None or out.x is None:
+        return np.inf
+    n = len(c)
+    lo = np.concatenate([x_lo, rlo])
+    hi = np.concatenate([x_hi, rhi])
+    neg, pos = lam < 0, lam > 0
+    if np.any(neg & ~np.isfinite(lo)) or np.any(pos & ~np.isfinite(hi)):
+        return np.inf
+    r = c + lam[:n] + A.T @ lam[n:]
+    bound = -float(np.sum(lam[neg] * lo[neg]) + np.sum(lam[pos] * hi[pos]))
+    bound += float(np.sum(np.minimum(r * x_lo, r * x_hi)))
+    return max(float(c @ out.x) - bound, 0.0)
+
+
 def personal_zone_problem(system, occupants_xy, vlc: bool | None = None) -> GridProblem:
     """Personal-zone LP for occupants at ``occupants_xy`` (n, 2), m (see module docstring)."""
     sc = system.scenario
@@ -84,12 +127,10 @@ def personal_zone_problem(system, occupants_xy, vlc: bool | None = None) -> Grid
     xy = system.xy
     X = np.asarray(occupants_xy, float).reshape(-1, 2)
     M = system.n_leds
-    if len(X):
-        d = np.min(np.hypot(xy[:, None, 0] - X[None, :, 0], xy[:, None, 1] - X[None, :, 1]), axis=1)
-    else:
-        d = np.full(len(xy), np.inf)
-    task = d <= o.zone_radius_m
-    band = (d > o.zone_radius_m) & (d <= o.zone_radius_m + o.zone_band_m)
+    d2 = _dist2(xy, X)  # squared distance to the nearest occupant, m^2
+    r2, rb2 = o.zone_radius_m**2, (o.zone_radius_m + o.zone_band_m) ** 2
+    task = d2 <= r2
+    band = (d2 > r2) & (d2 <= rb2)
     rest = ~(task | band)
     E = system.illum_per_w
     blocks = [RowBlock("illuminance", E[task], o.zone_task_lx, o.zone_max_lx, xy[task], "lx"),
@@ -107,17 +148,48 @@ class PersonalZones:
 
     Positions are snapped to ``snap_m`` (default 0.1 m) before solving (the disc radius
     absorbs the snap), so a standing or sitting occupant costs one solve.
+
+    A new configuration is solved by constraint generation *warm-started* from the previous
+    solve (``warm=True``): the working set starts with the rows binding at the previous
+    optimum plus, per LED cluster, the row most violated by the previous powers under the new
+    zones; each DAQP solve of the working set is checked against every receiving-plane row
+    (one (L, M) product, L = 10,000 rows x M = 8 at 0.05 m) and the most violated row of
+    each LED cluster is added, until no row is violated by more than ``1e-9`` (relative).
+    The restricted LP is a relaxation of the full one, so a restricted optimum that meets
+    every row is the full optimum (the argument of :mod:`isci.optimize.constraint_generation`).
+    A restricted problem reported infeasible, a solver error or no convergence in 30
+    iterations hands the configuration to :func:`isci.optimize.modes.solve_problem` (cold
+    constraint generation, verification, diagnosis and minimum-violation fallback).
     """
 
-    def __init__(self, system, snap_m: float = 0.1, cache: int = 512):
+    def __init__(self, system, snap_m: float = 0.1, cache: int = 512, warm: bool = True):
         self.system = system
         self.snap = float(snap_m)
         self._cache: OrderedDict = OrderedDict()
         self.size = int(cache)
         self.solves = 0
         self.hits = 0
+        self.warm = bool(warm)
+        self.warm_solves = 0
+        sc = system.scenario
+        o, led = sc.occupants, sc.leds
+        self._E = np.ascontiguousarray(system.illum_per_w, dtype=float)  # (L, M) lx per W
+        self._xy = system.xy
+        self._cl = dominant_led(self._E)
+        M = system.n_leds
+        self._p_lo = np.full(M, float(led.p_min_w))
+        self._p_hi = np.full(M, float(led.p_max_w))
+        self._r, self._band = float(o.zone_radius_m), float(o.zone_band_m)
+        self._lv = (float(o.zone_task_lx), float(o.zone_surround_lx), float(o.zone_background_lx))
+        self._hi_lx = float(o.zone_max_lx)
+        self._vlc = bool(o.zone_vlc)
+        self._prev_p: np.ndarray | None = None
+        self._prev_lo = np.zeros(0, dtype=int)
+        self._prev_hi = np.zeros(0, dtype=int)
+        self._prev_infeasible = False
 
     def powers(self, occupants_xy) -> ModeResult:
+        """Powers of the personal-zone LP for occupants at ``occupants_xy`` (n, 2), m."""
         X = np.asarray(occupants_xy, float).reshape(-1, 2)
         q = np.round(X / self.snap).astype(int)
         key = tuple(sorted(map(tuple, q.tolist())))
@@ -131,9 +203,209 @@ class PersonalZones:
             res = solve_no_user(self.system.n_leds, self.system.scenario.leds.p_min_w)
             res.mode = "personal"
         else:
-            prob = personal_zone_problem(self.system, np.asarray(key, float) * self.snap)
-            res = solve_problem(prob, "personal", "auto", noise=self.system.noise, region="the personal zones")
+            Xs = np.asarray(key, float) * self.snap
+            res = self._warm(Xs) if (self.warm and not self._vlc) else None
+            if res is None:
+                prob = personal_zone_problem(self.system, Xs)
+                res = solve_problem(prob, "personal", "auto", noise=self.system.noise, region="the personal zones")
+                if res.status == "optimal" and self.warm:
+                    self._remember(Xs, res.powers_w)
         self._cache[key] = res
         if len(self._cache) > self.size:
             self._cache.popitem(last=False)
         return res
+
+    # -------------------------------------------------------------- warm-started constraint generation
+    def _bounds(self, X):
+        """Row bounds of the zones around X (n, 2) m: lower bound (L,) lx, task-disc mask (L,).
+
+        The zones of :func:`personal_zone_problem` (same squared distances, :func:`_dist2`).
+        """
+        d2 = _dist2(self._xy, X)
+        task = d2 <= self._r**2
+        lo = np.full(len(d2), self._lv[2])
+        lo[d2 <= (self._r + self._band) ** 2] = self._lv[1]
+        lo[task] = self._lv[0]
+        return lo, task
+
+    def _remember(self, X, p, v=None, lo=None, task=None):
+        """Keep the rows binding at the optimum p of X as the next warm start."""
+        if lo is None:
+            lo, task = self._bounds(X)
+        if v is None:
+            v = self._E @ p
+        self._prev_p = p
+        self._prev_lo = np.flatnonzero(v <= lo * (1 + 1e-7))
+        self._prev_hi = np.flatnonzero(task & (v >= self._hi_lx * (1 - 1e-7)))
+
+    def _warm(self, X) -> ModeResult | None:
+        """Warm-started solve of the zones around X; None hands the configuration to the cold path.
+
+        Feasible: the minimum-power LP by constraint generation. Infeasible (a restricted LP
+        says so, which proves the full one infeasible, or the minimum-violation LP has
+        s* > 1e-9): the fallback of :func:`isci.optimize.modes.solve_problem` the same way --
+        the minimum-violation LP (smallest largest relative violation s* of any row, power
+        bounds hard, on HiGHS as the cold path), then the minimum power with every row bound
+        loosened by ``s* (1 + 1e-6) + 1e-9`` times its scale. After an infeasible
+        configuration the next one starts with the minimum-violation LP (s* <= 1e-9: feasible,
+        solved as such). The family-by-family diagnosis of the cold path is not computed here.
+        """
+        import time
+
+        t0 = time.perf_counter()
+        lo, task = self._bounds(X)
+        hi_rows = np.flatnonzero(task)
+        if not self._prev_infeasible:
+            got = self._cg(lo, hi_rows, 0.0, False)
+            if got is None:
+                return None
+            if got[0] == "optimal":
+                return self._done(X, lo, task, got, t0)
+        slack = self._cg(lo, hi_rows, 0.0, True)
+        if slack is None or slack[0] != "optimal":
+            return None
+        s_star, it_s, rows_s = slack[5], slack[2], slack[3]
+        if s_star <= 1e-9:  # feasible after all (the previous configuration was not)
+            got = self._cg(lo, hi_rows, 0.0, False)
+            return None if got is None or got[0] != "optimal" else self._done(X, lo, task, got, t0)
+        got2 = self._cg(lo, hi_rows, s_star * (1.0 + 1e-6) + 1e-9, False)
+        if got2 is None or got2[0] != "optimal":
+            return None
+        p, it, rows, worst = got2[1:5]
+        if worst > s_star + 10 * 1e-6 + 2e-6 * s_star:  # the acceptance check of the cold path
+            return None
+        self.warm_solves += 1
+        self._prev_infeasible = True
+        self._remember(X, p, self._E @ p, lo, task)
+        diag = {"fallback": {"kind": "minimum-violation", "max_relative_violation": float(s_star),
+                             "description": "power bounds held; the largest relative violation of the illuminance "
+                                            "bounds minimised, then the total power over the bounds loosened by "
+                                            "that amount (warm-started; no family diagnosis)"}}
+        return ModeResult("personal", "infeasible", p, float(p.sum()), worst, time.perf_counter() - t0, diag, True,
+                          float(p.sum()), "daqp", it_s + it, max(rows_s, rows))
+
+    def _done(self, X, lo, task, got, t0) -> ModeResult:
+        import time
+
+        p, it, rows, worst = got[1:5]
+        self.warm_solves += 1
+        self._prev_infeasible = False
+        self._remember(X, p, self._E @ p, lo, task)
+        return ModeResult("personal", "optimal", p, float(p.sum()), worst, time.perf_counter() - t0, None,
+                          False, float(p.sum()), "daqp", it, rows)
+
+    @staticmethod
+    def _pick(score, bad, cl, M, top: int = 16):
+        """Rows to add: the most violated row of each LED cluster and the ``top`` most violated overall."""
+        if bad.size <= top:
+            return bad
+        a = _per_cluster_extreme(score, bad, cl, max(M, 8))
+        b = bad[np.argpartition(-score[bad], top)[:top]]
+        return np.union1d(a, b)
+
+    def _cg(self, lo, hi_rows, loosen: float, slack: bool, add_tol: float = 1e-9, max_iter: int = 30):
+        """:meth:`_cg_run`; the minimum-violation LP first on DAQP, then polished on HiGHS from its working set."""
+        if not slack:
+            return self._cg_run(lo, hi_rows, loosen, False, "daqp", None, add_tol, max_iter)
+        first = self._cg_run(lo, hi_rows, loosen, True, "daqp", None, add_tol, max_iter)
+        if first is not None and first[0] == "optimal" and first[7] <= 1e-10:
+            return first  # DAQP's s certified within 1e-10 of the working set's optimum by its multipliers
+        start = None if first is None or first[0] != "optimal" else first[6]
+        out = self._cg_run(lo, hi_rows, loosen, True, "highs", start, add_tol, max_iter)
+        if out is not None and first is not None and first[0] == "optimal":
+            out = out[:2] + (first[2] + out[2],) + out[3:]
+        return out
+
+    def _cg_run(self, lo, hi_rows, loosen: float, slack: bool, backend: str, start, add_tol: float,
+                max_iter: int):
+        """Constraint generation over the rows ``E p >= lo (1 - loosen)`` and, on ``hi_rows``,
+        ``E p <= zone_max (1 + loosen)``; with ``slack`` the minimum-violation LP over (p, s).
+
+        Starts from ``start = (p, rows_lo, rows_hi)`` or the previous optimum's binding rows;
+        returns ``("optimal", p, iterations, rows, largest relative violation of the unloosened
+        rows, s, (p, rows_lo, rows_hi))``, ``("infeasible",)``, or None (solver error / no
+        convergence). ``backend`` "daqp" (warm primal start) or "highs" (one model, rows added:
+        dual simplex warm start). The minimum-violation LP ends on HiGHS (an exact vertex, as
+        the cold path): DAQP's proximal LP iterations can stop ~1e-5 above s*, which moves
+        the loosened optimum.
+        """
+        from .solvers import DenseProblem, HighsIncremental, solve_dense
+
+        E, cl = self._E, self._cl
+        M = E.shape[1]
+        hx = self._hi_lx
+        if start is not None:
+            p, w_lo, w_hi = start
+        elif self._prev_p is None:
+            p = 0.5 * (self._p_lo + self._p_hi)
+            w_lo, w_hi = np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+        else:
+            p = self._prev_p
+            w_lo = self._prev_lo
+            w_hi = np.intersect1d(self._prev_hi, hi_rows, assume_unique=True)
+        n = M + 1 if slack else M
+        c = np.zeros(n)
+        c[-1 if slack else slice(None)] = 1.0
+        x_lo = np.append(self._p_lo, 0.0) if slack else self._p_lo
+        if slack:
+            cap = max(1.0, float(np.max((E[hi_rows] @ self._p_lo - hx) / hx)) if hi_rows.size else 1.0)
+            x_hi = np.append(self._p_hi, 2.0 * cap + 1.0)
+        else:
+            x_hi = self._p_hi
+
+        def rows(il, ih):
+            A = np.vstack([E[il] / lo[il, None], E[ih] / hx])
+            if slack:
+                A = np.hstack([A, np.concatenate([np.ones(il.size), -np.ones(ih.size)])[:, None]])
+            rlo = np.concatenate([np.full(il.size, 1.0 - loosen), np.full(ih.size, -np.inf)])
+            rhi = np.concatenate([np.full(il.size, np.inf), np.full(ih.size, 1.0 + loosen)])
+            return A, rlo, rhi
+
+        s = 0.0
+        gap = np.inf
+        x_prev = None
+        inc = None
+        new_lo, new_hi = w_lo, w_hi
+        w_lo, w_hi = np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+        relh = np.full(len(lo), -np.inf)
+        in_lo = np.zeros(len(lo), bool)  # working-set membership
+        in_hi = np.zeros(len(lo), bool)
+        in_lo[new_lo] = True
+        in_hi[new_hi] = True
+        for it in range(0, max_iter + 1):
+            if it > 0 or new_lo.size or new_hi.size:
+                w_lo = np.concatenate([w_lo, new_lo])
+                w_hi = np.concatenate([w_hi, new_hi])
+                if backend == "highs":
+                    if inc is None:
+                        inc = HighsIncremental(DenseProblem(c, *rows(w_lo, w_hi), x_lo, x_hi, None))
+                    else:
+                        inc.add_rows(*rows(new_lo, new_hi))
+                    out = inc.solve()
+                else:
+                    out = solve_dense(DenseProblem(c, *rows(w_lo, w_hi), x_lo, x_hi, None), "daqp",
+                                      x0=x_prev if x_prev is not None else (np.append(p, 0.0) if slack else p))
+                if out.status == "infeasible" and not slack:
+                    return ("infeasible",)
+                if out.status != "optimal":
+                    return None
+                x_prev = out.x
+                p = np.clip(out.x[:M], self._p_lo, self._p_hi)
+                s = float(out.x[M]) if slack else 0.0
+                gap = _duality_gap(c, *rows(w_lo, w_hi), x_lo, x_hi, out) if slack and backend == "daqp" else 0.0
+            v = E @ p
+            rel_lo = (lo - v) / lo
+            rel_hi = (v[hi_rows] - hx) / hx
+            thr = add_tol + (s if slack else loosen)
+            bad_lo = np.flatnonzero(rel_lo > thr)
+            bad_hi = hi_rows[rel_hi > thr]
+            if it > 0 and bad_lo.size == 0 and bad_hi.size == 0:
+                worst = max(float(rel_lo.max()), float(rel_hi.max()) if rel_hi.size else 0.0, 0.0)
+                return ("optimal", p, it, int(w_lo.size + w_hi.size), worst, s, (p, w_lo, w_hi), gap)
+            relh[hi_rows] = rel_hi
+            new_lo = self._pick(rel_lo, bad_lo[~in_lo[bad_lo]], cl, M)
+            new_hi = self._pick(relh, bad_hi[~in_hi[bad_hi]], cl, M)
+            relh[hi_rows] = -np.inf
+            in_lo[new_lo] = True
+            in_hi[new_hi] = True
+        return None
