@@ -8,7 +8,12 @@
   room (0.3 m per step) in the union mode: locate from the previous fix
   (:meth:`MultiLocalizer.locate_from`) + tracker update + the lookup of the union powers,
   median over 55 steps after 5 warm-up steps. Target <= 2 ms.
-  ``..._personal_median_ms``: the same in the personal-zone mode (an LP per new configuration).
+  ``..._personal_median_ms``: the same in the personal-zone mode: a new LP per new
+  configuration (every step: the people move 0.3 m, positions snapped to 0.1 m), solved by
+  the warm-started constraint generation of :class:`isci.optimize.zones.PersonalZones`
+  (about half of these walking configurations are infeasible and take the minimum-violation
+  fallback; ``personal_infeasible_share``). ``controller_step_4_occupants_median_ms`` is the
+  slower of the two modes' medians (target <= 2 ms).
 Wall-clock medians (``time.perf_counter``) and process CPU time (``time.process_time``, which
 counts every thread: run with ``OMP_NUM_THREADS=1`` for a one-core figure) beside them: on the
 shared 2-core machine the wall time is inflated by the load average (recorded).
@@ -85,7 +90,11 @@ def run() -> dict:
             cpu.append(time.process_time())
         res[f"controller_step_4_occupants_{name}_median_ms"] = 1e3 * statistics.median(steps[5:])
         res[f"controller_step_4_occupants_{name}_cpu_median_ms"] = 1e3 * statistics.median(np.diff(cpu)[5:])
-    res["controller_step_4_occupants_median_ms"] = res["controller_step_4_occupants_union_median_ms"]
+    res["personal_solves"] = zones.solves
+    res["personal_warm_solves"] = zones.warm_solves
+    res["personal_infeasible_share"] = float(np.mean([not r.feasible for r in zones._cache.values()]))
+    res["controller_step_4_occupants_median_ms"] = max(res["controller_step_4_occupants_union_median_ms"],
+                                                       res["controller_step_4_occupants_personal_median_ms"])
     import os
 
     res["load_average_1min"] = os.getloadavg()[0]

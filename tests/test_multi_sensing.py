@@ -248,3 +248,18 @@ def test_cli_locate_occupants(tmp_path, capsys):
     assert not bad.exists()
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--occupants" in err[0]
+
+
+def test_backward_step_drops_the_phantom(model10):
+    """Forward-backward: from a 4-fit of three true candidates + one phantom, dropping each
+    occupant and refining recovers the three (a sum-model measurement: their loss is 0)."""
+    p = model10.system.baseline_powers()
+    loc = MultiLocalizer(model10, p, mismatch=0.1)
+    true = np.array([6 * 50 + 9, 25 * 50 + 38, 42 * 50 + 12])
+    m = np.abs(loc.S[true].sum(axis=0))[None, :]  # exactly the sum model, no noise
+    phantom = 30 * 50 + 25
+    fit = np.array([[true[0], phantom, true[1], true[2]]])
+    back, L = loc._drop_one(m, fit, 4)
+    assert sorted(back[0].tolist()) == sorted(true.tolist())
+    assert L[0] <= 1e-6 * float(np.sum(m * m))
+    assert loc._loss(m, fit)[0] > L[0]  # the phantom made the fit worse

@@ -36,7 +36,12 @@ sum model), and the loss ``L(S) = |m - |sum_S s_k||^2``.
    candidates around it with the others fixed, until nothing moves; each occupant
    re-searched over the coarse grid once; if still unexplained, every pair moved jointly
    over a ~0.4 m grid (linearised pair losses, the best 8 scored exactly).
-4. model order: accept n when ``T_n = sum_f min((m_f - p_f)^2 / (sigma0_f^2 + r^2 p_f^2),
+4. forward-backward: when the search goes on to n + 1 (T_n failed), each occupant of the
+   (n+1)-fit is dropped in turn and the rest refined; a dropped fit with a lower loss than
+   the greedy n-fit replaces it (the greedy n-fit had stopped in a local minimum, and the
+   (n+1)-th occupant was absorbing what a better n-fit explains), and is accepted as n
+   when its T_n passes.
+5. model order: accept n when ``T_n = sum_f min((m_f - p_f)^2 / (sigma0_f^2 + r^2 p_f^2),
    chi2.isf(alpha, 1)) <= chi2.isf(alpha, F)`` (the presence statistic with the relative
    model mismatch r, calibrated on simulated exact-model fixes by :func:`mismatch_of`,
    added to each feature's variance), or when one more occupant does not lower the loss
