@@ -341,6 +341,10 @@ class MultiLocalizer:
         Half-width w of the refinement window, elements.
     coarse_m : float
         Pitch of the greedy search's sub-grid, m (rounded to a multiple of the element).
+
+    Attributes ``backward`` (default True: the forward-backward step of :meth:`locate`),
+    ``pair_fallback`` (True) and ``kappa`` (``KAPPA``) switch or set parts of the search
+    for studies.
     """
 
     def __init__(self, model, powers_w, max_occupants: int | None = None, mismatch: float | None = None,
