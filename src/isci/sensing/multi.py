@@ -585,7 +585,9 @@ class MultiLocalizer:
         n when ``T_n <= chi2.isf(alpha, F)`` (explained within noise and mismatch), or when the
         fit with one more occupant does not lower the loss below ``kappa L_n`` (an added
         occupant must explain at least ``1 - kappa`` of the residual energy); at most
-        ``max_occupants``.
+        ``max_occupants``. Forward-backward (``backward``): every (n+1)-fit is also pruned by
+        one occupant (:meth:`_drop_one`); a pruned fit better than the greedy n-fit replaces
+        it, and is accepted when its ``T_n`` passes.
         """
         m_all = np.atleast_2d(np.asarray(meas, float))
         if m_all.ndim != 2 or m_all.shape[1] != self.F:
