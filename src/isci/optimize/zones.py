@@ -151,10 +151,12 @@ class PersonalZones:
 
     A new configuration is solved by constraint generation *warm-started* from the previous
     solve (``warm=True``): the working set starts with the rows binding at the previous
-    optimum plus, per LED cluster, the row most violated by the previous powers under the new
-    zones; each DAQP solve of the working set is checked against every receiving-plane row
-    (one (L, M) product, L = 10,000 rows x M = 8 at 0.05 m) and the most violated row of
-    each LED cluster is added, until no row is violated by more than ``1e-9`` (relative).
+    optimum plus the rows most violated by the previous powers under the new zones; each
+    DAQP solve of the working set is checked against every receiving-plane row (one (L, M)
+    product, L = 10,000 rows x M = 8 at 0.05 m) and the most violated row of each LED
+    cluster plus the 16 most violated rows are added, until no row is violated by more than
+    ``1e-9`` (relative). Infeasible zones get the cold path's fallback computed the same way
+    (:meth:`_warm`).
     The restricted LP is a relaxation of the full one, so a restricted optimum that meets
     every row is the full optimum (the argument of :mod:`isci.optimize.constraint_generation`).
     A restricted problem reported infeasible, a solver error or no convergence in 30
