@@ -270,7 +270,8 @@ class PersonalZones:
         if s_star <= 1e-9:  # feasible after all (the previous configuration was not)
             got = self._cg(lo, hi_rows, 0.0, False)
             return None if got is None or got[0] != "optimal" else self._done(X, lo, task, got, t0)
-        got2 = self._cg(lo, hi_rows, s_star * (1.0 + 1e-6) + 1e-9, False)
+        # the loosened minimum-power LP starts from the rows of the minimum-violation optimum
+        got2 = self._cg_run(lo, hi_rows, s_star * (1.0 + 1e-6) + 1e-9, False, "daqp", slack[6], 1e-9, 30)
         if got2 is None or got2[0] != "optimal":
             return None
         p, it, rows, worst = got2[1:5]
