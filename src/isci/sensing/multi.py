@@ -36,7 +36,12 @@ sum model), and the loss ``L(S) = |m - |sum_S s_k||^2``.
    candidates around it with the others fixed, until nothing moves; each occupant
    re-searched over the coarse grid once; if still unexplained, every pair moved jointly
    over a ~0.4 m grid (linearised pair losses, the best 8 scored exactly).
-4. model order: accept n when ``T_n = sum_f min((m_f - p_f)^2 / (sigma0_f^2 + r^2 p_f^2),
+4. forward-backward: when the search goes on to n + 1 (T_n failed), each occupant of the
+   (n+1)-fit is dropped in turn and the rest refined; a dropped fit with a lower loss than
+   the greedy n-fit replaces it (the greedy n-fit had stopped in a local minimum, and the
+   (n+1)-th occupant was absorbing what a better n-fit explains), and is accepted as n
+   when its T_n passes.
+5. model order: accept n when ``T_n = sum_f min((m_f - p_f)^2 / (sigma0_f^2 + r^2 p_f^2),
    chi2.isf(alpha, 1)) <= chi2.isf(alpha, F)`` (the presence statistic with the relative
    model mismatch r, calibrated on simulated exact-model fixes by :func:`mismatch_of`,
    added to each feature's variance), or when one more occupant does not lower the loss
@@ -336,6 +341,10 @@ class MultiLocalizer:
         Half-width w of the refinement window, elements.
     coarse_m : float
         Pitch of the greedy search's sub-grid, m (rounded to a multiple of the element).
+
+    Attributes ``backward`` (default True: the forward-backward step of :meth:`locate`),
+    ``pair_fallback`` (True) and ``kappa`` (``KAPPA``) switch or set parts of the search
+    for studies.
     """
 
     def __init__(self, model, powers_w, max_occupants: int | None = None, mismatch: float | None = None,
@@ -405,6 +414,7 @@ class MultiLocalizer:
         self._coarse_abs = None
         self._pair_base = None
         self.kappa = KAPPA
+        self.backward = True
 
     # -------------------------------------------------------------- pieces
     def _stat(self, m, pred_signed):
@@ -507,6 +517,23 @@ class MultiLocalizer:
             T[bad] = self._stat(m[bad], self.S[idx[bad]].sum(axis=1))
         return idx, T
 
+    def _drop_one(self, m, idx, n):
+        """Backward step: the best (n-1)-fit obtained by dropping one occupant of ``idx`` (A, n) and refining.
+
+        Returns the (A, n-1) indices and their losses (A,). Every occupant is dropped in turn
+        (n refinements of n - 1 occupants).
+        """
+        best, Lbest = None, None
+        for q in range(n):
+            cand = self._refine(m, np.delete(idx, q, axis=1), n - 1, sweeps=2)
+            Lc = self._loss(m, cand)
+            if best is None:
+                best, Lbest = cand, Lc
+            else:
+                b = Lc < Lbest
+                best[b], Lbest[b] = cand[b], Lc[b]
+        return best, Lbest
+
     def _pair_moves(self, m, idx, n, top: int = 8):
         """Fallback: move every pair of occupants jointly over the ~0.4 m grid.
 
@@ -558,7 +585,9 @@ class MultiLocalizer:
         n when ``T_n <= chi2.isf(alpha, F)`` (explained within noise and mismatch), or when the
         fit with one more occupant does not lower the loss below ``kappa L_n`` (an added
         occupant must explain at least ``1 - kappa`` of the residual energy); at most
-        ``max_occupants``.
+        ``max_occupants``. Forward-backward (``backward``): every (n+1)-fit is also pruned by
+        one occupant (:meth:`_drop_one`); a pruned fit better than the greedy n-fit replaces
+        it, and is accepted when its ``T_n`` passes.
         """
         m_all = np.atleast_2d(np.asarray(meas, float))
         if m_all.ndim != 2 or m_all.shape[1] != self.F:
@@ -587,6 +616,21 @@ class MultiLocalizer:
                 sub, T = self._fit_order(ma, fits[active, : n - 1], n)
                 stat[b0 + active, n] = T
                 L = self._loss(ma, sub)
+                if n > 1 and self.backward:  # a better (n-1)-fit inside the n-fit?  (forward-backward)
+                    back, Lb = self._drop_one(ma, sub, n)
+                    imp = Lb < loss_prev[active]
+                    if imp.any():
+                        ai = active[imp]
+                        fits[ai, : n - 1] = back[imp]
+                        loss_prev[ai] = Lb[imp]
+                        Tb = self._stat(ma[imp], self.S[back[imp]].sum(axis=1))
+                        stat[b0 + ai, n - 1] = Tb
+                        expl = Tb <= self.threshold  # the better (n-1)-fit is explained: n - 1
+                        n_out[ai[expl]] = n - 1
+                        keep = np.ones(len(active), bool)
+                        keep[np.flatnonzero(imp)[expl]] = False
+                        active, sub, T, L = active[keep], sub[keep], T[keep], L[keep]
+                        ma = m[active]
                 if n > 1:  # did the n-th occupant help?  If not, keep n - 1
                     no_gain = L >= kappa * loss_prev[active]
                     n_out[active[no_gain]] = n - 1
