@@ -263,3 +263,17 @@ def test_noise_free_continuous_positions_mode_matches_away_from_boundaries():
             chosen.append(ctl.step(meas[j]).mode)
         bad = np.asarray(chosen) != true
         assert not (bad & ~near).any(), xy[bad & ~near]
+
+
+def test_reproduce_with_per_led_features_has_no_safeguarded_comparison(fast_scenario):
+    # the safeguarded controller takes the N aggregate readings only: with per-LED features the
+    # reproduction still runs, and says there is no comparison rather than exiting 2
+    sc = fast_scenario.with_overrides({"sensing.features": "per-led"})
+    rep = reproduce(sc, out_dir=None, figures=False)
+    assert rep["trajectory_safeguarded"] is None and rep["trajectory"]["steps"] > 0
+
+
+def test_safeguarded_comparison_beside_the_paper_controller(pipeline):
+    report, _, sim = pipeline
+    sg = report["trajectory_safeguarded"]
+    assert sg["steps"] == sim.summary["steps"] and "events" not in sg

@@ -42,9 +42,12 @@ def run_pipeline(system: System, *, sensing=None, modes=None, trajectory=None, r
     sim = simulate(system, trajectory, rng=rng, sensing=sensing, modes=modes)
     report["trajectory"] = sim.summary
     report["timeline"] = timeline_json(sim.timeline)
-    if system.scenario.control.policy == "paper" and not system.scenario.faults:
-        # issue 10: the safeguarded controller on the same trajectory, beside the paper's
-        safe = simulate(system, sim.trajectory, rng=system.scenario.rng("noise"), sensing=sensing, modes=modes,
+    sc = system.scenario
+    report["trajectory_safeguarded"] = None
+    if sc.control.policy == "paper" and not sc.faults and sc.sensing.features == "aggregate":
+        # issue 10: the safeguarded controller on the same trajectory, beside the paper's (it
+        # works on the N aggregate readings: with per-LED features there is no comparison)
+        safe = simulate(system, sim.trajectory, rng=sc.rng("noise"), sensing=sensing, modes=modes,
                         policy="safeguarded")
         report["trajectory_safeguarded"] = {k: v for k, v in safe.summary.items() if k != "events"}
     return report, modes, sim
