@@ -226,40 +226,96 @@ def hull_halfplanes(hull) -> tuple[np.ndarray, np.ndarray]:
     return n, np.einsum("ij,ij->i", n, h)
 
 
-def max_inscribed_circle(hull) -> Circle:
-    """Largest circle inside a convex polygon: its Chebyshev centre (an LP, solved by HiGHS).
+_MIC_MAX_TRIPLES = 200_000  #: above this many edge triples the LP (HiGHS) is used instead
 
-    ``max r  s.t.  A_k . c + r <= b_k`` (unit normals A_k), ``r >= 0``.
+
+def max_inscribed_circle(hull) -> Circle:
+    """Largest circle inside a convex polygon: its Chebyshev centre.
+
+    The LP ``max r  s.t.  A_k . c + r <= b_k`` (unit normals A_k), ``r >= 0``, has three
+    unknowns, so an optimal vertex is the circle tangent to three edge lines: every triple of
+    edges is solved in closed form (a 3 x 3 system, vectorised) and the largest feasible
+    radius is kept. That is exact (the vertex an LP solver returns is the same 3 x 3 solve)
+    and needs no LP solver (no SciPy import); polygons with more than ``_MIC_MAX_TRIPLES``
+    edge triples (over ~110 edges) use the LP (HiGHS).
 
     The radius is unique, the centre need not be: when two antiparallel edges bind (the
     polygon's width in that direction is 2r), every point of a segment between them is
     optimal — e.g. any rectangle that is not a square. The paper calls the MIC "uniquely
-    determined"; to keep it so, the centre is then the midpoint of that segment (two more
-    LPs, min and max of the position along the edges), which also keeps mirror-symmetric
-    layouts symmetric.
+    determined"; to keep it so, the centre is then the midpoint of that segment (its ends are
+    where the other edges, shifted inwards by r, cut the centre line), which also keeps
+    mirror-symmetric layouts symmetric.
     """
+    A, b = hull_halfplanes(hull)
+    H = len(A)
+    scale = max(1.0, float(np.ptp(np.asarray(hull), axis=0).max()))
+    center = _chebyshev_vertex(A, b, scale) if H * (H - 1) * (H - 2) // 6 <= _MIC_MAX_TRIPLES else None
+    if center is None:
+        center = _chebyshev_lp(A, b)
+    r = float(np.min(b - A @ center))
+    tight = np.nonzero(b - A @ center - r <= 1e-9 * scale)[0]
+    anti = [(i, j) for i in tight for j in tight if i < j and A[i] @ A[j] < -1 + 1e-9]
+    if anti:
+        i, j = anti[0]
+        d = np.array([-A[i, 1], A[i, 0]])  # along the binding edges
+        # centre line: points c + t d; edge k keeps it for A_k . (c + t d) <= b_k - r
+        ad = A @ d
+        room = b - r - A @ center
+        other = np.abs(ad) > 1e-9
+        if other.any():
+            t = room[other] / ad[other]
+            hi = t[ad[other] > 0]
+            lo = t[ad[other] < 0]
+            if hi.size and lo.size:
+                center = center + 0.5 * (float(lo.max()) + float(hi.min())) * d
+                r = float(np.min(b - A @ center))
+    return Circle(center, max(r, 0.0))
+
+
+def _chebyshev_vertex(A: np.ndarray, b: np.ndarray, scale: float) -> np.ndarray | None:
+    """Centre of the largest circle tangent to three edge lines and inside every half-plane
+    (the optimal LP vertex), or None when no triple is regular (the LP decides then)."""
+    H = len(A)
+    if H < 3:
+        return None
+    i, j, k = (x.ravel() for x in np.meshgrid(np.arange(H), np.arange(H), np.arange(H), indexing="ij"))
+    sel = (i < j) & (j < k)
+    i, j, k = i[sel], j[sel], k[sel]
+    # rows (A_x, A_y, 1) . (c_x, c_y, r) = b of the three edges, solved by Cramer's rule
+    ax = np.stack([A[i, 0], A[j, 0], A[k, 0]], axis=1)
+    ay = np.stack([A[i, 1], A[j, 1], A[k, 1]], axis=1)
+    bb = np.stack([b[i], b[j], b[k]], axis=1)
+    one = np.ones_like(ax)
+
+    def det(c0, c1, c2):
+        return (c0[:, 0] * (c1[:, 1] * c2[:, 2] - c1[:, 2] * c2[:, 1])
+                - c1[:, 0] * (c0[:, 1] * c2[:, 2] - c0[:, 2] * c2[:, 1])
+                + c2[:, 0] * (c0[:, 1] * c1[:, 2] - c0[:, 2] * c1[:, 1]))
+
+    D = det(ax, ay, one)
+    ok = np.abs(D) > 1e-12
+    if not ok.any():
+        return None
+    ax, ay, bb, one, D = ax[ok], ay[ok], bb[ok], one[ok], D[ok]
+    sol = np.column_stack([det(bb, ay, one) / D, det(ax, bb, one) / D, det(ax, ay, bb) / D])  # (T, 3)
+    slack = b[None, :] - sol[:, :2] @ A.T - sol[:, 2:3]  # (T, H) >= 0 when feasible
+    feas = (slack.min(axis=1) >= -1e-9 * scale) & (sol[:, 2] >= 0)
+    if not feas.any():
+        return None
+    best = np.flatnonzero(feas)[np.argmax(sol[feas, 2])]
+    return sol[best, :2].copy()
+
+
+def _chebyshev_lp(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Chebyshev centre by the LP (HiGHS through SciPy, imported only here)."""
     from scipy.optimize import linprog
 
-    A, b = hull_halfplanes(hull)
     A_ub = np.column_stack([A, np.ones(len(A))])
     res = linprog(c=[0.0, 0.0, -1.0], A_ub=A_ub, b_ub=b, bounds=[(None, None), (None, None), (0, None)],
                   method="highs")
     if res.status != 0:  # pragma: no cover - a bounded, non-empty polygon always solves
         raise GeometryError("leds.positions_m", "hull", f"inscribed-circle LP failed: {res.message}")
-    center = res.x[:2]
-    r = float(np.min(b - A @ center))
-    scale = max(1.0, float(np.ptp(np.asarray(hull), axis=0).max()))
-    tight = np.nonzero(b - A @ center - r <= 1e-9 * scale)[0]
-    anti = [(i, j) for i in tight for j in tight if i < j and A[i] @ A[j] < -1 + 1e-9]
-    if anti:
-        i, _ = anti[0]
-        d = np.array([-A[i, 1], A[i, 0]])  # along the binding edges
-        lo = linprog(c=d, A_ub=A, b_ub=b - r, bounds=[(None, None)] * 2, method="highs")
-        hi = linprog(c=-d, A_ub=A, b_ub=b - r, bounds=[(None, None)] * 2, method="highs")
-        if lo.status == 0 and hi.status == 0:
-            center = (lo.x + hi.x) / 2.0
-            r = float(np.min(b - A @ center))
-    return Circle(center, max(r, 0.0))
+    return res.x[:2]
 
 
 def points_in_polygon(xy, poly) -> np.ndarray:
@@ -273,29 +329,52 @@ def points_in_polygon(xy, poly) -> np.ndarray:
 def circle_rect_area(circle: Circle, x0: float, x1: float, y0: float, y1: float) -> float:
     """Area of the intersection of a disc and the rectangle ``[x0,x1] x [y0,y1]``, m^2.
 
-    Integrates the vertical chord length over x with breakpoints where the integrand
-    changes form, so the adaptive quadrature is accurate to ~1e-12 relative.
+    The vertical chord length inside the rectangle, ``min(y1, c_y + s) - max(y0, c_y - s)`` with
+    ``s(x) = sqrt(r^2 - (x - c_x)^2)``, has one form between breakpoints (the disc's and the
+    rectangle's x-ends, and where the circle crosses ``y = y0`` or ``y = y1``); each piece is
+    integrated in closed form with ``int s dx = (u s + r^2 asin(u / r)) / 2``, ``u = x - c_x``
+    (evaluated as ``atan2(u, s)`` with ``s = sqrt((r - u)(r + u))``, accurate to ~1e-15 relative
+    also at the circle's ends, where the former adaptive quadrature was needed).
     """
-    from scipy.integrate import quad
+    import math
 
-    cx, cy = circle.center
-    r = circle.radius
+    cx, cy = (float(v) for v in circle.center)
+    r = float(circle.radius)
     a, b = max(x0, cx - r), min(x1, cx + r)
     if a >= b:
         return 0.0
 
-    def chord(x: float) -> float:
-        s = np.sqrt(max(r * r - (x - cx) ** 2, 0.0))
-        return max(0.0, min(y1, cy + s) - max(y0, cy - s))
+    def s_of(x: float) -> float:
+        u = x - cx
+        return math.sqrt(max((r - u) * (r + u), 0.0))  # factored: accurate near u = +-r
+
+    def prim(x: float) -> float:  # antiderivative of s(x); atan2 stays accurate where asin(u/r) is steep
+        u = min(max(x - cx, -r), r)
+        s = s_of(x)
+        return 0.5 * (u * s + r * r * math.atan2(u, s))
 
     brk = [a, b]
     for y in (y0, y1):
         dy = y - cy
         if abs(dy) < r:
-            w = np.sqrt(r * r - dy * dy)
+            w = math.sqrt(r * r - dy * dy)
             brk += [cx - w, cx + w]
     brk = sorted(x for x in set(brk) if a <= x <= b)
-    return float(sum(quad(chord, lo, hi, epsabs=1e-14, epsrel=1e-12, limit=200)[0] for lo, hi in zip(brk[:-1], brk[1:])))
+    total = 0.0
+    for lo, hi in zip(brk[:-1], brk[1:]):
+        if hi <= lo:
+            continue
+        sm = s_of(0.5 * (lo + hi))
+        top_clip = y1 < cy + sm  # the chord's top is y1 (else the circle's upper half)
+        bot_clip = y0 > cy - sm
+        if min(y1, cy + sm) - max(y0, cy - sm) <= 0.0:
+            continue  # the strip misses the rectangle on this piece
+        integral_s = prim(hi) - prim(lo)
+        width = hi - lo
+        top = y1 * width if top_clip else cy * width + integral_s
+        bot = y0 * width if bot_clip else cy * width - integral_s
+        total += top - bot
+    return float(total)
 
 
 def grid_points(length_m: float, width_m: float, spacing_m: float):

@@ -53,6 +53,19 @@ MAX_ROOM_M = 1000.0            # an indoor space: at most 1 km per side (the mem
 MAX_LEDS = 1000                # luminaires (and sensing PDs) per scenario
 MAX_SEED = 2**64 - 1           # seeds are unsigned 64-bit integers
 MAX_LAMBERTIAN_ORDER = 5000.0  # m of a semi-angle of about 1 deg (semi_angle_deg >= 1)
+ORDER_SNAP_ULPS = 4  #: a computed Lambertian order within this many ulps of an integer is that integer
+
+
+def snap_order(m: float) -> float:
+    """The Lambertian order ``m`` snapped to the nearest integer when within ``ORDER_SNAP_ULPS`` ulps.
+
+    ``-ln 2 / ln cos(60 deg)`` evaluates to 1.0000000000000002 in binary floating point
+    (``cos(pi/3)`` is not exactly 1/2), although the exact value is 1; snapping it restores the
+    ``m == 1`` fast paths (``cos^1`` without a power) and changes every result by < 1e-15
+    relative. Orders further than a few ulps from an integer are returned unchanged.
+    """
+    r = round(m)
+    return float(r) if r >= 1 and abs(m - r) <= ORDER_SNAP_ULPS * math.ulp(r) else float(m)
 MAX_LED_POWER_W = 1e4          # optical power of one luminaire, W
 MAX_EFFICACY_LM_PER_W = 683.0  # luminous efficacy of radiation cannot exceed 683 lm/W (555 nm)
 MAX_RESPONSIVITY = 10.0        # A/W; a PIN diode stays below ~1 A/W, an APD's gain included
@@ -181,7 +194,7 @@ class LEDs(_Strict):
         if self.lambertian_order is not None:
             return float(self.lambertian_order)
         phi = math.radians(self.semi_angle_deg if self.semi_angle_deg is not None else 60.0)
-        return -math.log(2.0) / math.log(math.cos(phi))
+        return snap_order(-math.log(2.0) / math.log(math.cos(phi)))
 
     @property
     def intensity_per_watt_cd(self) -> float:

@@ -5,7 +5,13 @@ and the pure functions of :mod:`isci.physics.channel`, :mod:`isci.physics.photom
 :mod:`isci.geometry` and :mod:`isci.metrics`. It holds the (L, M) matrices once, so that any
 power vector gives a received-power, illuminance or SNR map by one matrix product.
 
-Memory: two float64 (L, M) matrices, e.g. 2 x 250,000 x 8 x 8 B = 32 MB at 0.01 m.
+Memory: two float64 (L, M) matrices, e.g. 2 x 250,000 x 8 x 8 B = 32 MB at 0.01 m. When the
+gain is proportional to the illuminance (Lambertian LEDs without photometry file and without
+reflections, receiver FOV not limiting: ``H = kappa E`` exactly, see
+:attr:`System.received_w_per_lx`) only the illuminance matrix is computed and stored, and
+``gain`` is materialised (``kappa * illum_per_w``) on first access; ``received_power`` and the
+optimisation layer use ``kappa`` directly, so ``isci evaluate`` on a 50 x 50 m floor with 400
+LEDs at 0.1 m holds one 800 MB matrix instead of two.
 """
 
 from __future__ import annotations
@@ -17,7 +23,7 @@ import numpy as np
 
 from . import geometry, resources
 from .errors import GeometryError
-from .physics.channel import los_gain
+from .physics.channel import lambertian_factor, los_constant, los_gain
 from .physics.luminaire import efficacy_lm_per_w, luminaire_from_scenario
 from .metrics import region_metrics
 from .physics.noise import NoiseParams, db_to_linear, required_received_power, snr, snr_db
@@ -65,7 +71,10 @@ class System:
     rx_xyz : ndarray (L, 3)
         Grid points at the receiving-plane height, m.
     gain : ndarray (L, M)
-        LOS channel gain (Eq. 1-2), dimensionless.
+        LOS channel gain (Eq. 1-2), dimensionless (a property; see ``received_w_per_lx``).
+    received_w_per_lx : float or None
+        ``kappa`` with ``gain = kappa * illum_per_w`` exactly (Lambertian, no reflections, FOV
+        not limiting), W per lx; None otherwise.
     illum_per_w : ndarray (L, M)
         Illuminance per optical watt (Eq. 3), lx/W.
     regions : geometry.Regions
@@ -97,9 +106,8 @@ class System:
         #: luminaire photometry (issue 12): None = the untilted Lambertian of order m (formulas unchanged)
         self.luminaire = luminaire_from_scenario(sc)
         self.eta_lm_per_w = efficacy_lm_per_w(sc)
-        self.gain = los_gain(self.led_xyz, self.rx_xyz, m, r.area_m2, math.radians(r.fov_deg),
-                             r.refractive_index, r.filter_gain, luminaire=self.luminaire)
-        self.illum_per_w = self.illuminance_per_watt_at(self.rx_xyz)
+        self._gain_los = None
+        self._los_matrices()
         self.masks = self.regions.masks(self.xy)
         self._check_regions_sampled()
         self.noise = NoiseParams.from_scenario(sc)
@@ -110,16 +118,70 @@ class System:
         self.snr_threshold_lin = float(db_to_linear(self.snr_threshold_db))
         self._add_reflections()
 
+    def _los_matrices(self) -> None:
+        """The LOS gain (Eq. 1-2) and illuminance per watt (Eq. 3) on the grid, geometry computed once.
+
+        Lambertian LEDs (no photometry file): one pass of
+        :func:`isci.physics.channel.lambertian_factor` ``F = cos^m(phi) cos(psi) / d^2`` gives
+        ``illum_per_w = I(0)/P F``; when the FOV does not cut (``cos Psi_c - 1e-12 <= 0``, e.g. the
+        paper's 90 deg) ``gain = (m+1) A T_s g / (2 pi) F = kappa illum_per_w`` with
+        ``kappa = received_w_per_lx`` and the gain is not stored until asked for; otherwise the
+        gain is a second pass with the FOV mask. With a luminaire both are computed as before.
+        """
+        sc = self.scenario
+        r = sc.receiver
+        m = sc.leds.m
+        fov = math.radians(r.fov_deg)
+        #: W received per lx (the gain per illuminance, ``H = kappa E``), or None when not proportional
+        self.received_w_per_lx = None
+        self._gain = None
+        if self.luminaire is not None:
+            self._gain = los_gain(self.led_xyz, self.rx_xyz, m, r.area_m2, fov, r.refractive_index, r.filter_gain,
+                                  luminaire=self.luminaire)
+            self.illum_per_w = self.illuminance_per_watt_at(self.rx_xyz)
+            return
+        i0 = float(sc.leds.intensity_per_watt_cd)
+        c_los = los_constant(m, r.area_m2, fov, r.refractive_index, r.filter_gain)
+        e = lambertian_factor(self.led_xyz, self.rx_xyz, m)
+        if math.cos(fov) - 1e-12 > 0:  # the FOV cuts: the gain has its own mask
+            self._gain = lambertian_factor(self.led_xyz, self.rx_xyz, m, cos_fov=math.cos(fov))
+            self._gain *= c_los
+        elif i0 > 0:
+            self.received_w_per_lx = c_los / i0
+        else:
+            self._gain = e * c_los
+        e *= i0
+        self.illum_per_w = e
+
+    @property
+    def gain(self) -> np.ndarray:
+        """LOS (+ reflected) channel gain (L, M), W/W; materialised on first access when it is
+        ``received_w_per_lx * illum_per_w``."""
+        if self._gain is None:
+            self._gain = self.illum_per_w * self.received_w_per_lx
+        return self._gain
+
+    @gain.setter
+    def gain(self, value) -> None:
+        self._gain = value
+
+    @property
+    def gain_los(self) -> np.ndarray:
+        """The LOS part of :attr:`gain` (equal to it without reflections), W/W."""
+        return self.gain if self._gain_los is None else self._gain_los
+
     def _add_reflections(self) -> None:
         """Reflections (issue 12, docs/reflections.md): with ``reflections.model != "none"`` the
         gain and illuminance matrices include the light reflected by the room surfaces
         (:class:`isci.physics.radiosity.RoomLight`); the LOS parts stay in ``gain_los`` and
         ``illum_per_w_los``. ``room_light`` is None without reflections (matrices unchanged)."""
-        self.gain_los, self.illum_per_w_los = self.gain, self.illum_per_w
+        self.illum_per_w_los = self.illum_per_w
         self.room_light = None
         sc = self.scenario
         if sc.reflections.model == "none":
             return
+        self._gain_los = self.gain
+        self.received_w_per_lx = None
         r = sc.receiver
         rl = self.room_light = RoomLight(sc, self.led_xyz, self.luminaire)
         irr = rl.irradiance(self.rx_xyz)  # (L, M) W/m^2 per W, full hemisphere facing up
@@ -195,7 +257,10 @@ class System:
 
     def received_power(self, powers_w) -> np.ndarray:
         """Received optical power at every grid point ``P_r = H p``, W, shape (L,)."""
-        return self.gain @ self._p(powers_w)
+        p = self._p(powers_w)
+        if self._gain is None:  # H = kappa E: one product with the stored matrix
+            return self.received_w_per_lx * (self.illum_per_w @ p)
+        return self._gain @ p
 
     def illuminance(self, powers_w) -> np.ndarray:
         """Illuminance at every grid point, lx, shape (L,)."""

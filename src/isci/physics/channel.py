@@ -15,7 +15,10 @@ import numpy as np
 
 from .lambertian import concentrator_gain
 
-__all__ = ["geometry_cosines", "los_gain"]
+__all__ = ["geometry_cosines", "los_gain", "lambertian_factor", "los_constant"]
+
+#: elements per block of :func:`lambertian_factor` (rows x emitters): ~1 MB float64 temporaries
+_BLOCK_ELEMS = 1 << 17
 
 _DOWN = (0.0, 0.0, -1.0)
 _UP = (0.0, 0.0, 1.0)
@@ -62,6 +65,66 @@ def _pair_vectors(tx_xyz, rx_xyz):
     return rx[:, None, :] - tx[None, :, :]
 
 
+def lambertian_factor(tx_xyz, rx_xyz, m, tx_normal=_DOWN, rx_normal=_UP, cos_fov=None, dtype=np.float64):
+    """``cos^m(phi) cos(psi) / d^2`` of every receiver-emitter pair, 1/m^2 (the geometric factor
+    shared by Eq. 1 and Eq. 3).
+
+    Zero where either cosine is <= 0 and, with ``cos_fov``, where ``cos(psi) < cos_fov - 1e-12``
+    (outside the receiver's FOV; the tolerance keeps psi = Psi_c = 90 deg inside). Computed in
+    blocks of receiver rows from the coordinate components, so besides the (L, M) result the
+    temporaries are a few blocks of ``_BLOCK_ELEMS`` float64 (about 1 MB each): no (L, M, 3)
+    pair-vector array and no (L, M) distance or cosine matrices.
+
+    Parameters
+    ----------
+    tx_xyz : (M, 3) emitter positions, m; rx_xyz : (L, 3) receiver positions, m.
+    m : float
+        Lambertian order (``m == 1``: no power is evaluated).
+    tx_normal, rx_normal : (3,) unit normals (default: emitters facing down, receivers up).
+    cos_fov : float, optional
+        Cosine of the receiver FOV Psi_c; None: no FOV limit (illuminance).
+    dtype : numpy dtype
+        Of the result (the arithmetic is float64 throughout).
+
+    Returns
+    -------
+    ndarray (L, M)
+    """
+    tx = np.asarray(tx_xyz, dtype=float).reshape(-1, 3)
+    rx = np.asarray(rx_xyz, dtype=float).reshape(-1, 3)
+    nt = np.asarray(tx_normal, dtype=float)
+    nr = np.asarray(rx_normal, dtype=float)
+    L, M = len(rx), len(tx)
+    out = np.empty((L, M), dtype=dtype)
+    m = float(m)
+    step = max(1, _BLOCK_ELEMS // max(M, 1))
+    vertical = bool(np.array_equal(nt, _DOWN) and np.array_equal(nr, _UP))
+    lim = None if cos_fov is None else float(cos_fov) - 1e-12
+    for a in range(0, L, step):
+        r = rx[a:a + step]
+        vx = r[:, 0:1] - tx[None, :, 0]  # (B, M), emitter -> receiver
+        vy = r[:, 1:2] - tx[None, :, 1]
+        vz = r[:, 2:3] - tx[None, :, 2]
+        d2 = vx * vx + vy * vy + vz * vz
+        if not np.all(d2 > 0):
+            raise ValueError("a receiver coincides with an emitter (d = 0)")
+        d = np.sqrt(d2)
+        if vertical:  # v . n_t = -vz = -(v . n_r)
+            cphi = -vz / d
+            cpsi = cphi
+        else:
+            cphi = (vx * nt[0] + vy * nt[1] + vz * nt[2]) / d
+            cpsi = -(vx * nr[0] + vy * nr[1] + vz * nr[2]) / d
+        ok = (cphi > 0) & (cpsi > 0)
+        if lim is not None:
+            ok &= cpsi >= lim
+        cphi_m = cphi if m == 1.0 else np.power(np.clip(cphi, 0.0, None), m)
+        f = cphi_m * cpsi
+        f /= d2
+        out[a:a + step] = np.where(ok, f, 0.0)
+    return out
+
+
 def los_gain(tx_xyz, rx_xyz, m, area_m2, fov_rad, n, filter_gain=1.0, tx_normal=_DOWN, rx_normal=_UP,
              luminaire=None):
     """LOS DC channel gain matrix, paper Eq. 1 with the concentrator of Eq. 2.
@@ -88,7 +151,8 @@ def los_gain(tx_xyz, rx_xyz, m, area_m2, fov_rad, n, filter_gain=1.0, tx_normal=
         Intensity distribution of the LEDs (all alike). When given, ``(m+1)/(2 pi) cos^m(phi)``
         is replaced by its radiant intensity per optical watt ``I(u)`` (1/sr) towards each
         receiver, ``H = I(u) A T_s g cos(psi) / d^2``, and ``m`` / ``tx_normal`` are unused;
-        when None (default) the Lambertian formula above is evaluated exactly as before.
+        when None (default) the Lambertian formula above is evaluated
+        (:func:`lambertian_factor`, blocked: no (L, M, 3) temporaries).
 
     Returns
     -------
@@ -96,15 +160,19 @@ def los_gain(tx_xyz, rx_xyz, m, area_m2, fov_rad, n, filter_gain=1.0, tx_normal=
         Dimensionless gain H; received optical power is ``H @ p`` (W) for powers p (W).
         Zero where the incidence angle exceeds Psi_c or a surface faces away.
     """
-    d, cphi, cpsi = geometry_cosines(tx_xyz, rx_xyz, tx_normal, rx_normal)
     g = concentrator_gain(n, fov_rad)
     if luminaire is not None:
+        d, cphi, cpsi = geometry_cosines(tx_xyz, rx_xyz, tx_normal, rx_normal)
         inside = (cpsi >= np.cos(fov_rad) - 1e-12) & (cpsi > 0)
         intensity = luminaire.intensity_toward(_pair_vectors(tx_xyz, rx_xyz))  # (L, M) 1/sr
         h = area_m2 * filter_gain * g / d**2 * intensity * cpsi
         return np.where(inside, h, 0.0)
     # psi <= Psi_c  <=>  cos(psi) >= cos(Psi_c); the tolerance keeps psi = Psi_c = 90 deg inside.
-    inside = (cpsi >= np.cos(fov_rad) - 1e-12) & (cphi > 0) & (cpsi > 0)
-    cphi_m = np.power(np.clip(cphi, 0.0, None), m)
-    h = (m + 1.0) * area_m2 * filter_gain * g / (2.0 * np.pi * d**2) * cphi_m * cpsi
-    return np.where(inside, h, 0.0)
+    f = lambertian_factor(tx_xyz, rx_xyz, m, tx_normal, rx_normal, cos_fov=np.cos(fov_rad))
+    f *= los_constant(m, area_m2, fov_rad, n, filter_gain)
+    return f
+
+
+def los_constant(m, area_m2, fov_rad, n, filter_gain=1.0) -> float:
+    """``(m+1) A T_s g / (2 pi)`` of Eq. 1 (g of Eq. 2): ``H = los_constant * lambertian_factor``, m^2."""
+    return float((m + 1.0) * area_m2 * filter_gain * concentrator_gain(n, fov_rad) / (2.0 * np.pi))

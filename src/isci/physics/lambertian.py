@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["lambertian_order", "semi_angle", "concentrator_gain"]
+from ..scenario import ORDER_SNAP_ULPS
+
+__all__ = ["lambertian_order", "semi_angle", "concentrator_gain", "snap_order_array"]
 
 
 def lambertian_order(semi_angle_rad):
@@ -25,12 +27,24 @@ def lambertian_order(semi_angle_rad):
     Returns
     -------
     float or ndarray
-        Lambertian order m, dimensionless (m = 1 for 60 deg).
+        Lambertian order m, dimensionless (m = 1 for 60 deg: orders within a few ulps of an
+        integer are snapped to it, see :func:`isci.scenario.snap_order`).
     """
     phi = np.asarray(semi_angle_rad, dtype=float)
     if np.any((phi <= 0) | (phi >= np.pi / 2)):
         raise ValueError("semi-angle must lie in (0, pi/2) rad")
-    return -np.log(2.0) / np.log(np.cos(phi))
+    m = -np.log(2.0) / np.log(np.cos(phi))
+    return snap_order_array(m)
+
+
+def snap_order_array(m):
+    """Vectorised :func:`isci.scenario.snap_order`: orders within ``ORDER_SNAP_ULPS`` ulps of an
+    integer >= 1 become that integer (60 deg gives exactly 1, not 1.0000000000000002)."""
+    m = np.asarray(m, dtype=float)
+    r = np.round(m)
+    near = (r >= 1) & (np.abs(m - r) <= ORDER_SNAP_ULPS * np.spacing(np.maximum(r, 1.0)))
+    out = np.where(near, r, m)
+    return float(out) if out.ndim == 0 else out
 
 
 def semi_angle(m):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .channel import _pair_vectors, geometry_cosines
+from .channel import _pair_vectors, geometry_cosines, lambertian_factor
 
 __all__ = ["center_intensity_per_watt", "illuminance_per_watt"]
 
@@ -49,11 +49,11 @@ def illuminance_per_watt(tx_xyz, rx_xyz, m, intensity_cd_per_w, tx_normal=(0.0, 
         Illuminance per watt, lx/W. Zero where a surface faces away (no FOV limit:
         illuminance is what falls on the surface).
     """
-    d, cphi, cpsi = geometry_cosines(tx_xyz, rx_xyz, tx_normal, rx_normal)
     if luminaire is not None:
+        d, cphi, cpsi = geometry_cosines(tx_xyz, rx_xyz, tx_normal, rx_normal)
         eta = eta_lm_per_w if eta_lm_per_w is not None else intensity_cd_per_w * 2.0 * np.pi / (m + 1.0)
         intensity = luminaire.intensity_toward(_pair_vectors(tx_xyz, rx_xyz))  # (L, M) 1/sr
         return np.where(cpsi > 0, eta * intensity * np.clip(cpsi, 0.0, None) / d**2, 0.0)
-    ok = (cphi > 0) & (cpsi > 0)
-    e = intensity_cd_per_w * np.power(np.clip(cphi, 0.0, None), m) * np.clip(cpsi, 0.0, None) / d**2
-    return np.where(ok, e, 0.0)
+    e = lambertian_factor(tx_xyz, rx_xyz, m, tx_normal, rx_normal)  # blocked: no (L, M, 3) temporaries
+    e *= float(intensity_cd_per_w)
+    return e

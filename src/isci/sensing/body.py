@@ -141,8 +141,10 @@ def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2
     -------
     ndarray (B, M, N), dimensionless (W received per W emitted).
 
-    Memory: temporaries of B x P x (M + N) float64, e.g. 64 x 924 x 16 x 8 B = 7.6 MB
-    per array for a block of 64 positions.
+    Memory: temporaries of B x (M + N) x P float64, e.g. 64 x 16 x 924 x 8 B = 7.6 MB per
+    array for a block of 64 positions. The patch axis (P, the long one) is innermost, and each
+    face's normal is axis-aligned, so ``n . (S - q)`` is one component per face (no products
+    with zero normal components).
     """
     xy = np.asarray(xy, float).reshape(-1, 2)
     led = np.asarray(led_xyz, float).reshape(-1, 3)
@@ -152,25 +154,57 @@ def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2
     off, nrm = patches.offset, patches.normal
     qx = xy[:, 0:1] + off[None, :, 0]  # (B, P)
     qy = xy[:, 1:2] + off[None, :, 1]
-    vz = S[None, :, 2] - off[:, 2:3]  # (P, S): height of the ceiling point above the patch
-    vx = S[None, None, :, 0] - qx[..., None]  # (B, P, S)
-    vy = S[None, None, :, 1] - qy[..., None]
-    d2 = vx * vx + vy * vy + vz * vz
-    dot = nrm[None, :, 0:1] * vx + nrm[None, :, 1:2] * vy + (nrm[:, 2:3] * vz)  # n . (S - q)
-    np.maximum(dot, 0.0, out=dot)
+    vz = S[:, 2:3] - off[None, :, 2]  # (S, P): height of the ceiling point above the patch
+    vx = S[None, :, 0:1] - qx[:, None, :]  # (B, S, P)
+    vy = S[None, :, 1:2] - qy[:, None, :]
+    d2 = vx * vx + vy * vy
+    d2 += vz * vz
+    dot = _face_dot(nrm, vx, vy, vz)  # n . (S - q) >= 0, (B, S, P)
     # a = cos^m(phi) cos(alpha) / d^2 = vz^m dot / d^(m+3); b = vz dot / d^4 * T_s g [FOV]
-    f = dot * vz / (d2 * d2)  # m = 1 form for every column
+    f = dot * vz
+    f /= d2 * d2  # m = 1 form for every row
     if luminaire is not None:
-        u = np.stack([-vx[..., :M], -vy[..., :M], -np.broadcast_to(vz[:, :M], vx[..., :M].shape)], axis=-1)
-        f[..., :M] = luminaire.pattern(u, m) * dot[..., :M] / (d2[..., :M] * np.sqrt(d2[..., :M]))
+        u = np.stack([-vx[:, :M], -vy[:, :M], -np.broadcast_to(vz[:M], vx[:, :M].shape)], axis=-1)
+        f[:, :M] = luminaire.pattern(u, m) * dot[:, :M] / (d2[:, :M] * np.sqrt(d2[:, :M]))
     elif m != 1.0:
-        f[..., :M] *= np.power(vz[:, :M] / np.sqrt(d2[..., :M]), m - 1.0)
+        f[:, :M] *= np.power(vz[:M] / np.sqrt(d2[:, :M]), m - 1.0)
     cos2 = math.cos(fov_rad) ** 2
-    fov_ok = (vz[:, M:] > 0) & (vz[:, M:] * vz[:, M:] >= (cos2 - 1e-12) * d2[..., M:])
-    fb = np.where(fov_ok, f[..., M:], 0.0) * (filter_gain * g)
+    vzp = vz[M:]
+    fov_ok = (vzp > 0) & (vzp * vzp >= (cos2 - 1e-12) * d2[:, M:])
+    fb = np.where(fov_ok, f[:, M:], 0.0)  # (B, N, P)
+    fb *= filter_gain * g
     ca = rho * (m + 1.0) * pd_area_m2 / (2.0 * math.pi**2) * patches.area  # (P,)
-    fa = f[..., :M] * ca[None, :, None]
-    return np.matmul(fa.transpose(0, 2, 1), fb)
+    fa = f[:, :M] * ca  # (B, M, P)
+    return np.matmul(fa, fb.transpose(0, 2, 1))
+
+
+def _face_dot(normal, vx, vy, vz):
+    """``max(n . v, 0)`` for axis-aligned unit normals ``normal`` (P, 3) and vectors with the
+    patch axis last: ``vx``, ``vy`` (..., P), ``vz`` broadcastable to them. One component per
+    patch instead of a three-term dot product."""
+    out = np.empty(np.broadcast_shapes(vx.shape, vz.shape))
+    done = np.zeros(len(normal), bool)
+    for k, comp in enumerate((vx, vy, vz)):
+        for sign in (1.0, -1.0):
+            sel = normal[:, k] == sign
+            if sel.any():
+                idx = np.flatnonzero(sel)
+                a, b = idx[0], idx[-1] + 1
+                if b - a == idx.size:  # a contiguous run (the faces are stored face by face)
+                    c = np.broadcast_to(comp, out.shape)[..., a:b]
+                    out[..., a:b] = c if sign > 0 else -c
+                else:
+                    c = np.broadcast_to(comp, out.shape)[..., idx]
+                    out[..., idx] = c if sign > 0 else -c
+                done |= sel
+    if not done.all():  # a normal that is not axis-aligned: the general dot product
+        rest = np.flatnonzero(~done)
+        n = normal[rest]
+        out[..., rest] = (n[:, 0] * np.broadcast_to(vx, out.shape)[..., rest]
+                          + n[:, 1] * np.broadcast_to(vy, out.shape)[..., rest]
+                          + n[:, 2] * np.broadcast_to(vz, out.shape)[..., rest])
+    np.maximum(out, 0.0, out=out)
+    return out
 
 
 def _commensurate(side, pitch):
