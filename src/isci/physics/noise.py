@@ -32,6 +32,8 @@ __all__ = [
     "snr_db",
     "db_to_linear",
     "required_received_power",
+    "chi2_sf",
+    "chi2_isf",
 ]
 
 Q_E = 1.602176634e-19  #: elementary charge, C (exact, SI 2019)
@@ -208,3 +210,98 @@ def required_received_power(snr_linear, p: NoiseParams, model: NoiseModel | None
         return b / R**2
     c0 = constant_variance(p, "full")
     return (b + np.sqrt(b * b + 4.0 * R**2 * lam * c0)) / (2.0 * R**2)
+
+
+# ---------------------------------------------------------------------------- detection thresholds
+def chi2_sf(x: float, df: int) -> float:
+    """Survival function ``P(X > x)`` of a chi-square variable with integer ``df`` >= 1 degrees of freedom.
+
+    Closed form (Abramowitz & Stegun 26.4.4-26.4.5): with ``y = x / 2``,
+    even ``df = 2n``: ``e^-y sum_{i<n} y^i / i!``; odd ``df = 2n + 1``:
+    ``erfc(sqrt y) + e^-y sum_{i<n} y^(i+1/2) / Gamma(i + 3/2)``. All terms are positive, so the
+    sum is accurate to a few ulps.
+    """
+    import math
+
+    k = int(df)
+    if k != df or k < 1:
+        raise ValueError("df must be a positive integer")
+    if x <= 0.0:
+        return 1.0
+    y = 0.5 * x
+    if k % 2 == 0:
+        term, total = 1.0, 1.0
+        for i in range(1, k // 2):
+            term *= y / i
+            total += term
+        return math.exp(-y) * total
+    total = math.erfc(math.sqrt(y))
+    term = math.sqrt(y) / math.gamma(1.5)  # y^(1/2) / Gamma(3/2)
+    acc = 0.0
+    for i in range(k // 2):
+        if i:
+            term *= y / (i + 0.5)
+        acc += term
+    return total + math.exp(-y) * acc
+
+
+def chi2_isf(df: int, alpha: float) -> float:
+    """Inverse survival function: ``x`` with ``P(X > x) = alpha`` for chi-square ``df`` (integer).
+
+    The presence-detection threshold ``chi2.isf(alpha, F)`` of the localiser (same argument
+    order as :func:`scipy.special.chdtri`, which it replaces so that the closed loop does not
+    import SciPy's special functions). Newton's method on ``ln P(X > x)`` from the
+    Wilson-Hilferty start, to full double precision (agrees with ``chdtri`` to ~1e-14 relative).
+    """
+    import math
+
+    k = int(df)
+    a = float(alpha)
+    if k != df or k < 1:
+        raise ValueError("df must be a positive integer")
+    if not 0.0 < a < 1.0:
+        raise ValueError("alpha must lie in (0, 1)")
+    # Wilson-Hilferty start: z = Phi^-1(1 - alpha) by a few Newton steps on erfc
+    z = math.sqrt(-2.0 * math.log(min(a, 1.0 - a)))
+    z = z if a < 0.5 else -z
+    for _ in range(50):
+        f = 0.5 * math.erfc(z / math.sqrt(2.0)) - a
+        dz = f / (math.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi))
+        z += dz
+        if abs(dz) <= 1e-15 * max(1.0, abs(z)):
+            break
+    c = 2.0 / (9.0 * k)
+    x = max(k * (1.0 - c + z * math.sqrt(c)) ** 3, 1e-3)
+    lg = math.lgamma(0.5 * k)
+    upper = a < 0.5  # solve on the tail that is small: P(X > x) = alpha, or P(X <= x) = 1 - alpha
+    la = math.log(a) if upper else math.log1p(-a)
+    for _ in range(100):
+        q = chi2_sf(x, k) if upper else _chi2_cdf(x, k)
+        # d/dx ln Q = -pdf / Q (d/dx ln P = pdf / P),  pdf = x^(k/2-1) e^(-x/2) / (2^(k/2) Gamma(k/2))
+        lpdf = (0.5 * k - 1.0) * math.log(x) - 0.5 * x - 0.5 * k * math.log(2.0) - lg
+        step = (math.log(q) - la) * q / math.exp(lpdf) * (1.0 if upper else -1.0)
+        x_new = x + step
+        if x_new <= 0.0:
+            x_new = 0.5 * x
+        if abs(x_new - x) <= 4e-16 * x:
+            return x_new
+        x = x_new
+    return x
+
+
+def _chi2_cdf(x: float, df: int) -> float:
+    """``P(X <= x)`` for chi-square ``df``: the lower regularized gamma series
+    ``y^s e^-y sum_n y^n / Gamma(s + n + 1)``, ``s = df/2``, ``y = x/2`` (accurate where it is small)."""
+    import math
+
+    s, y = 0.5 * df, 0.5 * x
+    if y <= 0.0:
+        return 0.0
+    term = math.exp(s * math.log(y) - y - math.lgamma(s + 1.0))
+    total = term
+    n = 1
+    while term > 1e-17 * total and n < 10_000:
+        term *= y / (s + n)
+        total += term
+        n += 1
+    return min(total, 1.0)

@@ -41,6 +41,9 @@ __all__ = ["BodyPatches", "body_patches", "patch_sum_gain", "lattice_body_gain",
            "footprint_x_intervals"]
 
 
+_PATCH_BLOCK = 1 << 17  #: elements (positions x ceiling points x patches) per sub-block of patch_sum_gain
+
+
 class BodyPatches:
     """Patches of a cuboid body, relative to the footprint centre on the floor.
 
@@ -141,16 +144,20 @@ def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2
     -------
     ndarray (B, M, N), dimensionless (W received per W emitted).
 
-    Memory: temporaries of B x (M + N) x P float64, e.g. 64 x 16 x 924 x 8 B = 7.6 MB per
-    array for a block of 64 positions. The patch axis (P, the long one) is innermost, and each
+    Memory: temporaries of b x (M + N) x P float64 for sub-blocks of b positions with
+    ``b (M + N) P <= _PATCH_BLOCK`` (e.g. 8 x 16 x 924 x 8 B = 0.9 MB per array). The patch axis (P, the long one) is innermost, and each
     face's normal is axis-aligned, so ``n . (S - q)`` is one component per face (no products
     with zero normal components).
     """
     xy = np.asarray(xy, float).reshape(-1, 2)
     led = np.asarray(led_xyz, float).reshape(-1, 3)
     pd = np.asarray(pd_xyz, float).reshape(-1, 3)
-    M = len(led)
     S = np.vstack([led, pd])  # (S, 3) ceiling points
+    step = max(1, _PATCH_BLOCK // max(S.shape[0] * patches.n, 1))
+    if len(xy) > step:  # sub-blocks of ~1 MB temporaries (cache-sized; large temporaries cost page faults)
+        return np.concatenate([patch_sum_gain(xy[b:b + step], patches, led, pd, m, rho, pd_area_m2, fov_rad, g,
+                                              filter_gain, luminaire) for b in range(0, len(xy), step)])
+    M = len(led)
     off, nrm = patches.offset, patches.normal
     qx = xy[:, 0:1] + off[None, :, 0]  # (B, P)
     qy = xy[:, 1:2] + off[None, :, 1]
@@ -271,29 +278,36 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
         On a side face the normal is horizontal, so ``n . (S - q)`` and the horizontal distance
         are the same for every patch of a column; only ``z_S - z`` changes:
         ``a = (z_S - z)^m n.(S - q) / d^(m+3)``, ``b = (z_S - z) n.(S - q) T_s g / d^4`` inside the FOV.
-        Slabs of 4,096 columns keep the (C, npz, M + N) temporaries in cache.
+        Slabs of 512 columns keep the (C, M + N, npz) temporaries (1.1 MB) in cache (larger
+        slabs are several times slower: fresh pages for every temporary); the patch
+        rows (z, the axis summed over) are innermost, so the batched product contracts
+        contiguous rows. ``n . (S - q)`` is the same for the whole column and is applied to the
+        (M, N) sums, not to every patch.
         """
         out = np.empty((len(cols_xy), M, N))
-        vz = S[None, :, 2] - cz[:, None]  # (Z, S)
+        vz = S[:, 2:3] - cz[None, :]  # (S, Z)
         vz2 = vz * vz
-        for c0 in range(0, len(cols_xy), 4096):
-            q = cols_xy[c0:c0 + 4096]
+        lim = (cos2 - 1e-12)
+        for c0 in range(0, len(cols_xy), 512):
+            q = cols_xy[c0:c0 + 512]
             rx_ = S[None, :, 0] - q[:, 0:1]  # (C, S)
             ry_ = S[None, :, 1] - q[:, 1:2]
             rho2 = rx_ * rx_ + ry_ * ry_
-            dot = np.maximum(normal[0] * rx_ + normal[1] * ry_, 0.0)
-            d2 = rho2[:, None, :] + vz2[None]  # (C, Z, S)
-            f = (dot[:, None, :] * vz[None]) / (d2 * d2)
-            fa = f[..., :M]
+            dot = np.maximum(normal[0] * rx_ + normal[1] * ry_, 0.0)  # (C, S)
+            d2 = rho2[:, :, None] + vz2[None]  # (C, S, Z)
+            f = vz / (d2 * d2)  # vz / d^4, without the column's n . (S - q)
+            fa = f[:, :M]
             if luminaire is not None:
-                shp = d2[..., :M].shape  # (C, Z, M)
-                u = np.stack([np.broadcast_to(-rx_[:, None, :M], shp), np.broadcast_to(-ry_[:, None, :M], shp),
-                              np.broadcast_to(-vz[None, :, :M], shp)], axis=-1)
-                fa = luminaire.pattern(u, m) * dot[:, None, :M] / (d2[..., :M] * np.sqrt(d2[..., :M]))
+                shp = d2[:, :M].shape  # (C, M, Z)
+                u = np.stack([np.broadcast_to(-rx_[:, :M, None], shp), np.broadcast_to(-ry_[:, :M, None], shp),
+                              np.broadcast_to(-vz[None, :M], shp)], axis=-1)
+                fa = luminaire.pattern(u, m) / (d2[:, :M] * np.sqrt(d2[:, :M]))
             elif m != 1.0:
-                fa = fa * np.power(vz[None, :, :M] / np.sqrt(d2[..., :M]), m - 1.0)
-            fb = np.where(vz2[None, :, M:] >= (cos2 - 1e-12) * d2[..., M:], f[..., M:], 0.0) * tg
-            out[c0:c0 + len(q)] = np.matmul(fa.transpose(0, 2, 1), fb)
+                fa = fa * np.power(vz[None, :M] / np.sqrt(d2[:, :M]), m - 1.0)
+            fb = np.where(vz2[None, M:] >= lim * d2[:, M:], f[:, M:], 0.0)  # (C, N, Z)
+            G = np.matmul(fa, fb.transpose(0, 2, 1))  # (C, M, N)
+            G *= dot[:, :M, None] * (dot[:, None, M:] * tg)
+            out[c0:c0 + len(q)] = G
         return out
 
     out = np.zeros((ny, nx, M, N))
@@ -301,9 +315,11 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
     gx, gy = np.meshgrid(Xl, Yl, indexing="ij")
     q = np.stack([gx, gy, np.full(gx.shape, h)], axis=-1)
     a, b = factors(q, (0.0, 0.0, 1.0))
-    F = a[..., :, None] * b[..., None, :]  # (nXl, nYl, M, N)
-    P = np.zeros((F.shape[0] + 1, F.shape[1] + 1, M, N))
-    P[1:, 1:] = F.cumsum(0).cumsum(1)
+    P = np.zeros((a.shape[0] + 1, a.shape[1] + 1, M, N))
+    F = P[1:, 1:]
+    np.multiply(a[..., :, None], b[..., None, :], out=F)  # (nXl, nYl, M, N), in place
+    np.cumsum(F, axis=0, out=F)
+    np.cumsum(F, axis=1, out=F)
     x0i, y0i = ix * rx, iy * ry
     X0, Y0 = np.meshgrid(x0i, y0i)  # (ny, nx)
     top = P[X0 + npx, Y0 + npy] - P[X0, Y0 + npy] - P[X0 + npx, Y0] + P[X0, Y0]

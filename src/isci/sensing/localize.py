@@ -3,7 +3,11 @@
 Loss (Eq. 9): ``L_k = sum_j (DeltaP_actual_j - DeltaP_pred_j(x_k))^2`` is the squared
 Euclidean distance between the measured feature vector and row k of the table, so the
 exact argmin (Eq. 10) is a nearest-neighbour query: a k-d tree
-(:class:`scipy.spatial.cKDTree`) over the K fingerprints, built once per power vector.
+(:class:`scipy.spatial.cKDTree`) over the K fingerprints, built once per power vector and
+only when needed: for small tables (``K F <= _DIRECT_TABLE``, e.g. the paper's 2,500 x 8) and
+one nearest neighbour the squared distances are evaluated directly (``sum_f (t_kf - q_f)^2`` in
+the tree's scaled units, first minimum on ties), which is exact as well and keeps SciPy's
+spatial module out of the closed loop.
 
 Presence detection: in an empty room each measured feature is ``|e_j|`` with
 ``e_j ~ N(0, sigma0_j^2)`` independent (sigma0 from :meth:`SensingModel.null_sigma`:
@@ -27,14 +31,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
-from scipy.special import chdtri  # chi-square inverse survival function; avoids importing scipy.stats (~0.4 s)
+
+from ..physics.noise import chi2_isf as chdtri  # chi-square ISF (same arguments as scipy.special.chdtri)
 
 __all__ = ["LocateResult", "Localizer", "localization_study", "N_BEST_WEIGHTED", "MIN_DETECTABLE_FRACTION",
            "presence_detectability", "require_no_user_detectable"]
 
 N_BEST_WEIGHTED = 4
 _QUAD_CLIP = 0.5
+_DIRECT_TABLE = 1 << 16  #: tables of at most this many entries (K F) answer 1-NN queries directly
+_DIRECT_BLOCK = 1 << 20  #: entries (queries x K x F) per block of the direct evaluation
 
 # least-squares fit of a 2-D quadratic on the 3 x 3 stencil, (6, 9)
 _U, _V = np.meshgrid([-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0])  # rows v (y), columns u (x)
@@ -94,10 +100,37 @@ class Localizer:
         self.threshold = float(chdtri(self.n_features, self.false_alarm_rate))
         # the tree works in units of the median noise std (a uniform scale: same argmin)
         self.unit = float(np.median(self.sigma0))
-        self.tree = cKDTree(self.table / self.unit)
+        self._scaled = self.table / self.unit
+        self._tree = None
         g = model.grid
         self.nx, self.ny, self.side = g.nx, g.ny, g.side_m
         self.room = (model.scenario.room.length_m, model.scenario.room.width_m)
+
+    @property
+    def tree(self):
+        """k-d tree over the scaled fingerprints (:class:`scipy.spatial.cKDTree`, built on first use)."""
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(self._scaled)
+        return self._tree
+
+    def _query(self, q, k: int = 1):
+        """(distance, index) of the ``k`` nearest scaled fingerprints of scaled queries ``q`` (B, F)."""
+        if k != 1 or self._scaled.size > _DIRECT_TABLE:
+            return self.tree.query(q, k=k, workers=1 if len(q) < 64 else -1)
+        T = self._scaled
+        idx = np.empty(len(q), np.intp)
+        d2 = np.empty(len(q))
+        step = max(1, _DIRECT_BLOCK // max(T.size, 1))
+        for b0 in range(0, len(q), step):
+            qb = q[b0:b0 + step]
+            diff = T[None, :, :] - qb[:, None, :]  # (b, K, F)
+            s = np.einsum("bkf,bkf->bk", diff, diff)
+            i = np.argmin(s, axis=1)
+            idx[b0:b0 + len(qb)] = i
+            d2[b0:b0 + len(qb)] = s[np.arange(len(qb)), i]
+        return np.sqrt(d2), idx
 
     # ------------------------------------------------------------------ pieces
     def statistic(self, meas) -> np.ndarray:
@@ -108,7 +141,7 @@ class Localizer:
     def nearest(self, meas, k: int = 1):
         """Exact argmin(s) of Eq. 9 by the k-d tree: (loss (B,[k]) W^2, index (B,[k]))."""
         q = np.atleast_2d(meas) / self.unit
-        dist, idx = self.tree.query(q, k=k, workers=1 if len(q) < 64 else -1)
+        dist, idx = self._query(q, k)
         return (dist * self.unit) ** 2, idx
 
     def brute_force(self, meas):
@@ -180,7 +213,7 @@ class Localizer:
             raise ValueError(f"measurement must have {self.n_features} features, got shape {np.shape(meas)}")
         z = m * self.inv_sigma0
         detected = np.einsum("bf,bf->b", z, z) > self.threshold
-        dist, idx = self.tree.query(m * (1.0 / self.unit), k=1, workers=1 if len(m) < 64 else -1)
+        dist, idx = self._query(m * (1.0 / self.unit), 1)
         loss = (dist * self.unit) ** 2
         if self.refine == "none":
             xy = np.take(self.candidates_xy, idx, axis=0)

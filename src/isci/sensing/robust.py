@@ -27,7 +27,8 @@ from __future__ import annotations
 from collections import OrderedDict
 
 import numpy as np
-from scipy.special import chdtri
+
+from ..physics.noise import chi2_isf as chdtri  # SciPy-free chi-square ISF (issue 13: imports)
 
 __all__ = ["RobustMatcher", "MatchResult", "common_mode_basis"]
 

@@ -49,6 +49,7 @@ from .reflections import BodyReflections
 __all__ = ["SensingModel"]
 
 _BLOCK = 64
+_CT_CACHE_MAX = 100_000  #: change_tensor keeps its last result for up to this many positions (51 MB at M = N = 8)
 
 
 class SensingModel:
@@ -339,9 +340,22 @@ class SensingModel:
     def change_tensor(self, xy) -> np.ndarray:
         """Signed per-LED change ``D(x) = body gain - removed floor gain``, (B, M, N), W per W.
 
-        Exact for continuous (off-grid) positions; built in blocks of ``self.block``.
+        Exact for continuous (off-grid) positions; built in blocks of ``self.block``. The last
+        result is kept (keyed by the positions' bytes, up to ``_CT_CACHE_MAX`` positions) and a
+        copy returned for the same positions again: the paper-policy and the safeguarded runs of
+        ``isci reproduce`` ask for the same trajectory's D.
         """
         xy = np.asarray(xy, float).reshape(-1, 2)
+        key = xy.tobytes() if len(xy) <= _CT_CACHE_MAX else None
+        hit = getattr(self, "_ct_last", None)
+        if key is not None and hit is not None and hit[0] == key:
+            return hit[1].copy()
+        out = self._change_tensor(xy)
+        if key is not None:
+            self._ct_last = (key, out.copy())
+        return out
+
+    def _change_tensor(self, xy) -> np.ndarray:
         out = np.empty((len(xy), self.M, self.N))
         bar = progress.start(len(xy), "change tensor", "position", show=None if len(xy) > 4 * self.block else False)
         for k0 in range(0, len(xy), self.block):
