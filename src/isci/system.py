@@ -23,7 +23,7 @@ import numpy as np
 
 from . import geometry, resources
 from .errors import GeometryError
-from .physics.channel import lambertian_factor, los_constant, los_gain
+from .physics.channel import lambertian_factor, lambertian_factor_grid, los_constant, los_gain
 from .physics.luminaire import efficacy_lm_per_w, luminaire_from_scenario
 from .metrics import region_metrics
 from .physics.noise import NoiseParams, db_to_linear, required_received_power, snr, snr_db
@@ -142,7 +142,7 @@ class System:
             return
         i0 = float(sc.leds.intensity_per_watt_cd)
         c_los = los_constant(m, r.area_m2, fov, r.refractive_index, r.filter_gain)
-        e = lambertian_factor(self.led_xyz, self.rx_xyz, m)
+        e = lambertian_factor_grid(self.led_xyz, self.xs, self.ys, sc.room.receiver_z_m, m)
         if math.cos(fov) - 1e-12 > 0:  # the FOV cuts: the gain has its own mask
             self._gain = lambertian_factor(self.led_xyz, self.rx_xyz, m, cos_fov=math.cos(fov))
             self._gain *= c_los

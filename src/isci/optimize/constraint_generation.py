@@ -57,7 +57,7 @@ def violations(problem: GridProblem, p: np.ndarray) -> list[Violation]:
     """Relative violation of every grid row at ``p`` (one L x M product per block)."""
     out = []
     for bi, b in enumerate(problem.blocks):
-        v = b.A @ p
+        v = b.matvec(p)
         for side in b.sides():
             bound, sc = b.bound(side), b.scale(side)
             rel = (bound - v) / sc if side == "lo" else (v - bound) / sc
@@ -85,10 +85,23 @@ def _per_cluster_extreme(score: np.ndarray, idx: np.ndarray, cluster: np.ndarray
     """Among rows ``idx``: the highest-``score`` row of each cluster, the ``k`` best clusters first."""
     if idx.size == 0:
         return idx
-    order = idx[np.argsort(-score[idx], kind="stable")]
-    _, first = np.unique(cluster[order], return_index=True)
-    picks = order[np.sort(first)]  # one row per cluster, in decreasing score
-    return picks[:k]
+    # Without sorting all rows (issue 13): the best score of each cluster, the first row in
+    # ``idx`` order reaching it, then those rows by decreasing score (ties: ``idx`` order) --
+    # the same rows, in the same order, as a stable descending sort followed by "first of each cluster".
+    sc = score[idx]
+    cl = cluster[idx]
+    ncl = int(cl.max()) + 1
+    best = np.full(ncl, -np.inf)
+    np.maximum.at(best, cl, sc)
+    hit = np.flatnonzero(sc == best[cl])  # positions reaching their cluster's best (nan-free scores)
+    if hit.size == 0:  # every score nan (not expected): the former sort's order
+        order = idx[np.argsort(-sc, kind="stable")]
+        _, first = np.unique(cluster[order], return_index=True)
+        return order[np.sort(first)][:k]
+    _, first = np.unique(cl[hit], return_index=True)
+    pos = hit[first]  # one position per cluster: the first in idx order
+    pos = pos[np.lexsort((pos, -sc[pos]))]
+    return idx[pos[:k]]
 
 
 def initial_rows(problem: GridProblem, per_side: int | None = None) -> dict[tuple[int, str], np.ndarray]:
@@ -103,10 +116,10 @@ def initial_rows(problem: GridProblem, per_side: int | None = None) -> dict[tupl
     p_mid = 0.5 * (problem.p_lo + problem.p_hi)
     rows: dict[tuple[int, str], np.ndarray] = {}
     for bi, b in enumerate(problem.blocks):
-        L = b.A.shape[0]
+        L = b.n
         if L == 0:
             continue
-        v = b.A @ p_mid
+        v = b.matvec(p_mid)
         cl = _clusters(problem, bi)
         coarse = np.arange(0, L, max(L // k, 1))
         allrows = np.arange(L)
@@ -120,7 +133,7 @@ def initial_rows(problem: GridProblem, per_side: int | None = None) -> dict[tupl
 def _clusters(problem: GridProblem, bi: int) -> np.ndarray:
     cache = problem.meta.setdefault("_clusters", {})
     if bi not in cache:
-        cache[bi] = dominant_led(problem.blocks[bi].A)
+        cache[bi] = problem.blocks[bi].dominant()
     return cache[bi]
 
 
@@ -158,7 +171,7 @@ def _dense(problem: GridProblem, work: dict, slack: bool, s_max: float, soft=Non
             continue
         b = problem.blocks[bi]
         sc = b.scale(side)
-        R = b.A[idx] / sc
+        R = b.take(idx) / sc
         bnd = b.bound(side) / sc
         if slack:
             coef = (1.0 if side == "lo" else -1.0) if _soft(problem, bi, side, slack, soft) else 0.0
@@ -192,10 +205,10 @@ def _slack_cap(problem: GridProblem) -> float:
     """An upper bound of the largest relative violation at any admissible p (finite box for s)."""
     cap = 1.0
     for b in problem.blocks:
-        if b.hi is not None and b.A.size:
-            cap = max(cap, float(np.max(b.A @ problem.p_hi) - b.hi) / b.scale("hi"))
-        if b.lo is not None and b.A.size:
-            cap = max(cap, float(b.lo - np.min(b.A @ problem.p_lo)) / b.scale("lo"))
+        if b.hi is not None and b.n and b.A.shape[1]:
+            cap = max(cap, float(np.max(b.matvec(problem.p_hi)) - b.hi) / b.scale("hi"))
+        if b.lo is not None and b.n and b.A.shape[1]:
+            cap = max(cap, float(b.lo - np.min(b.matvec(problem.p_lo))) / b.scale("lo"))
     return 2.0 * cap + 1.0
 
 
@@ -298,7 +311,7 @@ def _count(work: dict) -> int:
 def solve_full(problem: GridProblem, backend: str = DIAGNOSIS_LP_BACKEND, slack: bool = False) -> GridResult:
     """Straightforward solve with every grid row handed to the solver at once (comparison)."""
     t0 = time.perf_counter()
-    work = {(bi, side): np.arange(b.A.shape[0]) for bi, b in enumerate(problem.blocks) for side in b.sides()}
+    work = {(bi, side): np.arange(b.n) for bi, b in enumerate(problem.blocks) for side in b.sides()}
     s_max = _slack_cap(problem) if slack else 0.0
     out = solve_dense(_dense(problem, work, slack, s_max), backend)
     dt = time.perf_counter() - t0

@@ -77,15 +77,15 @@ def diagnose(problem: GridProblem, noise: NoiseParams | None = None, backend: st
     fam: dict[str, dict] = {}
     failing: list[str] = []
     for b in problem.blocks:
-        if b.A.shape[0] == 0:
+        if b.n == 0:
             continue
-        if np.any(b.A < 0):  # pragma: no cover - physics matrices are non-negative
+        if b.factor < 0 or (b.A.size and float(np.min(b.A)) < 0):  # pragma: no cover - physics matrices are non-negative
             raise ValueError("diagnosis assumes non-negative per-watt matrices")
         for side in b.sides():
             f = b.family(side)
             bound = b.bound(side)
             if side == "lo":
-                best = b.A @ p_hi  # the brightest any point can be
+                best = b.matvec(p_hi)  # the brightest any point can be
                 bad = np.flatnonzero(best < bound * (1 - 1e-9))
                 score = (bound - best)
                 d = {"bound": bound, "unit": b.unit, "feasible_alone": bool(bad.size == 0),
@@ -95,7 +95,7 @@ def diagnose(problem: GridProblem, noise: NoiseParams | None = None, backend: st
                      "achievable_meaning": f"largest attainable minimum over {region or 'the region'} "
                                            f"({b.unit}), every LED at p_max"}
             else:
-                least = b.A @ p_lo  # the darkest any point can be
+                least = b.matvec(p_lo)  # the darkest any point can be
                 bad = np.flatnonzero(least > bound * (1 + 1e-9))
                 score = least - bound
                 d = {"bound": bound, "unit": b.unit, "feasible_alone": bool(bad.size == 0),

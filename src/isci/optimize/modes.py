@@ -34,7 +34,8 @@ import numpy as np
 from ..errors import SolverError
 from .constraint_generation import max_violation, solve_grid
 from .diagnosis import diagnose, violation_report
-from .problems import GridProblem, enhanced_problem, snr_per_watt, uniformity_problem, variance_matrix
+from .problems import (GridProblem, RowBlock, enhanced_problem, snr_per_watt, uniformity_problem, variance_matrix,
+                       variance_matrix_rows)
 from .solvers import AUTO_CHAIN, DEFAULT_LP_BACKEND, DEFAULT_QP_BACKEND, DIAGNOSIS_LP_BACKEND
 from .uniformity_db import UNIFORMITY_OBJECTIVES, minimise_snr_db_variance
 
@@ -236,22 +237,43 @@ def solve_enhanced(E, H, pr_min, e_min, e_max, p_min, p_max, xy=None, backend: s
 _PROBLEM_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
+#: issue 13: a region slice larger than this is not copied; its block references the System's
+#: matrix by row indices (and the SNR rows ``H = kappa E`` reuse the illuminance matrix)
+COPY_LIMIT_BYTES = 64 * 2**20
+
+
+def _large(system, mask) -> bool:
+    return int(np.count_nonzero(mask)) * system.n_leds * 8 > COPY_LIMIT_BYTES
+
+
 def uniformity_from_system(system) -> GridProblem:
     """Uniformity QP of a :class:`isci.system.System` (Eqs. 18-20).
 
     Rows: illuminance over ``masks["receiving"]`` (I). Objective: variance over I of the
     shot-limited linear SNR ``R H p / (2 q B)`` (either noise model), i.e.
-    ``Q = (R / 2qB)^2 variance_matrix(H_I)``. Copies the (L_I, M) illuminance slice; Q costs
+    ``Q = (R / 2qB)^2 variance_matrix(H_I)``. Copies the (L_I, M) illuminance slice when it is at
+    most ``COPY_LIMIT_BYTES``; above, the block references the System's matrix by row indices
+    and ``H_I = kappa E_I`` (``System.received_w_per_lx``) is never formed. Q costs
     ``L_I M^2`` flops (1.3 GFlop for the office benchmark).
     """
     sc = system.scenario
     led, md = sc.leds, sc.modes
     I = system.masks["receiving"]
     c = float(snr_per_watt(np.ones(1), system.noise)[0])  # R / (2 q B), 1/W
-    E = system.illum_per_w[I]
-    prob = uniformity_problem(E, np.zeros((0, E.shape[1])), md.e_min_u, md.e_max_u, led.p_min_w, led.p_max_w,
-                              system.xy[I])
-    prob.Q = c * c * variance_matrix(system.gain[I])
+    if not _large(system, I):
+        E = system.illum_per_w[I]
+        prob = uniformity_problem(E, np.zeros((0, E.shape[1])), md.e_min_u, md.e_max_u, led.p_min_w, led.p_max_w,
+                                  system.xy[I])
+        prob.Q = c * c * variance_matrix(system.gain[I])
+        return prob
+    rows = np.flatnonzero(I)
+    E = system.illum_per_w
+    prob = uniformity_problem(np.zeros((0, E.shape[1])), np.zeros((0, E.shape[1])), md.e_min_u, md.e_max_u,
+                              led.p_min_w, led.p_max_w)
+    prob.blocks = [RowBlock("illuminance", E, float(md.e_min_u), float(md.e_max_u), system.xy[I], "lx", rows=rows)]
+    kappa = getattr(system, "received_w_per_lx", None)
+    prob.Q = (variance_matrix_rows(E, rows, c * kappa) if kappa is not None
+              else c * c * variance_matrix_rows(system.gain, rows))
     return prob
 
 
@@ -259,13 +281,28 @@ def enhanced_from_system(system) -> GridProblem:
     """Enhanced LP of a :class:`isci.system.System` (Eqs. 21-22).
 
     Rows over ``masks["activity"]`` (W): illuminance bounds and ``H p >= required_received_power_w``
-    (the SNR threshold under the scenario's noise model). Copies two (L_W, M) slices.
+    (the SNR threshold under the scenario's noise model). Copies two (L_W, M) slices when they
+    are small (``COPY_LIMIT_BYTES``); above, both blocks reference the System's matrices by row
+    indices (the SNR block as ``kappa E`` when the gain is proportional to the illuminance).
     """
     sc = system.scenario
     led, md = sc.leds, sc.modes
     W = system.masks["activity"]
-    return enhanced_problem(system.illum_per_w[W], system.gain[W], system.required_received_power_w,
-                            md.e_min_e, md.e_max_e, led.p_min_w, led.p_max_w, system.xy[W])
+    if not _large(system, W):
+        return enhanced_problem(system.illum_per_w[W], system.gain[W], system.required_received_power_w,
+                                md.e_min_e, md.e_max_e, led.p_min_w, led.p_max_w, system.xy[W])
+    rows = np.flatnonzero(W)
+    E = system.illum_per_w
+    M = E.shape[1]
+    prob = enhanced_problem(np.zeros((0, M)), np.zeros((0, M)), system.required_received_power_w, md.e_min_e,
+                            md.e_max_e, led.p_min_w, led.p_max_w)
+    xy = system.xy[W]
+    kappa = getattr(system, "received_w_per_lx", None)
+    snr = (RowBlock("snr", E, float(system.required_received_power_w), None, xy, "W", rows=rows, factor=float(kappa))
+           if kappa is not None else
+           RowBlock("snr", system.gain, float(system.required_received_power_w), None, xy, "W", rows=rows))
+    prob.blocks = [RowBlock("illuminance", E, float(md.e_min_e), float(md.e_max_e), xy, "lx", rows=rows), snr]
+    return prob
 
 
 def system_problems(system, cache: bool = True) -> dict[str, GridProblem]:
@@ -316,8 +353,8 @@ def _least_power_on_ray(system, problem: GridProblem, p: np.ndarray, f: float) -
         return None
     t = float(np.max(problem.p_lo / p))
     for b in problem.blocks:
-        if b.lo is not None and b.A.shape[0]:
-            v = b.A @ p
+        if b.lo is not None and b.n:
+            v = b.matvec(p)
             if np.all(v > 0):
                 t = max(t, float(b.lo / v.min()))
     for k in range(8):

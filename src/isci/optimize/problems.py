@@ -15,6 +15,7 @@ here allocates an L x L matrix; :func:`variance_matrix` forms the M x M matrix Q
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -25,6 +26,7 @@ __all__ = [
     "RowBlock",
     "GridProblem",
     "variance_matrix",
+    "variance_matrix_rows",
     "snr_per_watt",
     "uniformity_problem",
     "enhanced_problem",
@@ -40,6 +42,19 @@ FAMILY_SNR = "snr"
 FAMILY_POWER = "power"
 
 _CHUNK = 8192  # rows per chunk in variance_matrix: 8192 x M doubles at a time
+
+
+_MATVEC: list = []  # [(weakref to A, p bytes, A @ p)]: the last full product
+_DOMINANT: list = []  # [(weakref to A, weakref to rows, dominant column per row)]
+
+
+def _full_matvec(A: np.ndarray, p: np.ndarray) -> np.ndarray:
+    pb = np.asarray(p, dtype=float).tobytes()
+    if _MATVEC and _MATVEC[0][0]() is A and _MATVEC[0][1] == pb:
+        return _MATVEC[0][2]
+    v = A @ p
+    _MATVEC[:] = [(weakref.ref(A), pb, v)]
+    return v
 
 
 @dataclass
@@ -67,6 +82,48 @@ class RowBlock:
     hi: float | None
     xy: np.ndarray
     unit: str
+    #: issue 13: the block's rows are ``factor * A[rows]`` (``rows`` an index array into A's rows,
+    #: None: every row) -- a region of a large System matrix without an (L_region, M) copy, and the
+    #: SNR rows ``H = kappa E`` as the illuminance matrix scaled. ``xy`` holds the block's own rows.
+    rows: np.ndarray | None = None
+    factor: float = 1.0
+
+    @property
+    def n(self) -> int:
+        """Number of rows of the block."""
+        return int(self.A.shape[0] if self.rows is None else len(self.rows))
+
+    def matvec(self, p: np.ndarray) -> np.ndarray:
+        """``factor A[rows] p``, shape (n,), in the block's unit.
+
+        With ``rows``, ``A p`` over all of A's rows is kept for the last ``p`` (module cache keyed
+        by the matrix's identity and p), so blocks sharing a matrix (the enhanced mode's
+        illuminance and ``kappa E`` SNR rows) cost one product per power vector.
+        """
+        if self.rows is None:
+            v = self.A @ p
+        else:
+            v = _full_matvec(self.A, p)[self.rows]
+        if self.factor != 1.0:
+            v = v * self.factor
+        return v
+
+    def take(self, idx) -> np.ndarray:
+        """Rows ``idx`` of the block (``factor A[rows[idx]]``), shape (len(idx), M)."""
+        R = self.A[idx if self.rows is None else self.rows[idx]]
+        return R * self.factor if self.factor != 1.0 else R
+
+    def dominant(self, chunk: int = 1 << 14) -> np.ndarray:
+        """Index of the column (LED) contributing most to each row, (n,) (``factor > 0``)."""
+        if self.rows is None:
+            return np.argmax(self.A, axis=1) if self.A.shape[0] else np.zeros(0, dtype=int)
+        if _DOMINANT and _DOMINANT[0][0]() is self.A and _DOMINANT[0][1]() is self.rows:
+            return _DOMINANT[0][2]
+        out = np.empty(len(self.rows), dtype=np.intp)
+        for a in range(0, len(self.rows), chunk):
+            out[a:a + chunk] = np.argmax(self.A[self.rows[a:a + chunk]], axis=1)
+        _DOMINANT[:] = [(weakref.ref(self.A), weakref.ref(self.rows), out)]
+        return out
 
     def family(self, side: str) -> str:
         if self.name == "snr":
@@ -143,6 +200,27 @@ def variance_matrix(A: np.ndarray, chunk: int = _CHUNK) -> np.ndarray:
     Q = np.zeros((M, M))
     for s in range(0, L, chunk):
         D = A[s : s + chunk] - mu
+        Q += D.T @ D
+    Q /= L
+    return 0.5 * (Q + Q.T)
+
+
+def variance_matrix_rows(A: np.ndarray, rows: np.ndarray, factor: float = 1.0, chunk: int = _CHUNK) -> np.ndarray:
+    """:func:`variance_matrix` of ``factor * A[rows]`` without copying the (len(rows), M) slice.
+
+    Same chunks and arithmetic as ``variance_matrix(factor * A[rows])`` (the row chunks are
+    gathered one at a time: ``chunk x M`` doubles of extra memory).
+    """
+    rows = np.asarray(rows)
+    L, M = len(rows), A.shape[1]
+    mu = np.zeros(M)
+    for s in range(0, L, chunk):
+        mu += (A[rows[s:s + chunk]] * factor).sum(axis=0)
+    mu /= L
+    Q = np.zeros((M, M))
+    for s in range(0, L, chunk):
+        D = A[rows[s:s + chunk]] * factor
+        D -= mu
         Q += D.T @ D
     Q /= L
     return 0.5 * (Q + Q.T)

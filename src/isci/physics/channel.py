@@ -15,7 +15,7 @@ import numpy as np
 
 from .lambertian import concentrator_gain
 
-__all__ = ["geometry_cosines", "los_gain", "lambertian_factor", "los_constant"]
+__all__ = ["geometry_cosines", "los_gain", "lambertian_factor", "lambertian_factor_grid", "los_constant"]
 
 #: elements per block of :func:`lambertian_factor` (rows x emitters): ~1 MB float64 temporaries
 _BLOCK_ELEMS = 1 << 17
@@ -122,6 +122,48 @@ def lambertian_factor(tx_xyz, rx_xyz, m, tx_normal=_DOWN, rx_normal=_UP, cos_fov
         f = cphi_m * cpsi
         f /= d2
         out[a:a + step] = np.where(ok, f, 0.0)
+    return out
+
+
+def lambertian_factor_grid(tx_xyz, xs, ys, rx_z, m, dtype=np.float64):
+    """:func:`lambertian_factor` for downward emitters over an upward tensor-product grid.
+
+    Receivers at ``(xs[ix], ys[iy], rx_z)`` in row-major order (point ``iy * nx + ix``, as
+    :func:`isci.geometry.grid_points`), emitters facing down, receivers facing up, no FOV
+    limit. Then ``cos(phi) = cos(psi) = dz / d`` with ``dz = z_tx - rx_z`` and
+    ``F = dz^(m+1) / d^(m+3)`` (zero for ``dz <= 0``), and ``d^2 = (x - x_i)^2 + (y - y_i)^2 + dz^2``
+    is a sum of an (nx, M) and an (ny, M) table: one addition per entry instead of the pair
+    vectors, the square root and the two cosines (about 3x fewer passes). Blocks of grid rows
+    keep the temporaries near ``_BLOCK_ELEMS``.
+
+    Returns
+    -------
+    ndarray (ny * nx, M), 1/m^2
+    """
+    tx = np.asarray(tx_xyz, dtype=float).reshape(-1, 3)
+    xs = np.asarray(xs, dtype=float)
+    ys = np.asarray(ys, dtype=float)
+    nx, ny, M = len(xs), len(ys), len(tx)
+    m = float(m)
+    dz = tx[:, 2] - float(rx_z)  # (M,)
+    above = dz > 0
+    dzc = np.where(above, dz, 0.0)
+    dx2 = (xs[:, None] - tx[None, :, 0]) ** 2  # (nx, M)
+    dy2 = (ys[:, None] - tx[None, :, 1]) ** 2 + dz * dz  # (ny, M)
+    if not np.all(dx2[:, None, :].min(axis=0) + dy2.min(axis=0) > 0):
+        raise ValueError("a receiver coincides with an emitter (d = 0)")
+    num = dzc ** (m + 1.0)  # (M,)
+    out = np.empty((ny * nx, M), dtype=dtype)
+    step = max(1, _BLOCK_ELEMS // max(nx * M, 1))
+    view = out.reshape(ny, nx, M)
+    for a in range(0, ny, step):
+        d2 = dy2[a:a + step, None, :] + dx2[None, :, :]  # (b, nx, M)
+        if m == 1.0:
+            d2 *= d2
+            np.divide(num, d2, out=view[a:a + step])
+        else:
+            np.power(d2, -0.5 * (m + 3.0), out=d2)
+            np.multiply(num, d2, out=view[a:a + step])
     return out
 
 
