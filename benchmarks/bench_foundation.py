@@ -3,13 +3,43 @@
 "Evaluation" = building the System (grid, LOS gain and illuminance matrices, regions) plus
 the baseline region metrics, i.e. what ``isci evaluate`` does before the optimisation.
 Target (issue 2): 0.01 m (250,000 points) under 1 s on the 2-core machine.
+
+Issue 13, must-hold 2: the whole ``isci evaluate`` (a fresh process: imports, System, the three
+modes with diagnosis and fallback, JSON) on a 50 x 50 m floor with 400 random LEDs at a 0.1 m
+grid (``benchmarks/scenarios/floor_50m_random.toml``; such random layouts are infeasible, so the
+diagnosis path runs). Targets: <= 5 s wall and <= 1.5 GB peak resident memory (``ru_maxrss``
+of the child). The 1-minute load average is recorded beside it (the machine is shared).
 """
 
 from __future__ import annotations
 
 from _timing import timings
 
+import os
+import resource
 import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+FLOOR_50M = Path(__file__).resolve().parent / "scenarios" / "floor_50m_random.toml"
+
+
+def evaluate_floor_50m() -> dict:
+    """One ``isci evaluate`` of the 50 x 50 m floor in a child process: wall s, peak RSS, exit status."""
+    with tempfile.TemporaryDirectory() as d:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        t0 = time.perf_counter()
+        r = subprocess.run([sys.executable, "-m", "isci", "evaluate", str(FLOOR_50M), "--json", f"{d}/r.json"],
+                           capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return {"evaluate_50m_400led_wall_s": wall, "evaluate_50m_400led_peak_mb": peak_kb / 1024.0,
+            "evaluate_50m_400led_peak_is_child_max": peak_kb >= before, "evaluate_50m_400led_exit": r.returncode,
+            "evaluate_50m_400led_target_s": 5.0, "evaluate_50m_400led_target_mb": 1536.0,
+            "load_average_1min": float(os.getloadavg()[0])}
 
 
 def run() -> dict:
@@ -34,4 +64,11 @@ def run() -> dict:
         res[f"baseline_eval_{key}_points"] = sy.n_points
     res["target_0p01m_s"] = 1.0
     res["meets_target"] = res["baseline_eval_0p01m_median_s"] < 1.0
+    res.update(evaluate_floor_50m())
     return res
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import json
+
+    print(json.dumps(evaluate_floor_50m() if "--floor" in sys.argv else run(), indent=2))

@@ -2,7 +2,9 @@
 
 Targets (issue 5): ``isci reproduce --no-figures`` <= 2 s and with figures <= 6 s on the
 2-core machine, imports included (fresh interpreter per run); controller median per-step
-latency <= 100 us. Medians over repeats.
+latency <= 100 us. Issue 13, must-hold 3: ``--no-figures`` <= 0.7 s. Medians over repeats;
+the child's CPU time (user + sys) is recorded beside the wall time, and the load average (the
+machine is shared: wall time under load is not the quiet-machine figure).
 """
 
 from __future__ import annotations
@@ -19,13 +21,22 @@ import numpy as np
 REPEATS = 3
 
 
+_CPU: list[float] = []
+
+
 def _wall(args: list[str]) -> float:
+    import resource
+
     exe = Path(sys.executable).with_name("isci")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "isci.cli"]
     with tempfile.TemporaryDirectory() as d:
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         subprocess.run(cmd + ["reproduce", "--out", d] + args, check=True, capture_output=True)
-        return time.perf_counter() - t0
+        t = time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        _CPU.append((r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime))
+        return t
 
 
 def _step_latency() -> dict:
@@ -65,8 +76,11 @@ def _step_latency() -> dict:
 
 def run() -> dict:
     out = _step_latency()
+    _CPU.clear()
     out["reproduce_no_figures_wall_s"] = statistics.median(_wall(["--no-figures"]) for _ in range(REPEATS))
-    out["reproduce_no_figures_target_s"] = 2.0
+    out["reproduce_no_figures_cpu_s"] = statistics.median(_CPU)
+    out["reproduce_no_figures_target_s"] = 0.7  # issue 13 must-hold 3 (issue 5: 2 s)
+    out["load_average_1min"] = float(__import__("os").getloadavg()[0])
     out["reproduce_figures_wall_s"] = statistics.median(_wall([]) for _ in range(REPEATS))
     out["reproduce_figures_target_s"] = 6.0
     out["repeats"] = REPEATS

@@ -240,3 +240,24 @@ def test_region_row_blocks_equal_the_float64_reference(monkeypatch, over):
         assert res_fast["enhanced"].status == "infeasible"
         d_fast = rep_fast["modes"]["enhanced"]["diagnosis"]
         assert d_fast["failing_families"] == res_ref["enhanced"].diagnosis["failing_families"]
+
+
+# ---------------------------------------------------------------------------- fingerprint table lattice
+@pytest.mark.parametrize("element_m", [0.025, 0.03])
+def test_lattice_sums_for_elements_finer_than_the_patches(element_m):
+    """0.025 m elements with 0.05 m patches (common lattice pitch 0.025 m, every second point)
+    and 0.03 m (pitch 0.01 m, k = 5) stay on the lattice path and equal the direct patch sums."""
+    from isci.sensing.body import body_patches, lattice_body_gain, patch_sum_gain
+    from isci.sensing.nlos import FloorGrid
+
+    sc = default_scenario()
+    s, se, u = System(sc.with_overrides({"receiver.grid_spacing_m": 0.25})), sc.sensing, sc.user
+    P = body_patches(sc)
+    fov = math.radians(se.fov_deg)
+    grid = FloorGrid(0.9, 0.8, element_m)
+    lat = lattice_body_gain(grid, P, s.led_xyz, s.pd_xyz, sc.leds.m, u.reflectivity, se.area_m2, fov,
+                            se.refractive_index, se.filter_gain)
+    assert lat is not None
+    ref = patch_sum_gain(grid.xy, P, s.led_xyz, s.pd_xyz, sc.leds.m, u.reflectivity, se.area_m2, fov,
+                         se.refractive_index**2 / math.sin(fov) ** 2, se.filter_gain)
+    np.testing.assert_allclose(lat, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())

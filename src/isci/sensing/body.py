@@ -220,13 +220,47 @@ def _commensurate(side, pitch):
     return ri if ri >= 1 and abs(r - ri) < 1e-9 * max(1.0, r) else None
 
 
+_MAX_SUBDIV = 8  #: largest k of a common lattice of pitch ``patch pitch / k``
+
+
+def _lattice_ratio(side, pitch):
+    """``(r, k)`` with ``side = r q`` and ``pitch = k q`` for a common pitch ``q`` (k <= 8), or None.
+
+    k = 1 is the commensurate case (the element side a multiple of the patch pitch); e.g. a
+    0.025 m element with 0.05 m patches gives (1, 2): lattice pitch 0.025 m, each candidate's
+    patches every second lattice point.
+    """
+    for k in range(1, _MAX_SUBDIV + 1):
+        r = _commensurate(side * k, pitch)
+        if r is not None:
+            return r, k
+    return None
+
+
+def _strided_prefix(F, k, axis):
+    """Prefix sums of ``F`` along ``axis`` within each residue class modulo ``k``, with ``k``
+    leading zeros: ``C[t + k] = F[t] + C[t]``, so the sum of ``F[t0], F[t0 + k], ..., F[t1]`` is
+    ``C[t1 + k] - C[t0]`` (k = 1: the ordinary prefix sum with one leading zero)."""
+    F = np.moveaxis(F, axis, 0)
+    n = F.shape[0]
+    n_pad = -(-n // k) * k
+    C = np.zeros((n_pad + k,) + F.shape[1:])
+    C[k:k + n] = F
+    body = C[k:].reshape((n_pad // k, k) + F.shape[1:])
+    np.cumsum(body, axis=0, out=body)
+    return np.moveaxis(C, 0, axis)
+
+
 def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2, fov_rad, n,
                       filter_gain=1.0, luminaire=None):
     """Body-patch gain at every candidate (floor-element centre) via lattice sums, (K, M, N).
 
-    Equivalent to :func:`patch_sum_gain` at ``grid.xy`` when the element side is an integer
-    multiple of the patch pitch along x and y (true for the defaults: 0.05 or 0.10 m elements,
-    0.05 m patches); returns ``None`` otherwise (the caller falls back to the direct sum).
+    Equivalent to :func:`patch_sum_gain` at ``grid.xy`` when the element side and the patch
+    pitch have a common lattice pitch ``q`` (side = r q, pitch = k q with k <= 8) along x and y:
+    the defaults (0.05 or 0.10 m elements, 0.05 m patches, k = 1) and e.g. 0.025 m elements
+    (k = 2: each candidate's patches lie on every second lattice point, summed by per-residue
+    prefix sums, :func:`_strided_prefix`); returns ``None`` otherwise (the caller falls back to
+    the direct sum).
 
     Every patch of every candidate then lies on one of five lattices (one per face), e.g. the
     +x faces of all candidates are the points ``(x_k + w/2, y0 + c_y0 + a p_y, z_b)``. The
@@ -248,18 +282,20 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
     from .nlos import emitter_factor, receiver_factor
 
     s = grid.side_m
-    rx = _commensurate(s, patches.pitch[0])
-    ry = _commensurate(s, patches.pitch[1])
-    if rx is None or ry is None:
+    ratx = _lattice_ratio(s, patches.pitch[0])
+    raty = _lattice_ratio(s, patches.pitch[1])
+    if ratx is None or raty is None:
         return None
+    (rx, kx), (ry, ky) = ratx, raty
     led = np.asarray(led_xyz, float).reshape(-1, 3)
     pd = np.asarray(pd_xyz, float).reshape(-1, 3)
     M, N = len(led), len(pd)
     (npx, npy, _), (px, py, pz), (cx, cy, cz) = patches.counts, patches.pitch, patches.centres
     w, d, h = patches.width_m, patches.depth_m, patches.height_m
     nx, ny = grid.nx, grid.ny
-    Xl = grid.x0 + cx[0] + px * np.arange((nx - 1) * rx + npx)  # x lattice of top / +-y faces
-    Yl = grid.y0 + cy[0] + py * np.arange((ny - 1) * ry + npy)  # y lattice of top / +-x faces
+    # lattices of pitch q = p / k: candidate ix's patch a sits at lattice index ix r + a k
+    Xl = grid.x0 + cx[0] + (px / kx) * np.arange((nx - 1) * rx + (npx - 1) * kx + 1)  # top / +-y faces
+    Yl = grid.y0 + cy[0] + (py / ky) * np.arange((ny - 1) * ry + (npy - 1) * ky + 1)  # top / +-x faces
     k0 = rho * (m + 1.0) * pd_area_m2 / (2.0 * math.pi**2)
     ix = np.arange(nx)
     iy = np.arange(ny)
@@ -315,29 +351,39 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
     gx, gy = np.meshgrid(Xl, Yl, indexing="ij")
     q = np.stack([gx, gy, np.full(gx.shape, h)], axis=-1)
     a, b = factors(q, (0.0, 0.0, 1.0))
-    P = np.zeros((a.shape[0] + 1, a.shape[1] + 1, M, N))
-    F = P[1:, 1:]
-    np.multiply(a[..., :, None], b[..., None, :], out=F)  # (nXl, nYl, M, N), in place
-    np.cumsum(F, axis=0, out=F)
-    np.cumsum(F, axis=1, out=F)
     x0i, y0i = ix * rx, iy * ry
     X0, Y0 = np.meshgrid(x0i, y0i)  # (ny, nx)
-    top = P[X0 + npx, Y0 + npy] - P[X0, Y0 + npy] - P[X0 + npx, Y0] + P[X0, Y0]
+    xe, ye = (npx - 1) * kx + kx, (npy - 1) * ky + ky  # window end offsets in the padded prefix sums
+    if kx == 1 and ky == 1:
+        P = np.zeros((a.shape[0] + 1, a.shape[1] + 1, M, N))
+        F = P[1:, 1:]
+        np.multiply(a[..., :, None], b[..., None, :], out=F)  # (nXl, nYl, M, N), in place
+        np.cumsum(F, axis=0, out=F)
+        np.cumsum(F, axis=1, out=F)
+    else:  # strided windows: prefix sums per residue class (a 0.025 m element with 0.05 m patches)
+        P = _strided_prefix(_strided_prefix(a[..., :, None] * b[..., None, :], kx, 0), ky, 1)
+    top = P[X0 + xe, Y0 + ye] - P[X0, Y0 + ye] - P[X0 + xe, Y0] + P[X0, Y0]
     out += top * (px * py)
     # +-x faces: x = x_k +- w/2, lattice Yl, column of npz patches; window npy along y
     for sign in (1.0, -1.0):
         gx, gy = np.meshgrid(grid.xs + sign * w / 2, Yl, indexing="ij")
         G = column_sums(np.column_stack([gx.ravel(), gy.ravel()]), (sign, 0.0)).reshape(nx, len(Yl), M, N)
-        cs = np.zeros((len(Yl) + 1, nx, M, N))
-        np.cumsum(G.transpose(1, 0, 2, 3), axis=0, out=cs[1:])
-        out += (cs[y0i + npy] - cs[y0i]) * (py * pz)  # (ny, nx, M, N)
+        if ky == 1:
+            cs = np.zeros((len(Yl) + 1, nx, M, N))
+            np.cumsum(G.transpose(1, 0, 2, 3), axis=0, out=cs[1:])
+        else:
+            cs = _strided_prefix(G.transpose(1, 0, 2, 3), ky, 0)
+        out += (cs[y0i + ye] - cs[y0i]) * (py * pz)  # (ny, nx, M, N)
     # +-y faces: y = y_k +- d/2, lattice Xl; window npx along x
     for sign in (1.0, -1.0):
         gx, gy = np.meshgrid(Xl, grid.ys + sign * d / 2, indexing="ij")
         G = column_sums(np.column_stack([gx.ravel(), gy.ravel()]), (0.0, sign)).reshape(len(Xl), ny, M, N)
-        cs = np.zeros((len(Xl) + 1, ny, M, N))
-        np.cumsum(G, axis=0, out=cs[1:])
-        win = cs[x0i + npx] - cs[x0i]  # (nx, ny, M, N)
+        if kx == 1:
+            cs = np.zeros((len(Xl) + 1, ny, M, N))
+            np.cumsum(G, axis=0, out=cs[1:])
+        else:
+            cs = _strided_prefix(G, kx, 0)
+        win = cs[x0i + xe] - cs[x0i]  # (nx, ny, M, N)
         out += win.transpose(1, 0, 2, 3) * (px * pz)
     return (k0 * out).reshape(nx * ny, M, N)
 
