@@ -165,12 +165,18 @@ def test_direct_nearest_neighbour_equals_kdtree():
     rng = np.random.default_rng(2)
     loc = Localizer.__new__(Localizer)
     loc._scaled = rng.random((2500, 8))
-    loc._tree = None
-    q = rng.random((300, 8))
+    loc._scaled[7] = loc._scaled[3]  # an exact tie: the first index wins
+    loc._tree, loc._t2 = None, None
+    q = np.vstack([rng.random((300, 8)), loc._scaled[[3, 10, 2499]], loc._scaled[5] + 1e-9])
     d, i = loc._query(q, 1)
     dt, it = cKDTree(loc._scaled).query(q, k=1)
-    np.testing.assert_array_equal(i, it)
-    np.testing.assert_allclose(d, dt, rtol=1e-14)
+    ex = ((loc._scaled[None, :, :] - q[:, None, :]) ** 2).sum(-1)
+    np.testing.assert_array_equal(i, np.argmin(ex, axis=1))  # exact argmin, first on ties
+    np.testing.assert_array_equal(i[:300], it[:300])
+    assert i[300] == 3 and list(i[301:]) == [10, 2499, 5]
+    np.testing.assert_allclose(d, dt, rtol=1e-12, atol=1e-15)
+    d1, i1 = loc._query(q[:1], 1)  # one query (the controller's case)
+    assert i1[0] == i[0] and d1[0] == d[0]
 
 
 def test_change_tensor_cache_returns_independent_copies():

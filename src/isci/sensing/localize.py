@@ -40,7 +40,7 @@ __all__ = ["LocateResult", "Localizer", "localization_study", "N_BEST_WEIGHTED",
 N_BEST_WEIGHTED = 4
 _QUAD_CLIP = 0.5
 _DIRECT_TABLE = 1 << 16  #: tables of at most this many entries (K F) answer 1-NN queries directly
-_DIRECT_BLOCK = 1 << 20  #: entries (queries x K x F) per block of the direct evaluation
+_DIRECT_BLOCK = 1 << 18  #: entries (queries x K) per block of the direct evaluation
 
 # least-squares fit of a 2-D quadratic on the 3 x 3 stencil, (6, 9)
 _U, _V = np.meshgrid([-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0])  # rows v (y), columns u (x)
@@ -102,6 +102,7 @@ class Localizer:
         self.unit = float(np.median(self.sigma0))
         self._scaled = self.table / self.unit
         self._tree = None
+        self._t2 = None  # |t_k|^2 of the scaled fingerprints (direct 1-NN)
         g = model.grid
         self.nx, self.ny, self.side = g.nx, g.ny, g.side_m
         self.room = (model.scenario.room.length_m, model.scenario.room.width_m)
@@ -119,17 +120,48 @@ class Localizer:
         """(distance, index) of the ``k`` nearest scaled fingerprints of scaled queries ``q`` (B, F)."""
         if k != 1 or self._scaled.size > _DIRECT_TABLE:
             return self.tree.query(q, k=k, workers=1 if len(q) < 64 else -1)
+        # screen by the expansion |t|^2 - 2 t.q + |q|^2 (one product), then the exact squared
+        # differences on the rows within its round-off of the minimum (normally one): every exact
+        # minimiser is among them, so the result is the exact argmin (first on ties)
         T = self._scaled
+        if self._t2 is None:
+            self._t2 = np.einsum("kf,kf->k", T, T)
+            self._t2max = float(self._t2.max()) if self._t2.size else 0.0
+        t2 = self._t2
+        q = np.atleast_2d(q)
+        if len(q) == 1:  # the controller's case: one query, few NumPy calls
+            q0 = q[0]
+            q2 = float(q0 @ q0)
+            s1 = t2 - 2.0 * (T @ q0)
+            s1 += q2
+            cand = np.flatnonzero(s1 <= s1.min() + (1e-12 * (self._t2max + q2) + 1e-300))
+            diff = T[cand] - q0
+            ex = diff[:, 0] * diff[:, 0]
+            for f in range(1, diff.shape[1]):
+                ex = ex + diff[:, f] * diff[:, f]
+            j = int(np.argmin(ex))
+            return np.sqrt(ex[j:j + 1]), cand[j:j + 1]
         idx = np.empty(len(q), np.intp)
         d2 = np.empty(len(q))
-        step = max(1, _DIRECT_BLOCK // max(T.size, 1))
+        step = max(1, _DIRECT_BLOCK // max(len(T), 1))
+        t2max = self._t2max
         for b0 in range(0, len(q), step):
             qb = q[b0:b0 + step]
-            diff = T[None, :, :] - qb[:, None, :]  # (b, K, F)
-            s = np.einsum("bkf,bkf->bk", diff, diff)
-            i = np.argmin(s, axis=1)
-            idx[b0:b0 + len(qb)] = i
-            d2[b0:b0 + len(qb)] = s[np.arange(len(qb)), i]
+            q2 = np.einsum("bf,bf->b", qb, qb)
+            s = t2[None, :] - 2.0 * (qb @ T.T) + q2[:, None]  # (b, K)
+            tol = 1e-12 * (t2max + q2) + 1e-300  # >> the expansion's round-off (~1e-16 of the scale)
+            near = s <= (s.min(axis=1) + tol)[:, None]
+            rb, kb = np.nonzero(near)  # row-major: candidates of each query in index order
+            diff = T[kb] - qb[rb]
+            ex = diff[:, 0] * diff[:, 0]
+            for f in range(1, diff.shape[1]):  # accumulated feature by feature, as the k-d tree does
+                ex = ex + diff[:, f] * diff[:, f]
+            # per query: the first candidate with the smallest exact value
+            order = np.lexsort((kb, ex, rb))
+            first_of_row = np.r_[True, rb[order][1:] != rb[order][:-1]]
+            sel = order[first_of_row]
+            idx[b0 + rb[sel]] = kb[sel]
+            d2[b0 + rb[sel]] = ex[sel]
         return np.sqrt(d2), idx
 
     # ------------------------------------------------------------------ pieces
