@@ -3,6 +3,8 @@
 * ``build_<e>m_median_s``: building the :class:`~isci.sensing.SensingModel` of the paper room
   (floor factors, body-patch lattice sums, shadow occlusion, change tensor D) at 0.10 m
   (2,500 candidates) and 0.05 m (10,000 candidates) floor elements. Target: < 5 s at 0.05 m.
+* ``build_0p025m_s``, ``table_method_0p025m`` (issue 13): 0.025 m elements, not a multiple of
+  the 0.05 m body patch; the lattice sums now cover it (common lattice pitch 0.025 m).
 * ``fixes_per_s_kdtree``: :meth:`Localizer.locate` (presence test + exact argmin of Eq. 9 by
   the k-d tree, all cores) on a batch of 100,000 noisy measurements at 0.05 m.
   ``fixes_per_s_bruteforce``: the same argmin by explicit NumPy evaluation of all K losses
@@ -46,6 +48,13 @@ def run() -> dict:
             model = SensingModel(system)
             res[f"build_{key}_candidates"] = int(model.K)
             res["table_method"] = model.table_method
+    s025 = sc.with_overrides({"sensing.floor_element_m": 0.025, "sensing.occlusion": "shadow"})
+    sys025 = System(s025)
+    t0 = time.perf_counter()
+    m025 = SensingModel(sys025)
+    res["build_0p025m_s"] = time.perf_counter() - t0
+    res["table_method_0p025m"] = m025.table_method
+    del m025, sys025
     system = model.system
     p = system.baseline_powers()
     rng = np.random.default_rng(0)
