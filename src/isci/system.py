@@ -273,6 +273,9 @@ class System:
     def region_metrics(self, powers_w) -> dict:
         """REGION statistics (see :func:`isci.metrics.region_stats`) for the three regions."""
         p = self._p(powers_w)
+        if self._gain is None:  # H = kappa E: one product serves both maps (the same values as below)
+            e = self.illum_per_w @ p
+            return region_metrics(snr(self.received_w_per_lx * e, self.noise), e, self.masks)
         return region_metrics(self.snr(p), self.illuminance(p), self.masks)
 
     # ------------------------------------------------------------------ JSON sections
