@@ -118,7 +118,7 @@ class Localizer:
 
     def _query(self, q, k: int = 1):
         """(distance, index) of the ``k`` nearest scaled fingerprints of scaled queries ``q`` (B, F)."""
-        if k != 1 or self._scaled.size > _DIRECT_TABLE:
+        if k != 1 or self._scaled.size > _DIRECT_TABLE or not np.isfinite(q).all():
             return self.tree.query(q, k=k, workers=1 if len(q) < 64 else -1)
         # screen by the expansion |t|^2 - 2 t.q + |q|^2 (one product), then the exact squared
         # differences on the rows within its round-off of the minimum (normally one): every exact
