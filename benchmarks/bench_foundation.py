@@ -25,21 +25,28 @@ import time
 from pathlib import Path
 
 FLOOR_50M = Path(__file__).resolve().parent / "scenarios" / "floor_50m_random.toml"
+FLOOR_50M_GRID = Path(__file__).resolve().parent / "scenarios" / "floor_50m_grid.toml"
 
 
-def evaluate_floor_50m() -> dict:
-    """One ``isci evaluate`` of the 50 x 50 m floor in a child process: wall s, peak RSS, exit status."""
+def evaluate_floor_50m(path: Path = FLOOR_50M, key: str = "evaluate_50m_400led") -> dict:
+    """One ``isci evaluate`` of a 50 x 50 m floor in a child process: wall s, peak RSS, exit status.
+
+    ``floor_50m_random.toml`` (infeasible: diagnosis and fallback) under ``evaluate_50m_400led_*``;
+    ``floor_50m_grid.toml`` (a 2.5 m grid, feasible: the SNR-dB refinement runs) under
+    ``evaluate_50m_grid_*``. The peak is the largest child so far (``ru_maxrss`` of the
+    children): run the random floor first.
+    """
     with tempfile.TemporaryDirectory() as d:
         before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
         t0 = time.perf_counter()
-        r = subprocess.run([sys.executable, "-m", "isci", "evaluate", str(FLOOR_50M), "--json", f"{d}/r.json"],
+        r = subprocess.run([sys.executable, "-m", "isci", "evaluate", str(path), "--json", f"{d}/r.json"],
                            capture_output=True, text=True)
         wall = time.perf_counter() - t0
         peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return {"evaluate_50m_400led_wall_s": wall, "evaluate_50m_400led_peak_mb": peak_kb / 1024.0,
-            "evaluate_50m_400led_peak_is_child_max": peak_kb >= before, "evaluate_50m_400led_exit": r.returncode,
-            "evaluate_50m_400led_target_s": 5.0, "evaluate_50m_400led_target_mb": 1536.0,
-            "load_average_1min": float(os.getloadavg()[0])}
+    return {f"{key}_wall_s": wall, f"{key}_peak_mb": peak_kb / 1024.0,
+            f"{key}_peak_grew": peak_kb > before, f"{key}_exit": r.returncode,
+            f"{key}_target_s": 5.0, f"{key}_target_mb": 1536.0,
+            f"{key}_load_average_1min": float(os.getloadavg()[0])}
 
 
 def run() -> dict:
@@ -65,6 +72,7 @@ def run() -> dict:
     res["target_0p01m_s"] = 1.0
     res["meets_target"] = res["baseline_eval_0p01m_median_s"] < 1.0
     res.update(evaluate_floor_50m())
+    res.update(evaluate_floor_50m(FLOOR_50M_GRID, "evaluate_50m_grid"))
     return res
 
 
