@@ -228,8 +228,7 @@ def test_region_row_blocks_equal_the_float64_reference(monkeypatch, over):
     fast = System(sc)
     monkeypatch.setattr(modes_mod, "COPY_LIMIT_BYTES", 0)  # force the large-floor path
     rep_fast, res_fast = evaluate_report(fast)
-    if over:  # infeasible modes (the 50 x 50 m case): the gain matrix was never formed
-        assert fast._gain is None
+    assert fast._gain is None  # the gain matrix was never formed (nor any (L, M) gain copy above the limit)
     monkeypatch.setattr(modes_mod, "COPY_LIMIT_BYTES", 1 << 60)  # reference: copies of dense matrices
     ref = System(sc)
     H, E = _reference_matrices(sc)

@@ -165,6 +165,15 @@ class System:
     def gain(self, value) -> None:
         self._gain = value
 
+    def gain_rows(self, rows) -> np.ndarray:
+        """``gain[rows]`` (rows: a boolean mask or indices) without forming the full gain matrix
+        when it is ``received_w_per_lx * illum_per_w`` (the same values, entry by entry)."""
+        if self._gain is None:
+            out = self.illum_per_w[rows]
+            out *= self.received_w_per_lx
+            return out
+        return self._gain[rows]
+
     @property
     def gain_los(self) -> np.ndarray:
         """The LOS part of :attr:`gain` (equal to it without reflections), W/W."""

@@ -242,6 +242,12 @@ _PROBLEM_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 COPY_LIMIT_BYTES = 64 * 2**20
 
 
+def _gain_rows(system, mask) -> np.ndarray:
+    """``system.gain[mask]`` without materialising the System's full gain when it can (issue 13)."""
+    f = getattr(system, "gain_rows", None)
+    return f(mask) if f is not None else system.gain[mask]
+
+
 def _large(system, mask) -> bool:
     return int(np.count_nonzero(mask)) * system.n_leds * 8 > COPY_LIMIT_BYTES
 
@@ -264,7 +270,7 @@ def uniformity_from_system(system) -> GridProblem:
         E = system.illum_per_w[I]
         prob = uniformity_problem(E, np.zeros((0, E.shape[1])), md.e_min_u, md.e_max_u, led.p_min_w, led.p_max_w,
                                   system.xy[I])
-        prob.Q = c * c * variance_matrix(system.gain[I])
+        prob.Q = c * c * variance_matrix(_gain_rows(system, I))
         return prob
     rows = np.flatnonzero(I)
     E = system.illum_per_w
@@ -289,7 +295,7 @@ def enhanced_from_system(system) -> GridProblem:
     led, md = sc.leds, sc.modes
     W = system.masks["activity"]
     if not _large(system, W):
-        return enhanced_problem(system.illum_per_w[W], system.gain[W], system.required_received_power_w,
+        return enhanced_problem(system.illum_per_w[W], _gain_rows(system, W), system.required_received_power_w,
                                 md.e_min_e, md.e_max_e, led.p_min_w, led.p_max_w, system.xy[W])
     rows = np.flatnonzero(W)
     E = system.illum_per_w
@@ -396,7 +402,7 @@ def uniformity_snr_db(system, qp: ModeResult, problem: GridProblem | None = None
     problem = system_problems(system)["uniformity"] if problem is None else problem
     I = system.masks["receiving"]
     base = system.baseline_powers()
-    ref = minimise_snr_db_variance(problem, system.gain[I], system.noise, {"qp": qp.powers_w, "baseline": base},
+    ref = minimise_snr_db_variance(problem, _gain_rows(system, I), system.noise, {"qp": qp.powers_w, "baseline": base},
                                    backend)
     # final choice on the reported metric itself (guards against round-off in the comparison)
     cands = {"qp": qp.powers_w, "scp": ref.p}
