@@ -41,6 +41,9 @@ __all__ = ["BodyPatches", "body_patches", "patch_sum_gain", "lattice_body_gain",
            "footprint_x_intervals"]
 
 
+_PATCH_BLOCK = 1 << 17  #: elements (positions x ceiling points x patches) per sub-block of patch_sum_gain
+
+
 class BodyPatches:
     """Patches of a cuboid body, relative to the footprint centre on the floor.
 
@@ -141,36 +144,74 @@ def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2
     -------
     ndarray (B, M, N), dimensionless (W received per W emitted).
 
-    Memory: temporaries of B x P x (M + N) float64, e.g. 64 x 924 x 16 x 8 B = 7.6 MB
-    per array for a block of 64 positions.
+    Memory: temporaries of b x (M + N) x P float64 for sub-blocks of b positions with
+    ``b (M + N) P <= _PATCH_BLOCK`` (e.g. 8 x 16 x 924 x 8 B = 0.9 MB per array). The patch axis (P, the long one) is innermost, and each
+    face's normal is axis-aligned, so ``n . (S - q)`` is one component per face (no products
+    with zero normal components).
     """
     xy = np.asarray(xy, float).reshape(-1, 2)
     led = np.asarray(led_xyz, float).reshape(-1, 3)
     pd = np.asarray(pd_xyz, float).reshape(-1, 3)
-    M = len(led)
     S = np.vstack([led, pd])  # (S, 3) ceiling points
+    step = max(1, _PATCH_BLOCK // max(S.shape[0] * patches.n, 1))
+    if len(xy) > step:  # sub-blocks of ~1 MB temporaries (cache-sized; large temporaries cost page faults)
+        return np.concatenate([patch_sum_gain(xy[b:b + step], patches, led, pd, m, rho, pd_area_m2, fov_rad, g,
+                                              filter_gain, luminaire) for b in range(0, len(xy), step)])
+    M = len(led)
     off, nrm = patches.offset, patches.normal
     qx = xy[:, 0:1] + off[None, :, 0]  # (B, P)
     qy = xy[:, 1:2] + off[None, :, 1]
-    vz = S[None, :, 2] - off[:, 2:3]  # (P, S): height of the ceiling point above the patch
-    vx = S[None, None, :, 0] - qx[..., None]  # (B, P, S)
-    vy = S[None, None, :, 1] - qy[..., None]
-    d2 = vx * vx + vy * vy + vz * vz
-    dot = nrm[None, :, 0:1] * vx + nrm[None, :, 1:2] * vy + (nrm[:, 2:3] * vz)  # n . (S - q)
-    np.maximum(dot, 0.0, out=dot)
+    vz = S[:, 2:3] - off[None, :, 2]  # (S, P): height of the ceiling point above the patch
+    vx = S[None, :, 0:1] - qx[:, None, :]  # (B, S, P)
+    vy = S[None, :, 1:2] - qy[:, None, :]
+    d2 = vx * vx + vy * vy
+    d2 += vz * vz
+    dot = _face_dot(nrm, vx, vy, vz)  # n . (S - q) >= 0, (B, S, P)
     # a = cos^m(phi) cos(alpha) / d^2 = vz^m dot / d^(m+3); b = vz dot / d^4 * T_s g [FOV]
-    f = dot * vz / (d2 * d2)  # m = 1 form for every column
+    f = dot * vz
+    f /= d2 * d2  # m = 1 form for every row
     if luminaire is not None:
-        u = np.stack([-vx[..., :M], -vy[..., :M], -np.broadcast_to(vz[:, :M], vx[..., :M].shape)], axis=-1)
-        f[..., :M] = luminaire.pattern(u, m) * dot[..., :M] / (d2[..., :M] * np.sqrt(d2[..., :M]))
+        u = np.stack([-vx[:, :M], -vy[:, :M], -np.broadcast_to(vz[:M], vx[:, :M].shape)], axis=-1)
+        f[:, :M] = luminaire.pattern(u, m) * dot[:, :M] / (d2[:, :M] * np.sqrt(d2[:, :M]))
     elif m != 1.0:
-        f[..., :M] *= np.power(vz[:, :M] / np.sqrt(d2[..., :M]), m - 1.0)
+        f[:, :M] *= np.power(vz[:M] / np.sqrt(d2[:, :M]), m - 1.0)
     cos2 = math.cos(fov_rad) ** 2
-    fov_ok = (vz[:, M:] > 0) & (vz[:, M:] * vz[:, M:] >= (cos2 - 1e-12) * d2[..., M:])
-    fb = np.where(fov_ok, f[..., M:], 0.0) * (filter_gain * g)
+    vzp = vz[M:]
+    fov_ok = (vzp > 0) & (vzp * vzp >= (cos2 - 1e-12) * d2[:, M:])
+    fb = np.where(fov_ok, f[:, M:], 0.0)  # (B, N, P)
+    fb *= filter_gain * g
     ca = rho * (m + 1.0) * pd_area_m2 / (2.0 * math.pi**2) * patches.area  # (P,)
-    fa = f[..., :M] * ca[None, :, None]
-    return np.matmul(fa.transpose(0, 2, 1), fb)
+    fa = f[:, :M] * ca  # (B, M, P)
+    return np.matmul(fa, fb.transpose(0, 2, 1))
+
+
+def _face_dot(normal, vx, vy, vz):
+    """``max(n . v, 0)`` for axis-aligned unit normals ``normal`` (P, 3) and vectors with the
+    patch axis last: ``vx``, ``vy`` (..., P), ``vz`` broadcastable to them. One component per
+    patch instead of a three-term dot product."""
+    out = np.empty(np.broadcast_shapes(vx.shape, vz.shape))
+    done = np.zeros(len(normal), bool)
+    for k, comp in enumerate((vx, vy, vz)):
+        for sign in (1.0, -1.0):
+            sel = normal[:, k] == sign
+            if sel.any():
+                idx = np.flatnonzero(sel)
+                a, b = idx[0], idx[-1] + 1
+                if b - a == idx.size:  # a contiguous run (the faces are stored face by face)
+                    c = np.broadcast_to(comp, out.shape)[..., a:b]
+                    out[..., a:b] = c if sign > 0 else -c
+                else:
+                    c = np.broadcast_to(comp, out.shape)[..., idx]
+                    out[..., idx] = c if sign > 0 else -c
+                done |= sel
+    if not done.all():  # a normal that is not axis-aligned: the general dot product
+        rest = np.flatnonzero(~done)
+        n = normal[rest]
+        out[..., rest] = (n[:, 0] * np.broadcast_to(vx, out.shape)[..., rest]
+                          + n[:, 1] * np.broadcast_to(vy, out.shape)[..., rest]
+                          + n[:, 2] * np.broadcast_to(vz, out.shape)[..., rest])
+    np.maximum(out, 0.0, out=out)
+    return out
 
 
 def _commensurate(side, pitch):
@@ -179,13 +220,47 @@ def _commensurate(side, pitch):
     return ri if ri >= 1 and abs(r - ri) < 1e-9 * max(1.0, r) else None
 
 
+_MAX_SUBDIV = 8  #: largest k of a common lattice of pitch ``patch pitch / k``
+
+
+def _lattice_ratio(side, pitch):
+    """``(r, k)`` with ``side = r q`` and ``pitch = k q`` for a common pitch ``q`` (k <= 8), or None.
+
+    k = 1 is the commensurate case (the element side a multiple of the patch pitch); e.g. a
+    0.025 m element with 0.05 m patches gives (1, 2): lattice pitch 0.025 m, each candidate's
+    patches every second lattice point.
+    """
+    for k in range(1, _MAX_SUBDIV + 1):
+        r = _commensurate(side * k, pitch)
+        if r is not None:
+            return r, k
+    return None
+
+
+def _strided_prefix(F, k, axis):
+    """Prefix sums of ``F`` along ``axis`` within each residue class modulo ``k``, with ``k``
+    leading zeros: ``C[t + k] = F[t] + C[t]``, so the sum of ``F[t0], F[t0 + k], ..., F[t1]`` is
+    ``C[t1 + k] - C[t0]`` (k = 1: the ordinary prefix sum with one leading zero)."""
+    F = np.moveaxis(F, axis, 0)
+    n = F.shape[0]
+    n_pad = -(-n // k) * k
+    C = np.zeros((n_pad + k,) + F.shape[1:])
+    C[k:k + n] = F
+    body = C[k:].reshape((n_pad // k, k) + F.shape[1:])
+    np.cumsum(body, axis=0, out=body)
+    return np.moveaxis(C, 0, axis)
+
+
 def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2, fov_rad, n,
                       filter_gain=1.0, luminaire=None):
     """Body-patch gain at every candidate (floor-element centre) via lattice sums, (K, M, N).
 
-    Equivalent to :func:`patch_sum_gain` at ``grid.xy`` when the element side is an integer
-    multiple of the patch pitch along x and y (true for the defaults: 0.05 or 0.10 m elements,
-    0.05 m patches); returns ``None`` otherwise (the caller falls back to the direct sum).
+    Equivalent to :func:`patch_sum_gain` at ``grid.xy`` when the element side and the patch
+    pitch have a common lattice pitch ``q`` (side = r q, pitch = k q with k <= 8) along x and y:
+    the defaults (0.05 or 0.10 m elements, 0.05 m patches, k = 1) and e.g. 0.025 m elements
+    (k = 2: each candidate's patches lie on every second lattice point, summed by per-residue
+    prefix sums, :func:`_strided_prefix`); returns ``None`` otherwise (the caller falls back to
+    the direct sum).
 
     Every patch of every candidate then lies on one of five lattices (one per face), e.g. the
     +x faces of all candidates are the points ``(x_k + w/2, y0 + c_y0 + a p_y, z_b)``. The
@@ -207,18 +282,20 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
     from .nlos import emitter_factor, receiver_factor
 
     s = grid.side_m
-    rx = _commensurate(s, patches.pitch[0])
-    ry = _commensurate(s, patches.pitch[1])
-    if rx is None or ry is None:
+    ratx = _lattice_ratio(s, patches.pitch[0])
+    raty = _lattice_ratio(s, patches.pitch[1])
+    if ratx is None or raty is None:
         return None
+    (rx, kx), (ry, ky) = ratx, raty
     led = np.asarray(led_xyz, float).reshape(-1, 3)
     pd = np.asarray(pd_xyz, float).reshape(-1, 3)
     M, N = len(led), len(pd)
     (npx, npy, _), (px, py, pz), (cx, cy, cz) = patches.counts, patches.pitch, patches.centres
     w, d, h = patches.width_m, patches.depth_m, patches.height_m
     nx, ny = grid.nx, grid.ny
-    Xl = grid.x0 + cx[0] + px * np.arange((nx - 1) * rx + npx)  # x lattice of top / +-y faces
-    Yl = grid.y0 + cy[0] + py * np.arange((ny - 1) * ry + npy)  # y lattice of top / +-x faces
+    # lattices of pitch q = p / k: candidate ix's patch a sits at lattice index ix r + a k
+    Xl = grid.x0 + cx[0] + (px / kx) * np.arange((nx - 1) * rx + (npx - 1) * kx + 1)  # top / +-y faces
+    Yl = grid.y0 + cy[0] + (py / ky) * np.arange((ny - 1) * ry + (npy - 1) * ky + 1)  # top / +-x faces
     k0 = rho * (m + 1.0) * pd_area_m2 / (2.0 * math.pi**2)
     ix = np.arange(nx)
     iy = np.arange(ny)
@@ -237,29 +314,36 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
         On a side face the normal is horizontal, so ``n . (S - q)`` and the horizontal distance
         are the same for every patch of a column; only ``z_S - z`` changes:
         ``a = (z_S - z)^m n.(S - q) / d^(m+3)``, ``b = (z_S - z) n.(S - q) T_s g / d^4`` inside the FOV.
-        Slabs of 4,096 columns keep the (C, npz, M + N) temporaries in cache.
+        Slabs of 512 columns keep the (C, M + N, npz) temporaries (1.1 MB) in cache (larger
+        slabs are several times slower: fresh pages for every temporary); the patch
+        rows (z, the axis summed over) are innermost, so the batched product contracts
+        contiguous rows. ``n . (S - q)`` is the same for the whole column and is applied to the
+        (M, N) sums, not to every patch.
         """
         out = np.empty((len(cols_xy), M, N))
-        vz = S[None, :, 2] - cz[:, None]  # (Z, S)
+        vz = S[:, 2:3] - cz[None, :]  # (S, Z)
         vz2 = vz * vz
-        for c0 in range(0, len(cols_xy), 4096):
-            q = cols_xy[c0:c0 + 4096]
+        lim = (cos2 - 1e-12)
+        for c0 in range(0, len(cols_xy), 512):
+            q = cols_xy[c0:c0 + 512]
             rx_ = S[None, :, 0] - q[:, 0:1]  # (C, S)
             ry_ = S[None, :, 1] - q[:, 1:2]
             rho2 = rx_ * rx_ + ry_ * ry_
-            dot = np.maximum(normal[0] * rx_ + normal[1] * ry_, 0.0)
-            d2 = rho2[:, None, :] + vz2[None]  # (C, Z, S)
-            f = (dot[:, None, :] * vz[None]) / (d2 * d2)
-            fa = f[..., :M]
+            dot = np.maximum(normal[0] * rx_ + normal[1] * ry_, 0.0)  # (C, S)
+            d2 = rho2[:, :, None] + vz2[None]  # (C, S, Z)
+            f = vz / (d2 * d2)  # vz / d^4, without the column's n . (S - q)
+            fa = f[:, :M]
             if luminaire is not None:
-                shp = d2[..., :M].shape  # (C, Z, M)
-                u = np.stack([np.broadcast_to(-rx_[:, None, :M], shp), np.broadcast_to(-ry_[:, None, :M], shp),
-                              np.broadcast_to(-vz[None, :, :M], shp)], axis=-1)
-                fa = luminaire.pattern(u, m) * dot[:, None, :M] / (d2[..., :M] * np.sqrt(d2[..., :M]))
+                shp = d2[:, :M].shape  # (C, M, Z)
+                u = np.stack([np.broadcast_to(-rx_[:, :M, None], shp), np.broadcast_to(-ry_[:, :M, None], shp),
+                              np.broadcast_to(-vz[None, :M], shp)], axis=-1)
+                fa = luminaire.pattern(u, m) / (d2[:, :M] * np.sqrt(d2[:, :M]))
             elif m != 1.0:
-                fa = fa * np.power(vz[None, :, :M] / np.sqrt(d2[..., :M]), m - 1.0)
-            fb = np.where(vz2[None, :, M:] >= (cos2 - 1e-12) * d2[..., M:], f[..., M:], 0.0) * tg
-            out[c0:c0 + len(q)] = np.matmul(fa.transpose(0, 2, 1), fb)
+                fa = fa * np.power(vz[None, :M] / np.sqrt(d2[:, :M]), m - 1.0)
+            fb = np.where(vz2[None, M:] >= lim * d2[:, M:], f[:, M:], 0.0)  # (C, N, Z)
+            G = np.matmul(fa, fb.transpose(0, 2, 1))  # (C, M, N)
+            G *= dot[:, :M, None] * (dot[:, None, M:] * tg)
+            out[c0:c0 + len(q)] = G
         return out
 
     out = np.zeros((ny, nx, M, N))
@@ -267,27 +351,39 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
     gx, gy = np.meshgrid(Xl, Yl, indexing="ij")
     q = np.stack([gx, gy, np.full(gx.shape, h)], axis=-1)
     a, b = factors(q, (0.0, 0.0, 1.0))
-    F = a[..., :, None] * b[..., None, :]  # (nXl, nYl, M, N)
-    P = np.zeros((F.shape[0] + 1, F.shape[1] + 1, M, N))
-    P[1:, 1:] = F.cumsum(0).cumsum(1)
     x0i, y0i = ix * rx, iy * ry
     X0, Y0 = np.meshgrid(x0i, y0i)  # (ny, nx)
-    top = P[X0 + npx, Y0 + npy] - P[X0, Y0 + npy] - P[X0 + npx, Y0] + P[X0, Y0]
+    xe, ye = (npx - 1) * kx + kx, (npy - 1) * ky + ky  # window end offsets in the padded prefix sums
+    if kx == 1 and ky == 1:
+        P = np.zeros((a.shape[0] + 1, a.shape[1] + 1, M, N))
+        F = P[1:, 1:]
+        np.multiply(a[..., :, None], b[..., None, :], out=F)  # (nXl, nYl, M, N), in place
+        np.cumsum(F, axis=0, out=F)
+        np.cumsum(F, axis=1, out=F)
+    else:  # strided windows: prefix sums per residue class (a 0.025 m element with 0.05 m patches)
+        P = _strided_prefix(_strided_prefix(a[..., :, None] * b[..., None, :], kx, 0), ky, 1)
+    top = P[X0 + xe, Y0 + ye] - P[X0, Y0 + ye] - P[X0 + xe, Y0] + P[X0, Y0]
     out += top * (px * py)
     # +-x faces: x = x_k +- w/2, lattice Yl, column of npz patches; window npy along y
     for sign in (1.0, -1.0):
         gx, gy = np.meshgrid(grid.xs + sign * w / 2, Yl, indexing="ij")
         G = column_sums(np.column_stack([gx.ravel(), gy.ravel()]), (sign, 0.0)).reshape(nx, len(Yl), M, N)
-        cs = np.zeros((len(Yl) + 1, nx, M, N))
-        np.cumsum(G.transpose(1, 0, 2, 3), axis=0, out=cs[1:])
-        out += (cs[y0i + npy] - cs[y0i]) * (py * pz)  # (ny, nx, M, N)
+        if ky == 1:
+            cs = np.zeros((len(Yl) + 1, nx, M, N))
+            np.cumsum(G.transpose(1, 0, 2, 3), axis=0, out=cs[1:])
+        else:
+            cs = _strided_prefix(G.transpose(1, 0, 2, 3), ky, 0)
+        out += (cs[y0i + ye] - cs[y0i]) * (py * pz)  # (ny, nx, M, N)
     # +-y faces: y = y_k +- d/2, lattice Xl; window npx along x
     for sign in (1.0, -1.0):
         gx, gy = np.meshgrid(Xl, grid.ys + sign * d / 2, indexing="ij")
         G = column_sums(np.column_stack([gx.ravel(), gy.ravel()]), (0.0, sign)).reshape(len(Xl), ny, M, N)
-        cs = np.zeros((len(Xl) + 1, ny, M, N))
-        np.cumsum(G, axis=0, out=cs[1:])
-        win = cs[x0i + npx] - cs[x0i]  # (nx, ny, M, N)
+        if kx == 1:
+            cs = np.zeros((len(Xl) + 1, ny, M, N))
+            np.cumsum(G, axis=0, out=cs[1:])
+        else:
+            cs = _strided_prefix(G, kx, 0)
+        win = cs[x0i + xe] - cs[x0i]  # (nx, ny, M, N)
         out += win.transpose(1, 0, 2, 3) * (px * pz)
     return (k0 * out).reshape(nx * ny, M, N)
 

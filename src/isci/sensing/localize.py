@@ -3,7 +3,11 @@
 Loss (Eq. 9): ``L_k = sum_j (DeltaP_actual_j - DeltaP_pred_j(x_k))^2`` is the squared
 Euclidean distance between the measured feature vector and row k of the table, so the
 exact argmin (Eq. 10) is a nearest-neighbour query: a k-d tree
-(:class:`scipy.spatial.cKDTree`) over the K fingerprints, built once per power vector.
+(:class:`scipy.spatial.cKDTree`) over the K fingerprints, built once per power vector and
+only when needed: for small tables (``K F <= _DIRECT_TABLE``, e.g. the paper's 2,500 x 8) and
+one nearest neighbour the squared distances are evaluated directly (``sum_f (t_kf - q_f)^2`` in
+the tree's scaled units, first minimum on ties), which is exact as well and keeps SciPy's
+spatial module out of the closed loop.
 
 Presence detection: in an empty room each measured feature is ``|e_j|`` with
 ``e_j ~ N(0, sigma0_j^2)`` independent (sigma0 from :meth:`SensingModel.null_sigma`:
@@ -27,14 +31,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
-from scipy.special import chdtri  # chi-square inverse survival function; avoids importing scipy.stats (~0.4 s)
+
+from ..physics.noise import chi2_isf as chdtri  # chi-square ISF (same arguments as scipy.special.chdtri)
 
 __all__ = ["LocateResult", "Localizer", "localization_study", "N_BEST_WEIGHTED", "MIN_DETECTABLE_FRACTION",
            "presence_detectability", "require_no_user_detectable"]
 
 N_BEST_WEIGHTED = 4
 _QUAD_CLIP = 0.5
+_DIRECT_TABLE = 1 << 16  #: tables of at most this many entries (K F) answer 1-NN queries directly
+_DIRECT_BLOCK = 1 << 18  #: entries (queries x K) per block of the direct evaluation
 
 # least-squares fit of a 2-D quadratic on the 3 x 3 stencil, (6, 9)
 _U, _V = np.meshgrid([-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0])  # rows v (y), columns u (x)
@@ -94,10 +100,69 @@ class Localizer:
         self.threshold = float(chdtri(self.n_features, self.false_alarm_rate))
         # the tree works in units of the median noise std (a uniform scale: same argmin)
         self.unit = float(np.median(self.sigma0))
-        self.tree = cKDTree(self.table / self.unit)
+        self._scaled = self.table / self.unit
+        self._tree = None
+        self._t2 = None  # |t_k|^2 of the scaled fingerprints (direct 1-NN)
         g = model.grid
         self.nx, self.ny, self.side = g.nx, g.ny, g.side_m
         self.room = (model.scenario.room.length_m, model.scenario.room.width_m)
+
+    @property
+    def tree(self):
+        """k-d tree over the scaled fingerprints (:class:`scipy.spatial.cKDTree`, built on first use)."""
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(self._scaled)
+        return self._tree
+
+    def _query(self, q, k: int = 1):
+        """(distance, index) of the ``k`` nearest scaled fingerprints of scaled queries ``q`` (B, F)."""
+        if k != 1 or self._scaled.size > _DIRECT_TABLE or not np.isfinite(q).all():
+            return self.tree.query(q, k=k, workers=1 if len(q) < 64 else -1)
+        # screen by the expansion |t|^2 - 2 t.q + |q|^2 (one product), then the exact squared
+        # differences on the rows within its round-off of the minimum (normally one): every exact
+        # minimiser is among them, so the result is the exact argmin (first on ties)
+        T = self._scaled
+        if self._t2 is None:
+            self._t2 = np.einsum("kf,kf->k", T, T)
+            self._t2max = float(self._t2.max()) if self._t2.size else 0.0
+        t2 = self._t2
+        q = np.atleast_2d(q)
+        if len(q) == 1:  # the controller's case: one query, few NumPy calls
+            q0 = q[0]
+            q2 = float(q0 @ q0)
+            s1 = t2 - 2.0 * (T @ q0)
+            s1 += q2
+            cand = np.flatnonzero(s1 <= s1.min() + (1e-12 * (self._t2max + q2) + 1e-300))
+            diff = T[cand] - q0
+            ex = diff[:, 0] * diff[:, 0]
+            for f in range(1, diff.shape[1]):
+                ex = ex + diff[:, f] * diff[:, f]
+            j = int(np.argmin(ex))
+            return np.sqrt(ex[j:j + 1]), cand[j:j + 1]
+        idx = np.empty(len(q), np.intp)
+        d2 = np.empty(len(q))
+        step = max(1, _DIRECT_BLOCK // max(len(T), 1))
+        t2max = self._t2max
+        for b0 in range(0, len(q), step):
+            qb = q[b0:b0 + step]
+            q2 = np.einsum("bf,bf->b", qb, qb)
+            s = t2[None, :] - 2.0 * (qb @ T.T) + q2[:, None]  # (b, K)
+            tol = 1e-12 * (t2max + q2) + 1e-300  # >> the expansion's round-off (~1e-16 of the scale)
+            near = s <= (s.min(axis=1) + tol)[:, None]
+            rb, kb = np.nonzero(near)  # row-major: candidates of each query in index order
+            diff = T[kb] - qb[rb]
+            ex = diff[:, 0] * diff[:, 0]
+            for f in range(1, diff.shape[1]):  # accumulated feature by feature, as the k-d tree does
+                ex = ex + diff[:, f] * diff[:, f]
+            # per query: the first candidate with the smallest exact value
+            order = np.lexsort((kb, ex, rb))
+            first_of_row = np.r_[True, rb[order][1:] != rb[order][:-1]]
+            sel = order[first_of_row]
+            idx[b0 + rb[sel]] = kb[sel]
+            d2[b0 + rb[sel]] = ex[sel]
+        return np.sqrt(d2), idx
 
     # ------------------------------------------------------------------ pieces
     def statistic(self, meas) -> np.ndarray:
@@ -108,7 +173,7 @@ class Localizer:
     def nearest(self, meas, k: int = 1):
         """Exact argmin(s) of Eq. 9 by the k-d tree: (loss (B,[k]) W^2, index (B,[k]))."""
         q = np.atleast_2d(meas) / self.unit
-        dist, idx = self.tree.query(q, k=k, workers=1 if len(q) < 64 else -1)
+        dist, idx = self._query(q, k)
         return (dist * self.unit) ** 2, idx
 
     def brute_force(self, meas):
@@ -180,7 +245,7 @@ class Localizer:
             raise ValueError(f"measurement must have {self.n_features} features, got shape {np.shape(meas)}")
         z = m * self.inv_sigma0
         detected = np.einsum("bf,bf->b", z, z) > self.threshold
-        dist, idx = self.tree.query(m * (1.0 / self.unit), k=1, workers=1 if len(m) < 64 else -1)
+        dist, idx = self._query(m * (1.0 / self.unit), 1)
         loss = (dist * self.unit) ** 2
         if self.refine == "none":
             xy = np.take(self.candidates_xy, idx, axis=0)
