@@ -1045,6 +1045,9 @@ def resolve_base(data: dict) -> dict:
 def _section_model(name: str):
     f = Scenario.model_fields.get(name)
     ann = f.annotation if f is not None else None
+    if ann is not None and not isinstance(ann, type):  # an optional section, e.g. ``Office | None``
+        args = [a for a in getattr(ann, "__args__", ()) if a is not type(None)]
+        ann = args[0] if len(args) == 1 else None
     return ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
 
 

@@ -15,6 +15,20 @@ candidate that satisfies every row is optimal for the full problem.
 Warm start between steps: the HiGHS model stays alive; rows are kept (their lower bound is reset
 to the new ``req`` of their point, 0 when no longer required) so the dual simplex restarts from
 the last basis. The model is rebuilt when it holds more than ``max_rows`` rows.
+
+Keeping the last solution without a solve (``keep=True``, the default). If the new requirement
+is nowhere below the last solved one (``req >= req_last`` pointwise) and the last solution p*
+already meets it (every required row to ``tol``), p* is optimal for the new problem, and it is
+returned without calling HiGHS. Proof: the new feasible set F' is a subset of the last one F
+(each row's lower bound only grew) and contains p*. For ``move_cost = 0``, p* minimises sum p
+over F, hence over F'. For ``move_cost = c > 0`` the last problem was
+min_F sum p + c |p - q|_1 with the previous solution q, and the new one is min_F' sum p + c |p - p*|_1;
+for any p in F', sum p + c|p - p*| + c|p* - q| >= sum p + c|p - q| >= sum p* + c|p* - q| (triangle
+inequality, then optimality of p*), so sum p + c|p - p*| >= sum p*, the new objective at p*.
+On the office day 73 % of the re-solves have a requirement map identical to the last one (a
+person walking through other people's background bands changes nothing), so this removes most
+HiGHS calls (``kept`` counts them). Where HiGHS would have chosen another optimal vertex (ties),
+the kept solution is the other of two equally good answers.
 """
 
 from __future__ import annotations
@@ -31,13 +45,24 @@ from ..optimize.solvers import _new_highs
 __all__ = ["FloorLP", "LPResult", "personal_requirement"]
 
 
+def highspy_error():
+    """``highspy.HighsStatus.kError`` (highspy is imported by :func:`_new_highs` already)."""
+    import highspy
+
+    return highspy.HighsStatus.kError
+
+
 def personal_requirement(xs: np.ndarray, ys: np.ndarray, occ_xy: np.ndarray, radii_m, levels_lx) -> np.ndarray:
     """Required illuminance at every grid point from the occupants' personal zones, lx, (L,).
 
     A point at horizontal distance d from occupant j needs ``levels_lx[k]`` for the first k with
     ``d <= radii_m[k]`` (task disc, surround band, background band; EN 12464-1); the requirement
-    of a point is the largest over the occupants. Work: one window of the grid per occupant,
-    (2R/dx)^2 points each (about 2,000 at R = 4.4 m, dx = 0.2 m).
+    of a point is the largest over the occupants. Since the levels do not increase outwards,
+    that largest level is the level of the *nearest* occupant, so the map is computed as the
+    least squared distance to any occupant (one window of the grid per occupant,
+    (2R/dx)^2 points each, about 2,000 at R = 4.4 m, dx = 0.2 m) followed by one pass of the
+    levels over the grid. The result is identical, value for value, to taking the largest
+    level over the occupants one by one.
 
     Parameters
     ----------
@@ -46,27 +71,43 @@ def personal_requirement(xs: np.ndarray, ys: np.ndarray, occ_xy: np.ndarray, rad
     occ_xy : ndarray (n, 2)
         Positions of the occupants on the floor, m (no NaN).
     radii_m : sequence of float, increasing
-    levels_lx : sequence of float, same length, decreasing
+    levels_lx : sequence of float, same length, not increasing (``ValueError`` otherwise)
     """
     nx, ny = len(xs), len(ys)
+    levels = [float(v) for v in levels_lx]
+    radii = [float(r) for r in radii_m]
+    if len(levels) != len(radii) or any(b > a for a, b in zip(levels, levels[1:])) \
+            or any(b < a for a, b in zip(radii, radii[1:])):
+        raise ValueError("personal_requirement: radii must increase and levels must not increase outwards")
+    occ = np.asarray(occ_xy, dtype=float).reshape(-1, 2)
     req = np.zeros(ny * nx)
-    R = float(radii_m[-1])
-    for x, y in np.asarray(occ_xy, dtype=float).reshape(-1, 2):
-        i0, i1 = np.searchsorted(xs, x - R), np.searchsorted(xs, x + R, side="right")
-        j0, j1 = np.searchsorted(ys, y - R), np.searchsorted(ys, y + R, side="right")
+    if occ.shape[0] == 0:
+        return req
+    R = radii[-1]
+    i0s, i1s = np.searchsorted(xs, occ[:, 0] - R), np.searchsorted(xs, occ[:, 0] + R, side="right")
+    j0s, j1s = np.searchsorted(ys, occ[:, 1] - R), np.searchsorted(ys, occ[:, 1] + R, side="right")
+    d2 = np.full((ny, nx), np.inf)  # least squared distance to an occupant, m^2 (inf: none within R)
+    for (x, y), i0, i1, j0, j1 in zip(occ, i0s, i1s, j0s, j1s):
         if i1 <= i0 or j1 <= j0:
             continue
-        d2 = (xs[i0:i1][None, :] - x) ** 2 + (ys[j0:j1][:, None] - y) ** 2
-        lvl = np.zeros_like(d2)
-        for r, v in zip(reversed(radii_m), reversed(levels_lx)):
-            lvl = np.where(d2 <= r * r, v, lvl)
-        win = req.reshape(ny, nx)[j0:j1, i0:i1]
-        np.maximum(win, lvl, out=win)
+        win = d2[j0:j1, i0:i1]
+        np.minimum(win, (xs[i0:i1][None, :] - x) ** 2 + (ys[j0:j1][:, None] - y) ** 2, out=win)
+    d2 = d2.ravel()
+    for r, v in zip(reversed(radii), reversed(levels)):  # innermost radius last: it wins
+        req[d2 <= r * r] = v
     return req
 
 
 class _NoVerdict(Exception):
     pass
+
+
+#: Whether HiGHS may run this process's floor LPs on one thread. One thread gives the same
+#: iterates (bitwise, measured on the office day) about 15 % faster than the default pool of
+#: 2 threads (no parallel work in a small dual simplex, only synchronisation). HiGHS refuses a
+#: thread count different from its global scheduler's once that is started (status "Not Set"),
+#: so after the first refusal the default is used.
+_ONE_THREAD = [True]
 
 
 @dataclass
@@ -97,10 +138,13 @@ class FloorLP:
         With it the LP minimises ``sum p + move_cost * sum |p - p_prev|`` through M extra
         variables ``u >= |p - p_prev|`` (2 M rows), which stops the optimum hopping between
         equivalent vertices when an occupant moves a little.
+    keep : bool
+        Return the last solution without a solve when it is provably still optimal (module
+        docstring); ``False`` calls HiGHS on every warm solve (the reference behaviour).
     """
 
     def __init__(self, e_cut: sparse.csr_matrix, p_min: float, p_max: float, tol: float = 1e-6,
-                 max_rows: int = 4000, move_cost: float = 0.0):
+                 max_rows: int = 4000, move_cost: float = 0.0, keep: bool = True):
         self.E = sparse.csr_matrix(e_cut)
         self.L, self.M = self.E.shape
         self.p_min, self.p_max = float(p_min), float(p_max)
@@ -112,12 +156,20 @@ class FloorLP:
         self.cluster = np.asarray(self.E.argmax(axis=1)).ravel()
         self._h = None
         self.retries = 0
+        self.keep = bool(keep)
+        self.kept = 0  # warm solves answered by the last solution (no HiGHS call)
+        self.runs = 0  # HiGHS runs
+        self._last_req: np.ndarray | None = None  # requirement of the last solution, lx (L,)
+        self._last_y: np.ndarray | None = None  # E_cut @ p of the last solution, lx (L,)
         self._row_points = np.zeros(0, dtype=np.int64)
         self._in_model = np.full(self.L, -1, dtype=np.int64)
 
     # --------------------------------------------------------------- HiGHS model
     def _fresh(self) -> None:
         h = _new_highs()
+        self._one_thread = _ONE_THREAD[0]
+        if self._one_thread:
+            h.setOptionValue("threads", 1)
         h.setOptionValue("primal_feasibility_tolerance", 1e-9)
         h.setOptionValue("dual_feasibility_tolerance", 1e-9)
         M = self.M
@@ -169,20 +221,48 @@ class FloorLP:
         If HiGHS ends a warm solve without a verdict (status "Unknown", seen rarely after many
         bound changes), the model is rebuilt and solved cold once; ``retries`` counts these.
         """
+        req = np.asarray(req, dtype=float)
+        if warm and self.keep and self._last_req is not None:
+            kept = self._keep_last(req)
+            if kept is not None:
+                return kept
+        self._last_req = self._last_y = None
         try:
-            return self._solve(req, warm)
+            res = self._solve(req, warm)
         except _NoVerdict:
             if not warm:
                 raise SolverError("HiGHS: no verdict on the floor LP, cold start") from None
             self.retries += 1
-            return self._solve(req, False)
+            res = self._solve(req, False)
+        if res.status == "optimal":
+            self._last_req = req.copy()
+        return res
+
+    def _keep_last(self, req: np.ndarray) -> LPResult | None:
+        """The last solution if it is provably optimal for ``req`` (module docstring), else None.
+
+        Work: three vectorised passes over the L points (no sparse product: ``E_cut @ p`` of the
+        last solution is stored).
+        """
+        t0 = time.perf_counter()
+        if not np.all(req >= self._last_req):
+            return None
+        need = req > 0
+        r = req[need]
+        rel = (r - self._last_y[need]) / r
+        worst = float(rel.max()) if rel.size else 0.0
+        if worst > self.tol:
+            return None
+        self.kept += 1
+        return LPResult(self._prev.copy(), "optimal", 0, len(self._row_points), time.perf_counter() - t0,
+                        max(worst, 0.0))
 
     def _solve(self, req: np.ndarray, warm: bool) -> LPResult:
         t0 = time.perf_counter()
-        req = np.asarray(req, dtype=float)
         need = np.flatnonzero(req > 0)
         if need.size == 0:
             self._prev = np.full(self.M, self.p_min)
+            self._last_y = self.E @ self._prev
             return LPResult(np.full(self.M, self.p_min), "optimal", 0, 0, time.perf_counter() - t0, 0.0)
         if self._h is None or not warm or len(self._row_points) > self.max_rows:
             self._fresh()
@@ -193,7 +273,6 @@ class FloorLP:
             i = np.arange(M, dtype=np.int32)
             self._h.changeRowsBounds(M, i, np.full(M, -inf), self._prev.copy())
             self._h.changeRowsBounds(M, i + M, self._prev.copy(), np.full(M, inf))
-        E_need = self.E[need]
         r_need = req[need]
         p = None
         rounds = 0
@@ -203,7 +282,13 @@ class FloorLP:
             if p is None and len(self._row_points) == 0:
                 p = self._prev.copy() if self.move_cost > 0 else np.full(self.M, self.p_min)
             else:
-                self._h.run()
+                if self._h.run() == highspy_error() and self._one_thread \
+                        and self._h.modelStatusToString(self._h.getModelStatus()) == "Not Set":
+                    _ONE_THREAD[0] = False  # the scheduler runs more threads: use them
+                    self._one_thread = False
+                    self._h.setOptionValue("threads", 0)
+                    self._h.run()
+                self.runs += 1
                 st = self._h.getModelStatus()
                 name = self._h.modelStatusToString(st)
                 if name != "Optimal":
@@ -212,7 +297,8 @@ class FloorLP:
                                         time.perf_counter() - t0, float("nan"))
                     raise _NoVerdict(f"HiGHS: {name} on the floor LP ({len(self._row_points)} rows)")
                 p = np.clip(np.asarray(self._h.getSolution().col_value, dtype=float)[: self.M], self.p_min, self.p_max)
-            rel = (r_need - E_need @ p) / r_need
+            y = self.E @ p  # all L rows: one CSR product, cheaper than extracting the required rows
+            rel = (r_need - y[need]) / r_need
             viol = rel > self.tol
             worst = float(rel.max())
             if not viol.any():
@@ -228,4 +314,5 @@ class FloorLP:
             if rounds > 200:
                 raise SolverError("floor LP: constraint generation did not converge in 200 rounds")
         self._prev = p.copy()
+        self._last_y = y
         return LPResult(p, "optimal", rounds, len(self._row_points), time.perf_counter() - t0, max(worst, 0.0))

@@ -40,7 +40,7 @@ from .lp import FloorLP, personal_requirement
 from .schedule import Schedule
 
 __all__ = ["PowerTrace", "fixed_power_w", "fixed", "zone_occupancy", "zones", "paper_rule", "PersonalZones",
-           "personal_zones", "zone_hold"]
+           "personal_zones", "zone_hold", "unchanged_steps"]
 
 
 @dataclass
@@ -145,10 +145,10 @@ def paper_rule(floor: Floor, sched: Schedule, lp: FloorLP | None = None) -> Powe
 class PersonalZones:
     """isci's personal-zone controller (oracle positions in, powers out), one :meth:`step` per time step."""
 
-    def __init__(self, floor: Floor):
+    def __init__(self, floor: Floor, keep: bool = True):
         o = floor.scenario.office
         self.floor = floor
-        self.lp = FloorLP(floor.e_sparse, floor.p_min_w, floor.p_max_w, move_cost=o.move_cost)
+        self.lp = FloorLP(floor.e_sparse, floor.p_min_w, floor.p_max_w, move_cost=o.move_cost, keep=keep)
         r1 = o.task_radius_m
         self.radii = (r1, r1 + o.surround_width_m, r1 + o.surround_width_m + o.background_width_m)
         self.levels = (o.task_lx, o.surround_lx, o.background_lx)
@@ -209,21 +209,51 @@ class PersonalZones:
         return True
 
 
-def personal_zones(floor: Floor, sched: Schedule) -> PowerTrace:
-    ctl = PersonalZones(floor)
-    steps, powers, step_s = [0], [ctl.powers_w.copy()], []
-    for k in range(len(sched.t_s)):
+def unchanged_steps(xy: np.ndarray, still_m: float) -> np.ndarray:
+    """(T,) bool: steps at which :meth:`PersonalZones.step` cannot see a material change.
+
+    Step k >= 1 is unchanged when every position equals the one of step k-1 (NaN for NaN) and
+    nobody was walking at step k-1 (moved more than ``still_m`` between k-2 and k-1). Then the
+    walking flags of k equal those of k-1 (all False) and the positions equal, so the test of
+    step k has the inputs of step k-1, which found no change or solved for exactly them.
+    Work: a few (T, N) passes; ``xy`` is (T, N, 2).
+    """
+    T = xy.shape[0]
+    out = np.zeros(T, dtype=bool)
+    if T < 2:
+        return out
+    a, b = xy[1:], xy[:-1]
+    same = np.all((a == b) | (np.isnan(a) & np.isnan(b)), axis=(1, 2))  # (T-1,): step k vs k-1
+    with np.errstate(invalid="ignore"):
+        moved = ((a - b) ** 2).sum(axis=2) > still_m ** 2  # (T-1, N): walking at step k (k >= 1)
+    walked_before = np.zeros(T - 1, dtype=bool)
+    walked_before[1:] = moved[:-1].any(axis=1)  # someone walking at step k-1
+    out[1:] = same & ~walked_before
+    return out
+
+
+def personal_zones(floor: Floor, sched: Schedule, keep: bool = True) -> PowerTrace:
+    """isci's controller over the day; steps that cannot change anything (:func:`unchanged_steps`)
+    are not handed to the controller. ``keep=False`` makes the LP call HiGHS at every re-solve
+    (the reference behaviour, :class:`~isci.building.lp.FloorLP`); the powers agree to solver
+    tolerance except where the LP has several optima."""
+    ctl = PersonalZones(floor, keep=keep)
+    skip = unchanged_steps(sched.xy, ctl.still)
+    steps, powers, step_s = [0], [ctl.powers_w.copy()], np.zeros(len(sched.t_s))
+    for k in np.flatnonzero(~skip):
         t0 = time.perf_counter()
         if ctl.step(sched.xy[k]):
             if k == 0:
                 powers[0] = ctl.powers_w.copy()
             else:
-                steps.append(k)
+                steps.append(int(k))
                 powers.append(ctl.powers_w.copy())
-        step_s.append(time.perf_counter() - t0)
-    st = np.asarray(step_s)
+        step_s[k] = time.perf_counter() - t0
     return PowerTrace(np.asarray(steps), np.asarray(powers),
-                      {"solves": ctl.solves, "step_median_ms": float(np.median(st) * 1e3),
-                       "step_p99_ms": float(np.percentile(st, 99) * 1e3),
+                      {"solves": ctl.solves, "lp_kept": ctl.lp.kept, "lp_runs": ctl.lp.runs,
+                       "steps_skipped": int(skip.sum()),
+                       "step_median_ms": float(np.median(step_s) * 1e3),
+                       "handled_step_median_ms": float(np.median(step_s[~skip]) * 1e3) if (~skip).any() else 0.0,
+                       "step_p99_ms": float(np.percentile(step_s, 99) * 1e3),
                        "solve_median_ms": float(np.median(ctl.solve_s) * 1e3) if ctl.solve_s else 0.0,
                        "solve_max_ms": float(np.max(ctl.solve_s) * 1e3) if ctl.solve_s else 0.0})

@@ -67,8 +67,10 @@ def register(subparsers) -> None:
                    help="rows per Parquet chunk (default 50)")
     p.add_argument("--flush-s", type=_positive_float("--flush-s"), default=10.0, metavar="S",
                    help="also write a chunk when buffered rows are this old, s (default 10)")
-    p.add_argument("--pipeline", default="paper", choices=["paper", "stand-in"],
-                   help="'paper' (default) or the synthetic 'stand-in' used to test the machinery")
+    p.add_argument("--pipeline", default="paper", choices=["paper", "stand-in", "office-day"],
+                   help="'paper' (default), 'office-day' (one working day of an [office] floor per run, four "
+                        "strategies; default scenario: the embedded examples/office.toml) or the synthetic "
+                        "'stand-in' used to test the machinery")
     p.add_argument("--rerun", nargs=2, metavar=("DIR", "RUN_ID"), default=None,
                    help="recompute one stored row and compare it with the stored values (exit 1 if they differ)")
     p.set_defaults(handler=_sweep)

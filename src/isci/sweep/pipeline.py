@@ -21,6 +21,9 @@ the trajectory stage gives ``status = "error"`` but keeps the columns of the fir
 3. *trajectory*: ``simulate(system, sensing=..., modes=...)``, one closed-loop run over the
    scenario's trajectory (Sec. IV-C) with noise from ``scenario.rng("noise")``.
 
+``"office-day"`` -- one working day of an ``[office]`` floor, four lighting strategies, with
+the run's own schedule seed and luminaire grid / desk order (:mod:`isci.sweep.office`).
+
 ``"stand-in"`` -- a cheap deterministic synthetic pipeline (LED layout statistics and one
 noise draw) used to test the engines, storage and resume machinery without the physics.
 
@@ -44,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from ..scenario import Scenario
+from .office import office_day_pipeline, office_overrides
 from .seeds import run_seeds
 from .spec import SweepSpec
 
@@ -257,6 +261,7 @@ def stand_in_pipeline(sc: Scenario) -> dict[str, Any]:
 PIPELINES: dict[str, Callable[[Scenario], dict[str, Any]]] = {
     "paper": paper_pipeline,
     "stand-in": stand_in_pipeline,
+    "office-day": office_day_pipeline,
 }
 
 
@@ -281,6 +286,10 @@ def run_scenario(spec: SweepSpec, run_id: int) -> tuple[Scenario, dict[str, Any]
     """The validated scenario of run ``run_id`` and its identification columns."""
     ident = run_ident(spec, run_id)
     overrides: dict[str, Any] = dict(spec.task(run_id).params)
+    if spec.pipeline == "office-day":  # a layout of its own: grid pitch and shift, desk order
+        base = spec.base_scenario().with_overrides(overrides) if overrides else spec.base_scenario()
+        overrides.update(office_overrides(base, ident["leds_seed"], ident["run_seed"]))
+        return spec.base_scenario().with_overrides(overrides), ident
     overrides.update({"leds.layout": "random", "leds.seed": ident["leds_seed"], "seed": ident["run_seed"]})
     positions = spec.scenario.get("leds", {}).get("positions_m")
     if positions is not None:  # explicit base layout: draw as many LEDs at random instead

@@ -26,7 +26,7 @@ from ..scenario import Scenario, default_scenario, load_scenario, scenario_from_
 
 #: Names of the run functions of :data:`isci.sweep.pipeline.PIPELINES`. The spec only needs
 #: the names (to validate ``--pipeline``), so it does not import the pipelines, which import it.
-PIPELINE_NAMES = ("paper", "stand-in")
+PIPELINE_NAMES = ("paper", "stand-in", "office-day")
 
 __all__ = [
     "PIPELINE_NAMES",
@@ -111,6 +111,14 @@ def parse_param(text: str) -> tuple[str, list[Any]]:
     return name, values
 
 
+def office_scenario() -> Scenario:
+    """The embedded copy of ``examples/office.toml`` (``isci/data/office.toml``)."""
+    import tomllib
+    from importlib import resources
+
+    return scenario_from_dict(tomllib.loads(resources.files("isci").joinpath("data", "office.toml").read_text()))
+
+
 @dataclass(frozen=True)
 class RunTask:
     """One run of a sweep: its id, indices and the scenario overrides of its combination."""
@@ -168,7 +176,11 @@ class SweepSpec:
         scenario schema here, so an unknown field or an invalid value fails before any run
         starts (``InputError``).
         """
-        if overrides and len(inspect.signature(load_scenario).parameters) >= 2:
+        if pipeline == "office-day" and not scenario_path:  # default: the embedded examples/office.toml
+            sc = office_scenario()
+            if overrides:
+                sc = sc.with_overrides(overrides)
+        elif overrides and len(inspect.signature(load_scenario).parameters) >= 2:
             sc = load_scenario(scenario_path, overrides)  # the library applies them before validating
         else:
             sc = load_scenario(scenario_path) if scenario_path else default_scenario()
@@ -184,7 +196,8 @@ class SweepSpec:
             seed=int(seed),
             params=parsed,
             pipeline=pipeline,
-            scenario_source=scenario_path or "embedded:paper.toml",
+            scenario_source=scenario_path or ("embedded:office.toml" if pipeline == "office-day"
+                                              else "embedded:paper.toml"),
         )
         spec.validate()
         return spec
