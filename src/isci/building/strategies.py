@@ -232,13 +232,14 @@ def unchanged_steps(xy: np.ndarray, still_m: float) -> np.ndarray:
     return out
 
 
-def personal_zones(floor: Floor, sched: Schedule, keep: bool = True) -> PowerTrace:
+def personal_zones(floor: Floor, sched: Schedule, keep: bool = True, skip_unchanged: bool = True) -> PowerTrace:
     """isci's controller over the day; steps that cannot change anything (:func:`unchanged_steps`)
-    are not handed to the controller. ``keep=False`` makes the LP call HiGHS at every re-solve
-    (the reference behaviour, :class:`~isci.building.lp.FloorLP`); the powers agree to solver
-    tolerance except where the LP has several optima."""
+    are not handed to the controller. ``keep=False, skip_unchanged=False`` is the reference
+    behaviour (every step handed to the controller, HiGHS called at every re-solve,
+    :class:`~isci.building.lp.FloorLP`); skipping is exact, keeping agrees to solver tolerance
+    except where the LP has several optima (tests/test_office_day.py)."""
     ctl = PersonalZones(floor, keep=keep)
-    skip = unchanged_steps(sched.xy, ctl.still)
+    skip = unchanged_steps(sched.xy, ctl.still) if skip_unchanged else np.zeros(len(sched.t_s), dtype=bool)
     steps, powers, step_s = [0], [ctl.powers_w.copy()], np.zeros(len(sched.t_s))
     for k in np.flatnonzero(~skip):
         t0 = time.perf_counter()
