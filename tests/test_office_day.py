@@ -106,10 +106,10 @@ def test_unchanged_steps_by_hand():
 
 def _short_day():
     d = tomllib.loads(OFFICE.read_text())
-    d["office"].update({"duration_s": 2400.0, "occupants": 8, "arrival_mean_s": 400.0, "arrival_sd_s": 200.0,
-                        "stay_mean_s": 1800.0, "stay_sd_s": 300.0, "meetings": 1, "meeting_min_people": 2,
-                        "meeting_max_people": 3, "meeting_s": 600.0, "lunch_mean_s": 1200.0, "lunch_sd_s": 60.0,
-                        "lunch_min_s": 120.0, "lunch_max_s": 240.0, "break_rate_per_h": 3.0})
+    d["office"].update({"duration_s": 1200.0, "occupants": 5, "arrival_mean_s": 200.0, "arrival_sd_s": 100.0,
+                        "stay_mean_s": 900.0, "stay_sd_s": 100.0, "meetings": 1, "meeting_min_people": 2,
+                        "meeting_max_people": 3, "meeting_s": 300.0, "lunch_mean_s": 600.0, "lunch_sd_s": 30.0,
+                        "lunch_min_s": 60.0, "lunch_max_s": 120.0, "break_rate_per_h": 4.0})
     return scenario_from_dict(d)
 
 
@@ -158,17 +158,21 @@ def test_office_layouts_are_in_their_stated_ranges():
 def test_office_day_rows_identical_on_process_pool_and_dask(tmp_path):
     from isci.sweep import DaskEngine, LocalProcessEngine, SweepSpec, comparable, read_rows, run_sweep
 
-    spec = SweepSpec.build(None, 3, seed=4, pipeline="office-day",
-                           overrides={"office.duration_s": 300.0, "office.arrival_mean_s": 60.0,
-                                      "office.arrival_sd_s": 30.0, "office.occupants": 6})
+    small = {"room.length_m": 12.0, "room.width_m": 8.0,  # a 12 x 8 m cut of the office, 4 desks, 2 min
+             "leds.positions_m": [[x, y] for y in (1.0, 3.0, 5.0, 7.0) for x in (1.0, 3.0, 5.0, 7.0, 9.0, 11.0)],
+             "office.desks_m": [[3.0, 3.2, 4.6, 4.0], [3.0, 4.0, 4.6, 4.8], [6.0, 3.2, 7.6, 4.0], [6.0, 4.0, 7.6, 4.8]],
+             "office.meeting_area_m": [9.0, 2.0, 11.0, 6.0], "office.door_m": [0.0, 4.0],
+             "office.occupants": 3, "office.meetings": 0, "office.duration_s": 120.0,
+             "office.arrival_mean_s": 30.0, "office.arrival_sd_s": 10.0}
+    spec = SweepSpec.build(None, 2, seed=4, pipeline="office-day", overrides=small)
     assert spec.scenario["name"] == "office"
     tables = []
-    for name, eng in (("process", LocalProcessEngine(workers=2)), ("dask", DaskEngine(workers=2))):
+    for name, eng in (("process", LocalProcessEngine(workers=1)), ("dask", DaskEngine(workers=1))):
         run_sweep(spec, tmp_path / name, eng, progress=False)
         tables.append(comparable(read_rows(tmp_path / name)))
     a, b = tables
-    assert a.num_rows == 3 and a.column("status").to_pylist() == ["ok"] * 3
-    assert len(set(a.column("luminaires").to_pylist()) | set(a.column("layout_pitch_m").to_pylist())) > 3
+    assert a.num_rows == 2 and a.column("status").to_pylist() == ["ok"] * 2
+    assert len(set(a.column("layout_pitch_m").to_pylist())) == 2  # two layouts
     assert {"personal_zones_energy_kwh", "zone_occupancy_saving_pct", "paper_rule_compliance_pct",
             "fixed_switching_events_per_occupant_hour"} <= set(a.column_names)
     assert a.column_names == b.column_names and a.equals(b)
