@@ -67,13 +67,17 @@ def run() -> dict:
     res["step_resolve_p90_ms"] = 1e3 * float(np.percentile(dts, 90))
     res["lp_cold_retries"] = ctl.lp.retries
     # ---- the day
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     doc = run_day(sc)["day"]
     res["day_wall_s"] = time.perf_counter() - t0
+    res["day_cpu_s"] = time.process_time() - c0  # what the day costs, less sensitive to the load
     pz = doc["strategies"]["personal_zones"]
     res["day_step_median_ms"] = pz["info"]["step_median_ms"]
     res["day_step_p99_ms"] = pz["info"]["step_p99_ms"]
     res["day_solves"] = pz["info"]["solves"]
+    res["day_lp_runs"] = pz["info"].get("lp_runs")  # HiGHS runs (constraint-generation rounds included)
+    res["day_lp_kept"] = pz["info"].get("lp_kept")  # re-solves answered by the provably optimal last solution
+    res["day_steps_skipped"] = pz["info"].get("steps_skipped")
     res["day_solve_median_ms"] = pz["info"]["solve_median_ms"]
     res["day_strategy_wall_s"] = {n: r["wall_s"] for n, r in doc["strategies"].items()}
     # ---- tiled tables at 0.1 m

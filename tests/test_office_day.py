@@ -176,3 +176,21 @@ def test_office_day_rows_identical_on_process_pool_and_dask(tmp_path):
     assert {"personal_zones_energy_kwh", "zone_occupancy_saving_pct", "paper_rule_compliance_pct",
             "fixed_switching_events_per_occupant_hour"} <= set(a.column_names)
     assert a.column_names == b.column_names and a.equals(b)
+
+
+def test_office_day_summary_of_hand_made_rows():
+    from isci.building import STRATEGIES
+    from isci.sweep.office import office_day_summary
+
+    rows = []
+    for k, saving in enumerate((10.0, 20.0, 60.0)):
+        r = {"status": "ok"}
+        for s in STRATEGIES:
+            r.update({f"{s}_energy_kwh": 1.0 + k, f"{s}_saving_pct": saving, f"{s}_compliance_pct": 100.0,
+                      f"{s}_switching_events_per_occupant_hour": 0.5 * k})
+        rows.append(r)
+    rows.append({"status": "error"})  # not a day
+    out = office_day_summary(rows)
+    assert out["days"] == 3
+    assert out["strategies"]["personal_zones"]["saving_pct"] == {"mean": 30.0, "min": 10.0, "max": 60.0}
+    assert out["strategies"]["fixed"]["switching_events_per_occupant_hour"]["max"] == 1.0

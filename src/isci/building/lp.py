@@ -25,9 +25,9 @@ over F, hence over F'. For ``move_cost = c > 0`` the last problem was
 min_F sum p + c |p - q|_1 with the previous solution q, and the new one is min_F' sum p + c |p - p*|_1;
 for any p in F', sum p + c|p - p*| + c|p* - q| >= sum p + c|p - q| >= sum p* + c|p* - q| (triangle
 inequality, then optimality of p*), so sum p + c|p - p*| >= sum p*, the new objective at p*.
-On the office day 73 % of the re-solves have a requirement map identical to the last one (a
-person walking through other people's background bands changes nothing), so this removes most
-HiGHS calls (``kept`` counts them). Where HiGHS would have chosen another optimal vertex (ties),
+On the office day (examples/office.toml) 3,875 of the 5,170 re-solves (75 %) are answered this
+way, most of them because the requirement map is identical to the last one (a person walking
+through other people's background bands changes nothing); ``kept`` counts them. Where HiGHS would have chosen another optimal vertex (ties),
 the kept solution is the other of two equally good answers.
 """
 

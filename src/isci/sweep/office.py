@@ -47,7 +47,7 @@ import numpy as np
 from ..errors import InfeasibleError
 from ..scenario import Scenario
 
-__all__ = ["PITCH_RANGE_M", "SHIFT_FRAC", "PITCH_REF_M", "office_overrides", "office_day_pipeline"]
+__all__ = ["PITCH_RANGE_M", "SHIFT_FRAC", "PITCH_REF_M", "office_overrides", "office_day_pipeline", "office_day_summary"]
 
 #: Luminaire grid pitch range of the office-day layouts, m (choice: the office's 2 m +- 10 %).
 PITCH_RANGE_M = (1.8, 2.2)
@@ -115,3 +115,24 @@ def office_day_pipeline(sc: Scenario) -> dict[str, Any]:
         row[f"personal_zones_{key}"] = info.get(key)
     row["status"], row["reason"] = "ok", ""
     return row
+
+
+def office_day_summary(rows: list[dict]) -> dict[str, Any]:
+    """Mean, min and max over the ``ok`` days of each strategy's energy, saving, compliance and switching.
+
+    ``rows``: the stored rows (``read_rows(DIR).to_pylist()``). Returns ``{"days": n,
+    "strategies": {S: {"saving_pct": {"mean", "min", "max"}, "energy_kwh": ..., "compliance_pct": ...,
+    "switching_events_per_occupant_hour": ...}}}``.
+    """
+    from ..building import STRATEGIES
+
+    ok = [r for r in rows if r.get("status") == "ok"]
+    out: dict[str, Any] = {"days": len(ok), "strategies": {}}
+    for name in STRATEGIES:
+        stats = {}
+        for key in ("energy_kwh", "saving_pct", "compliance_pct", "switching_events_per_occupant_hour"):
+            v = np.array([r[f"{name}_{key}"] for r in ok], dtype=float)
+            stats[key] = ({"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())} if v.size
+                          else {"mean": None, "min": None, "max": None})
+        out["strategies"][name] = stats
+    return out
