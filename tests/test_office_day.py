@@ -194,3 +194,10 @@ def test_office_day_summary_of_hand_made_rows():
     assert out["days"] == 3
     assert out["strategies"]["personal_zones"]["saving_pct"] == {"mean": 30.0, "min": 10.0, "max": 60.0}
     assert out["strategies"]["fixed"]["switching_events_per_occupant_hour"]["max"] == 1.0
+
+
+def test_office_small_is_valid_and_its_desks_reachable():
+    sc = load_scenario(ROOT / "examples" / "office_small.toml")
+    fl = floor_from_scenario(sc)  # raises if a desk stays below the task level at full power
+    assert fl.n_leds == 42 and len(fl.desk_points) == 16 and sc.office.occupants == 10
+    assert sc.leds.p_max_w == load_scenario(OFFICE).leds.p_max_w  # the office's luminaire
