@@ -493,6 +493,17 @@ class Office(_Strict):
                               gt=0, le=1000)
     visible_step_frac: float = _f(0.1, "-", "a power step >= this fraction of p_max_w is a visible switch (choice)",
                                   gt=0, le=1)
+    # sensing of the occupants (issue 13, must-hold 1; docs/building.md "Sensing that scales")
+    sensing: Literal["oracle", "estimated"] = _f(
+        "oracle", "-", "occupancy input of the light-sensing strategies: the schedule's true positions ('oracle') "
+        "or the positions the tiled fingerprint tables estimate from simulated PD changes ('estimated')")
+    cell_m: float = _f(2.0, "m", "sensing-table cell side (choice: the luminaire pitch, so cells repeat)",
+                       gt=0, le=100)
+    table_halo_m: float = _f(3.0, "m", "floor kept around a cell for its removed floor paths (measured: 1.5 % "
+                             "change error against 7 m)", ge=0, le=100)
+    led_reach_m: float = _f(8.0, "m", "luminaires within this distance of a cell enter its table (measured: "
+                            "4 % change error against 12 m)", gt=0, le=1000)
+    pd_reach_m: float = _f(3.0, "m", "PDs within this distance of a cell are its features (choice)", gt=0, le=1000)
 
     @model_validator(mode="after")
     def _office_checks(self) -> "Office":

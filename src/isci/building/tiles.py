@@ -1,228 +1,578 @@
-"""Sensing that scales with the floor: tiled fingerprint tables and local multi-occupant estimation.
+"""Sensing that scales with the floor: cell tables shared by translation, local multi-occupant estimation.
 
-The change tensor of one room, D (K, M, N), is quadratic in the floor area (K and M, N all grow
-with it): 60,000 elements x 150 x 150 is 1.35e9 numbers for the office. A person changes only the
-PDs near them, so the floor is cut into square *tiles* (cores of ``tile_m``); each tile has a
-*box* = core + ``halo_m`` on every side (clipped to the floor), and its table is built by the
-ordinary :class:`isci.sensing.SensingModel` of the box as a room of its own, with the luminaires
-and PDs that lie in the box, and kept only for the candidates of the core (float32).
+The change tensor of one room, D (K, M, N), is quadratic in the floor area: 60,000 elements x
+150 x 150 = 1.35e9 numbers for the office. A person changes only the PDs near them, so the
+floor is cut into square *cells* (``cell_m``, by default the luminaire pitch, 2 m) and each cell
+gets a table over its own candidates only (:class:`isci.sensing.table.SubsetSensingModel`), with
 
-Memory per tile: K_core x M_box x N_box x 4 B; for the office (4 m cores, 3 m halo, 0.1 m
-elements): 1,600 x ~25 x ~25 x 4 B = 4 MB per tile, 40 tiles, about 160 MB; it grows with the
-number of tiles, i.e. linearly in the floor area. Build time: one box model per tile (its own
-table over the box, 10,000 x 25 x 25 float64 = 50 MB transient), also linear in the area.
+* the PDs within ``pd_reach_m`` of the cell (its features; 12 for the office at 3 m),
+* the luminaires within ``led_reach_m`` of the cell (69 at 8 m), and
+* the floor paths of a *window*: the cell plus ``table_halo_m`` (3 m) on every side, clipped
+  to the room.
 
-What the box leaves out (stated, not bounded here): the body gain and removed floor paths of
-luminaires and PDs outside the box, and floor paths outside the box. With a halo >= the floor
-footprint radius of a PD's FOV (z_ceiling tan(FOV) = 5.2 m for 60 deg) nothing a box PD sees is
-left out except the light of luminaires beyond the halo; the default 3 m halo trades that for
-memory. A tile's ``max_error`` against a full-floor model is measured on small floors in the
-tests (exact when the box is the whole floor).
+Measured on an interior cell of the office at 0.1 m (aggregate signed change at 20 W each,
+relative vector error, ``docs/building.md``): a 3 m window against a 7 m one 1.5 % (median);
+luminaires within 8 m against 12 m 4.0 %, 10 m 1.2 %, 6 m 9.3 %. The luminaire reach matters
+because far luminaires light the body's sides and lengthen its shadow (their body gain and
+removed floor gain partly cancel, so neither may be dropped alone: body gain only for the far
+ones is worse, 21 %, than neither).
 
-Multi-occupant estimation (:func:`estimate`), local and merged: the signed PD changes of several
-people far apart are taken as additive (the bodies' shadows do not overlap; helper H's
-``sensing/multi.py`` on branch i11 models the overlap and should replace this assumption after
-the merge). Greedy (matching pursuit), one person per round: every tile is searched for the
-candidate that best explains its residual (least squares over the tile's PDs), and the candidate
-of largest reduction of the normalised residual energy over all tiles whose residual statistic exceeds its chi-square false-alarm threshold is taken (tiles share
-PDs, so the tile is chosen by the fit, not by its statistic); that person's predicted change is
-subtracted from the residual of the tile's PDs, and the rounds stop when no tile is above its
-threshold or no candidate reduces the residual energy by more than that threshold.
+Translation. When the luminaires (and the PDs) form a complete regular grid, a cell's geometry
+(its candidates, the luminaires and PDs within reach, the window) is the same up to a shift for
+every cell whose window the walls clip the same way. The grid is continued beyond the walls by
+*virtual* luminaires and PDs, so that a cell near a wall has the same luminaire set as an
+interior one; the virtual ones are then dropped as columns (exact: D is per luminaire and per
+PD, a missing one contributes nothing). A cell's geometry is keyed by the relative coordinates
+of its window, luminaires and PDs; cells with equal keys share one table (one *class*), and a
+mirror in y (x -> x, y -> cell height - y) is tried too (the office's PDs sit 0.1 m beside
+their luminaire along x, so only y is a symmetry). The office: 150 cells, 15 classes, one
+SensingModel build each. Without a regular grid every cell is its own class (still linear in
+the floor area).
+
+Memory: a class table is K_cell x M_c x N_c float32 (400 x 69 x 12 x 4 B = 1.3 MB); each cell
+keeps its columns as an (m, K_cell n) float32 view-copy for fast signed tables (200 MB for the
+office in all). The transient of one class build is its SensingModel (prefix sums over the
+window: 69 x 12 x 80 x 81 x 2 float64 = 21 MB per layout).
+
+Multi-occupant estimation (:class:`LocalEstimator`), local and merged: the signed PD changes
+of several people are taken as additive (helper Q's ``sensing/multi.py`` models overlapping
+bodies; here the people are taken far enough apart). Each cell's residual over its PDs is
+tested against the chi-square false-alarm threshold of ``sensing.false_alarm_rate``; matching
+pursuit takes, among the cells above threshold, the candidate whose predicted change most
+reduces the normalised residual energy of its cell's PDs, and removes that change; rounds stop
+when no cell is above threshold or no candidate reduces the energy by more than the threshold.
+Across time steps the estimator keeps its previous estimates while they still explain every
+cell (all cells below threshold) and re-estimates only the cells that fail and their PD
+neighbours: the work per step follows the occupants who moved, not the floor.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.special import chdtri
 
+from ..physics.noise import NoiseParams, shot_variance, thermal_variance
 from ..scenario import Scenario, scenario_from_dict
-from ..sensing import SensingModel
+from ..sensing.nlos import FloorGrid, floor_factors
+from ..sensing.table import SubsetSensingModel
 
-__all__ = ["Tile", "TiledTables", "plan_tiles", "build_tiles", "estimate", "count_study"]
+__all__ = ["Cell", "CellClass", "TiledTables", "plan_cells", "build_tiles", "LocalEstimator", "count_study",
+           "floor_empty_gain"]
+
+_ROUND = 6  # relative coordinates are keyed to 1e-6 m
 
 
 @dataclass
-class Tile:
-    core: tuple[float, float, float, float]
-    box: tuple[float, float, float, float]
-    leds: np.ndarray  # global LED indices in the box
-    pds: np.ndarray  # global PD indices in the box
-    candidates_xy: np.ndarray | None = None  # (K_core, 2) global, m
-    D: np.ndarray | None = None  # (K_core, M_box, N_box) float32, W per W
+class CellClass:
+    """One table shared by every cell of the same geometry (up to a shift or a y-mirror)."""
+
+    D: np.ndarray  # (K_cell, M_c, N_c) float32, W per W
+    led_rel: np.ndarray  # (M_c, 2) luminaire positions relative to the cell origin, m (virtual ones included)
+    pd_rel: np.ndarray  # (N_c, 2)
     build_s: float = 0.0
+
+
+@dataclass
+class Cell:
+    rect: tuple  # (x0, y0, x1, y1), m
+    ix0: int  # first floor-element column / row of the cell
+    iy0: int
+    nx: int
+    ny: int
+    box: tuple = ()  # the window: the cell + halo, clipped to the room, m
+    key: tuple = ()
+    key_m: tuple = ()
+    led_rel: np.ndarray | None = None  # (m_v, 2) luminaires within reach (virtual ones included)
+    led_idx: np.ndarray | None = None  # (m_v,) global index, -1 for a virtual luminaire
+    pd_rel: np.ndarray | None = None
+    pd_idx: np.ndarray | None = None
+    cls: int = -1
+    mirror: bool = False
+    leds: np.ndarray | None = None  # (m,) global indices of the real luminaires of the table
+    pds: np.ndarray | None = None  # (n,) global indices of the real PDs
+    Dm: np.ndarray | None = None  # (m, K n) float32: the cell's table, luminaire-major
+    candidates_xy: np.ndarray | None = None  # (K, 2), m
+
+    @property
+    def K(self) -> int:
+        return self.nx * self.ny
 
     @property
     def nbytes(self) -> int:
-        return int(self.D.nbytes if self.D is not None else 0)
+        return int(self.Dm.nbytes if self.Dm is not None else 0)
 
 
 @dataclass
 class TiledTables:
-    tiles: list
+    cells: list
+    classes: list
     M: int
     N: int
     element_m: float
+    ncx: int  # elements per cell along x (the last cell of a row may be narrower)
+    ncy: int
+    NX: int  # floor elements along x, y
+    NY: int
+    params: dict = field(default_factory=dict)
+    build_s: float = 0.0
 
     @property
     def nbytes(self) -> int:
-        return sum(t.nbytes for t in self.tiles)
+        return sum(c.nbytes for c in self.cells)
 
-    def signed_tables(self, powers_w: np.ndarray) -> list:
-        """Per tile, the signed aggregate change at every core candidate, (K_core, N_box), W."""
-        p = np.asarray(powers_w, dtype=float)
-        return [np.einsum("i,kij->kj", p[t.leds].astype(np.float32), t.D).astype(float) for t in self.tiles]
+    def locate(self, xy) -> tuple[np.ndarray, np.ndarray]:
+        """Cell and candidate index of the floor element containing each position (B, 2)."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        s = self.element_m
+        ix = np.clip(np.floor(xy[:, 0] / s).astype(int), 0, self.NX - 1)
+        iy = np.clip(np.floor(xy[:, 1] / s).astype(int), 0, self.NY - 1)
+        cx, cy = ix // self.ncx, iy // self.ncy
+        ncells_x = -(-self.NX // self.ncx)
+        c = cy * ncells_x + cx
+        nx = np.array([self.cells[k].nx for k in c], dtype=int) if len(c) else np.zeros(0, int)
+        k = (iy - cy * self.ncy) * nx + (ix - cx * self.ncx)
+        return c, k
+
+    def change(self, cell: int, cand: int, powers_w: np.ndarray) -> np.ndarray:
+        """Signed aggregate change at the cell's PDs for a person at candidate ``cand``, (n,), W."""
+        c = self.cells[cell]
+        n = len(c.pds)
+        return powers_w[c.leds].astype(np.float32) @ c.Dm[:, cand * n:(cand + 1) * n]
+
+    def signed_table(self, cell: int, powers_w: np.ndarray) -> np.ndarray:
+        """Signed aggregate change at every candidate of the cell, (K, n), W (Eq. 8 without the modulus)."""
+        c = self.cells[cell]
+        return (powers_w[c.leds].astype(np.float32) @ c.Dm).reshape(c.K, len(c.pds))
 
 
 def _snap(v: float, s: float) -> float:
     return round(v / s) * s
 
 
-def plan_tiles(sc: Scenario, tile_m: float = 4.0, halo_m: float = 3.0) -> list:
-    """Cut the floor into tiles of side ``tile_m`` (snapped to floor elements) with boxes of ``halo_m``."""
+def _rect_dist(rect, q: np.ndarray) -> np.ndarray:
+    x0, y0, x1, y1 = rect
+    dx = np.maximum(np.maximum(x0 - q[:, 0], q[:, 0] - x1), 0.0)
+    dy = np.maximum(np.maximum(y0 - q[:, 1], q[:, 1] - y1), 0.0)
+    return np.hypot(dx, dy)
+
+
+def _lattice(xy: np.ndarray):
+    """(x0, ax, nx, y0, ay, ny) if the points are a complete evenly spaced rectangular grid, else None."""
+    if len(xy) < 4:
+        return None
+    ux = np.unique(np.round(xy[:, 0], _ROUND))
+    uy = np.unique(np.round(xy[:, 1], _ROUND))
+    if len(ux) < 2 or len(uy) < 2 or len(ux) * len(uy) != len(xy):
+        return None
+    dx, dy = np.diff(ux), np.diff(uy)
+    if np.ptp(dx) > 1e-6 or np.ptp(dy) > 1e-6:
+        return None
+    if len(np.unique(np.round(xy, _ROUND), axis=0)) != len(xy):
+        return None
+    return float(ux[0]), float(dx.mean()), len(ux), float(uy[0]), float(dy.mean()), len(uy)
+
+
+def _extended(xy: np.ndarray, pad_m: float, L: float, W: float):
+    """The points plus, when they are a complete regular grid, that grid continued ``pad_m`` beyond the
+    walls (virtual points). Returns (P, 2) positions and (P,) global index (-1: virtual)."""
+    lat = _lattice(xy)
+    if lat is None:
+        return xy.copy(), np.arange(len(xy))
+    x0, ax, nx, y0, ay, ny = lat
+    ia = np.arange(-int(math.ceil(pad_m / ax)) - 1, nx + int(math.ceil(pad_m / ax)) + 1)
+    ja = np.arange(-int(math.ceil(pad_m / ay)) - 1, ny + int(math.ceil(pad_m / ay)) + 1)
+    gi, gj = np.meshgrid(ia, ja)
+    pts = np.column_stack([x0 + ax * gi.ravel(), y0 + ay * gj.ravel()])
+    keep = (pts[:, 0] >= -pad_m) & (pts[:, 0] <= L + pad_m) & (pts[:, 1] >= -pad_m) & (pts[:, 1] <= W + pad_m)
+    pts = pts[keep]
+    lookup = {tuple(np.round(q, _ROUND)): k for k, q in enumerate(xy)}
+    idx = np.array([lookup.get(tuple(np.round(q, _ROUND)), -1) for q in pts], dtype=int)
+    return pts, idx
+
+
+def _key(rel_box, nx, ny, led_rel, pd_rel):
+    lk = tuple(map(tuple, np.round(led_rel[np.lexsort((led_rel[:, 1], led_rel[:, 0]))], _ROUND)))
+    pk = tuple(map(tuple, np.round(pd_rel[np.lexsort((pd_rel[:, 1], pd_rel[:, 0]))], _ROUND)))
+    return (nx, ny, tuple(np.round(rel_box, _ROUND)), lk, pk)
+
+
+def plan_cells(sc: Scenario, cell_m: float | None = None, halo_m: float | None = None,
+               led_reach_m: float | None = None, pd_reach_m: float | None = None,
+               virtual: bool = True) -> tuple[list, dict]:
+    """The cells of the floor and their geometry keys (module docstring); defaults from ``[office]``.
+
+    ``virtual=False`` does not continue a regular grid beyond the walls (fewer shared cells).
+    """
+    o = sc.office
+    cell_m = float(cell_m if cell_m is not None else (o.cell_m if o else 2.0))
+    halo_m = float(halo_m if halo_m is not None else (o.table_halo_m if o else 3.0))
+    led_reach_m = float(led_reach_m if led_reach_m is not None else (o.led_reach_m if o else 8.0))
+    pd_reach_m = float(pd_reach_m if pd_reach_m is not None else (o.pd_reach_m if o else 3.0))
     L, W = sc.room.length_m, sc.room.width_m
     s = sc.sensing.floor_element_m
-    tile_m = max(_snap(tile_m, s), s)
-    halo_m = _snap(halo_m, s)
-    led, pd = sc.led_xy(), sc.pd_xy()
-    tiles = []
-    for y0 in np.arange(0.0, W - 1e-9, tile_m):
-        for x0 in np.arange(0.0, L - 1e-9, tile_m):
-            core = (float(x0), float(y0), float(min(x0 + tile_m, L)), float(min(y0 + tile_m, W)))
-            box = (max(core[0] - halo_m, 0.0), max(core[1] - halo_m, 0.0), min(core[2] + halo_m, L),
-                   min(core[3] + halo_m, W))
-            inb = lambda q: (q[:, 0] >= box[0]) & (q[:, 0] <= box[2]) & (q[:, 1] >= box[1]) & (q[:, 1] <= box[3])  # noqa: E731
-            tiles.append(Tile(core, box, np.flatnonzero(inb(led)), np.flatnonzero(inb(pd))))
-    return tiles
+    grid = FloorGrid(L, W, s)
+    NX, NY = grid.nx, grid.ny
+    ncx = ncy = max(int(round(cell_m / s)), 1)
+    if virtual:
+        led_v, led_i = _extended(sc.led_xy(), led_reach_m, L, W)
+        pd_v, pd_i = _extended(sc.pd_xy(), pd_reach_m, L, W)
+    else:
+        led_v, led_i = sc.led_xy(), np.arange(len(sc.led_xy()))
+        pd_v, pd_i = sc.pd_xy(), np.arange(len(sc.pd_xy()))
+    cells = []
+    for cy in range(0, NY, ncy):
+        for cx in range(0, NX, ncx):
+            nx, ny = min(ncx, NX - cx), min(ncy, NY - cy)
+            # the cell's rectangle: the extent of its elements
+            x0 = grid.xs[cx] - s / 2
+            y0 = grid.ys[cy] - s / 2
+            rect = (x0, y0, x0 + nx * s, y0 + ny * s)
+            box = (max(rect[0] - halo_m, 0.0), max(rect[1] - halo_m, 0.0), min(rect[2] + halo_m, L),
+                   min(rect[3] + halo_m, W))
+            lm = _rect_dist(rect, led_v) <= led_reach_m + 1e-9
+            pm = _rect_dist(rect, pd_v) <= pd_reach_m + 1e-9
+            o_ = np.array([x0, y0])
+            c = Cell(rect, cx, cy, nx, ny, box=box, led_rel=led_v[lm] - o_, led_idx=led_i[lm], pd_rel=pd_v[pm] - o_,
+                     pd_idx=pd_i[pm])
+            h = ny * s
+            rb = np.array([box[0] - x0, box[1] - y0, box[2] - x0, box[3] - y0])
+            c.key = _key(rb, nx, ny, c.led_rel, c.pd_rel)
+            mir = lambda q: np.column_stack([q[:, 0], h - q[:, 1]])  # noqa: E731
+            c.key_m = _key(np.array([rb[0], h - rb[3], rb[2], h - rb[1]]), nx, ny, mir(c.led_rel), mir(c.pd_rel))
+
+            cells.append(c)
+    params = {"cell_m": ncx * s, "table_halo_m": halo_m, "led_reach_m": led_reach_m, "pd_reach_m": pd_reach_m,
+              "NX": NX, "NY": NY, "ncx": ncx, "ncy": ncy}
+    return cells, params
 
 
-def _box_scenario(sc: Scenario, t: Tile) -> Scenario:
+class _Sys:
+    """The minimal system a SensingModel reads: scenario, led_xyz, pd_xyz (may lie outside its room)."""
+
+    def __init__(self, sc: Scenario, led_xy: np.ndarray, pd_xy: np.ndarray, z: float):
+        self.scenario = sc
+        self.led_xyz = np.column_stack([led_xy, np.full(len(led_xy), z)])
+        self.pd_xyz = np.column_stack([pd_xy, np.full(len(pd_xy), z)])
+
+
+def _window_model(sc: Scenario, c: Cell) -> SubsetSensingModel:
+    """SensingModel of the cell's window as a room of its own, D over the cell's elements only."""
+    bx0, by0, bx1, by1 = c.box
     d = sc.to_dict()
     d.pop("office", None)
-    bx0, by0, bx1, by1 = t.box
     d["room"]["length_m"] = bx1 - bx0
     d["room"]["width_m"] = by1 - by0
+    mid = [[(bx1 - bx0) / 2, (by1 - by0) / 2]]  # placeholders: the model reads the system's positions
     d["leds"]["layout"] = "explicit"
     d["leds"].pop("count", None)
-    d["leds"]["positions_m"] = (sc.led_xy()[t.leds] - [bx0, by0]).tolist()
+    d["leds"]["positions_m"] = mid
     d["sensing"]["pd_layout"] = "explicit"
-    d["sensing"]["pd_positions_m"] = (sc.pd_xy()[t.pds] - [bx0, by0]).tolist()
-    d["receiver"]["grid_spacing_m"] = min(d["receiver"].get("grid_spacing_m", 0.05), min(bx1 - bx0, by1 - by0))
-    return scenario_from_dict(d)
+    d["sensing"]["pd_positions_m"] = mid
+    d["receiver"]["grid_spacing_m"] = min(d["receiver"].get("grid_spacing_m", 0.05), bx1 - bx0, by1 - by0)
+    wsc = scenario_from_dict(d)
+    o_ = np.array([c.rect[0], c.rect[1]])
+    shift = o_ - [bx0, by0]
+    s = sc.sensing.floor_element_m
+    ix0 = int(round((c.rect[0] - bx0) / s))
+    iy0 = int(round((c.rect[1] - by0) / s))
+    sys_ = _Sys(wsc, c.led_rel + shift, c.pd_rel + shift, sc.room.height_m)
+    # one block of removed-gain positions for the whole cell (4 * block >= K): the pair loop of the
+    # shadow term runs once per (LED, PD) pair instead of once per pair and block
+    return SubsetSensingModel(sys_, (ix0, iy0, ix0 + c.nx, iy0 + c.ny), block=max(16, -(-c.K // 4)))
 
 
-class _Box:
-    """The minimal system a SensingModel reads: scenario, led_xyz, pd_xyz."""
-
-    def __init__(self, sc: Scenario):
-        z = sc.room.height_m
-        self.scenario = sc
-        self.led_xyz = np.column_stack([sc.led_xy(), np.full(len(sc.led_xy()), z)])
-        self.pd_xyz = np.column_stack([sc.pd_xy(), np.full(len(sc.pd_xy()), z)])
+def _order(rel: np.ndarray) -> np.ndarray:
+    return np.lexsort((np.round(rel[:, 1], _ROUND), np.round(rel[:, 0], _ROUND)))
 
 
-def build_tiles(sc: Scenario, tile_m: float = 4.0, halo_m: float = 3.0, only: list | None = None) -> TiledTables:
-    """Build every tile's table (or the tiles with indices ``only``); see the module docstring."""
-    tiles = plan_tiles(sc, tile_m, halo_m)
-    for k, t in enumerate(tiles):
-        if only is not None and k not in only:
+def build_tiles(sc: Scenario, cell_m: float | None = None, halo_m: float | None = None,
+                led_reach_m: float | None = None, pd_reach_m: float | None = None, mirror: bool = True,
+                share: bool = True, virtual: bool = True) -> TiledTables:
+    """Build the cell tables of the floor (module docstring): one SubsetSensingModel per geometry class.
+
+    ``share=False`` builds every cell on its own (the reference for the sharing test).
+    """
+    t_all = time.perf_counter()
+    cells, par = plan_cells(sc, cell_m, halo_m, led_reach_m, pd_reach_m, virtual)
+    classes: list = []
+    by_key: dict = {}
+    for c in cells:
+        if share and c.key in by_key:
+            c.cls, c.mirror = by_key[c.key], False
+            continue
+        if share and mirror and c.key_m in by_key:
+            c.cls, c.mirror = by_key[c.key_m], True
             continue
         t0 = time.perf_counter()
-        bsc = _box_scenario(sc, t)
-        model = SensingModel(_Box(bsc))
-        gxy = model.candidates_xy + [t.box[0], t.box[1]]
-        s = sc.sensing.floor_element_m
-        c = t.core
-        keep = (gxy[:, 0] >= c[0]) & (gxy[:, 0] < c[2] - 1e-9 + (s if c[2] >= sc.room.length_m else 0)) & \
-               (gxy[:, 1] >= c[1]) & (gxy[:, 1] < c[3] - 1e-9 + (s if c[3] >= sc.room.width_m else 0))
-        t.candidates_xy = gxy[keep]
-        t.D = model.D[keep].astype(np.float32)
-        t.build_s = time.perf_counter() - t0
+        model = _window_model(sc, c)
+        o = _order(c.led_rel)
+        p = _order(c.pd_rel)
+        D = model.D[:, o][:, :, p].astype(np.float32)
+        classes.append(CellClass(D, c.led_rel[o], c.pd_rel[p], time.perf_counter() - t0))
         del model
-    return TiledTables(tiles, len(sc.led_xy()), len(sc.pd_xy()), sc.sensing.floor_element_m)
+        c.cls, c.mirror = len(classes) - 1, False
+        if share:
+            by_key[c.key] = c.cls
+    s = sc.sensing.floor_element_m
+    for c in cells:
+        k = classes[c.cls]
+        h = c.ny * s
+        lrel = c.led_rel if not c.mirror else np.column_stack([c.led_rel[:, 0], h - c.led_rel[:, 1]])
+        prel = c.pd_rel if not c.mirror else np.column_stack([c.pd_rel[:, 0], h - c.pd_rel[:, 1]])
+        lcol = {tuple(np.round(q, _ROUND)): j for j, q in enumerate(k.led_rel)}
+        pcol = {tuple(np.round(q, _ROUND)): j for j, q in enumerate(k.pd_rel)}
+        lj = np.array([lcol[tuple(np.round(q, _ROUND))] for q in lrel], dtype=int)
+        pj = np.array([pcol[tuple(np.round(q, _ROUND))] for q in prel], dtype=int)
+        lr, pr = c.led_idx >= 0, c.pd_idx >= 0
+        c.leds, c.pds = c.led_idx[lr], c.pd_idx[pr]
+        iy, ix = np.divmod(np.arange(c.K), c.nx)
+        rows = ((c.ny - 1 - iy) * c.nx + ix) if c.mirror else np.arange(c.K)
+        sub = k.D[rows][:, lj[lr]][:, :, pj[pr]]  # (K, m, n)
+        c.Dm = np.ascontiguousarray(sub.transpose(1, 0, 2)).reshape(len(c.leds), -1)
+        gx = c.rect[0] + s * (ix + 0.5)
+        gy = c.rect[1] + s * (iy + 0.5)
+        c.candidates_xy = np.column_stack([gx, gy])
+    tt = TiledTables(cells, classes, len(sc.led_xy()), len(sc.pd_xy()), s, par["ncx"], par["ncy"], par["NX"],
+                     par["NY"], par)
+    tt.build_s = time.perf_counter() - t_all
+    return tt
 
 
-def estimate(tables: TiledTables, signed_meas: np.ndarray, powers_w: np.ndarray, sigma_w: np.ndarray,
-             false_alarm: float = 1e-3, max_people: int = 100, model_rel: float = 0.15) -> np.ndarray:
-    """Positions (n, 2) of the people explaining a signed PD change vector (N,), W (module docstring).
+# ---------------------------------------------------------------------------- noise of the whole floor
+def floor_empty_gain(sc: Scenario, block: int = 4096) -> np.ndarray:
+    """Empty-floor received power per emitted watt ``G[i, j] = c sum_k a_ik b_kj`` (Eq. 6), (M, N).
 
-    ``sigma_w`` (N,) is the noise std of each PD's change; a tile is searched while
-    ``sum_j (r_j / sigma_j)^2`` over its PDs exceeds the chi-square quantile of ``false_alarm``.
-    The tables are a model (tiles leave out luminaires beyond the halo, people are not exactly
-    additive), so each PD's std is widened to ``sqrt(sigma_j^2 + (model_rel * meas_j)^2)``
-    (``model_rel`` = 15 %: a choice, above the 6-12 % tile error measured with a 3 m halo on a
-    12 x 8 m floor; 0 for a noise-only test).
+    Over the whole floor (the cells' windows are cut at their halo), in blocks of ``block``
+    elements: a (M, B) and b (B, N) float64 per block (150 x 4,096 x 8 B = 4.9 MB).
     """
-    r = np.asarray(signed_meas, dtype=float).copy()
-    sig = np.sqrt(np.asarray(sigma_w, dtype=float) ** 2 + (model_rel * r) ** 2)
-    tabs = tables.signed_tables(powers_w)
-    built = [k for k, t in enumerate(tables.tiles) if t.D is not None]
-    thr = {k: float(chdtri(max(len(tables.tiles[k].pds), 1), false_alarm)) for k in built}
-    found = []
-    for _ in range(max_people):
-        live = [k for k in built
-                if np.sum((r[tables.tiles[k].pds] / sig[tables.tiles[k].pds]) ** 2) > thr[k]]
-        if not live:
-            break
-        best = None  # (reduction of the normalised residual energy, tile, candidate)
-        for k in live:
-            t = tables.tiles[k]
-            rt = r[t.pds] / sig[t.pds]
-            T = tabs[k] / sig[t.pds]
-            red = (rt * rt).sum() - ((T - rt) ** 2).sum(axis=1)
-            i = int(np.argmax(red))
-            if red[i] > thr[k] and (best is None or red[i] > best[0]):
-                best = (float(red[i]), k, i)
-        if best is None:  # no candidate explains more than the noise threshold of its tile
-            break
-        _, k, i = best
-        t = tables.tiles[k]
-        found.append(t.candidates_xy[i])
-        r[t.pds] -= tabs[k][i]  # the person's predicted change leaves the residual of the tile's PDs
-    return np.asarray(found).reshape(-1, 2)
+    s = sc.sensing
+    z = sc.room.height_m
+    led = np.column_stack([sc.led_xy(), np.full(len(sc.led_xy()), z)])
+    pd = np.column_stack([sc.pd_xy(), np.full(len(sc.pd_xy()), z)])
+    grid = FloorGrid(sc.room.length_m, sc.room.width_m, s.floor_element_m)
+    m = float(sc.leds.m)
+    fov = math.radians(s.fov_deg)
+    c = s.floor_reflectivity * (m + 1.0) * s.area_m2 * grid.area_m2 / (2.0 * math.pi**2)
+    G = np.zeros((len(led), len(pd)))
+    for k0 in range(0, grid.n, block):
+        a, b = floor_factors(led, pd, grid.xy[k0:k0 + block], m, fov, s.refractive_index, s.filter_gain)
+        G += a @ b
+    return c * G
+
+
+class FloorNoise:
+    """Std of each PD's measured change in an empty floor at powers p, (N,), W (as
+    :meth:`isci.sensing.SensingModel.null_sigma` for aggregate features, with the whole floor's
+    empty-room power): ``sqrt(shot + thermal) / R * sqrt(1 + 1 / n_ref)``."""
+
+    def __init__(self, sc: Scenario, G: np.ndarray | None = None):
+        self.G = floor_empty_gain(sc) if G is None else G
+        self.npar = NoiseParams.sensing_from_scenario(sc)
+        self.ref = math.sqrt(1.0 + 1.0 / sc.sensing.reference_samples)
+
+    def sigma(self, powers_w: np.ndarray) -> np.ndarray:
+        rec = np.asarray(powers_w, float) @ self.G
+        var = shot_variance(rec, self.npar) + thermal_variance(self.npar)
+        return np.sqrt(var) / self.npar.responsivity_a_per_w * self.ref
+
+
+# ---------------------------------------------------------------------------- estimation
+class LocalEstimator:
+    """Local multi-occupant estimation on :class:`TiledTables` (module docstring).
+
+    Parameters
+    ----------
+    tables : TiledTables
+    false_alarm : float
+        Per-cell false-alarm probability of the residual test (``sensing.false_alarm_rate``).
+    model_rel : float
+        Each PD's std widened to ``sqrt(sigma^2 + (model_rel * meas)^2)`` for a truth that is not
+        the tables themselves (0 when the measurements come from the tables, as in the day).
+    max_people : int
+        Most people found in one pursuit.
+    """
+
+    def __init__(self, tables: TiledTables, false_alarm: float = 1e-3, model_rel: float = 0.0,
+                 max_people: int = 200):
+        self.t = tables
+        self.model_rel = float(model_rel)
+        self.max_people = int(max_people)
+        cells = tables.cells
+        n = max(len(c.pds) for c in cells)
+        self.pad = np.zeros((len(cells), n), dtype=int)
+        self.mask = np.zeros((len(cells), n), dtype=bool)
+        for k, c in enumerate(cells):
+            self.pad[k, :len(c.pds)] = c.pds
+            self.mask[k, :len(c.pds)] = True
+        self.thr = np.array([float(chdtri(max(len(c.pds), 1), false_alarm)) for c in cells])
+        # PD neighbours: cells sharing at least one PD
+        inc = np.zeros((len(cells), tables.N), dtype=bool)
+        for k, c in enumerate(cells):
+            inc[k, c.pds] = True
+        share = (inc.astype(np.int32) @ inc.T.astype(np.int32)) > 0
+        self.neigh = [np.flatnonzero(share[k]) for k in range(len(cells))]
+        self._cache: dict = {}
+        self.prev: list = []  # (cell, cand) of the last estimate
+        self.pursuits = 0
+
+    def reset(self) -> None:
+        self.prev = []
+        self._cache.clear()
+
+    def _table(self, k: int, p: np.ndarray) -> np.ndarray:
+        c = self.t.cells[k]
+        key = p[c.leds].tobytes()
+        hit = self._cache.get(k)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        T = self.t.signed_table(k, p)
+        self._cache[k] = (key, T)
+        return T
+
+    def cell_stats(self, r: np.ndarray, sig: np.ndarray) -> np.ndarray:
+        """Normalised residual energy of every cell over its PDs, (cells,)."""
+        z = (r / sig)[self.pad]
+        return np.where(self.mask, z * z, 0.0).sum(axis=1)
+
+    def _pursue(self, r: np.ndarray, sig: np.ndarray, p: np.ndarray, region: np.ndarray) -> list:
+        self.pursuits += 1
+        found = []
+        for _ in range(self.max_people):
+            stats = self.cell_stats(r, sig)[region]
+            live = region[stats > self.thr[region]]
+            if live.size == 0:
+                break
+            best = None
+            for k in live:
+                c = self.t.cells[k]
+                rt = r[c.pds] / sig[c.pds]
+                T = self._table(k, p) / sig[c.pds]
+                red = 2.0 * (T @ rt) - np.einsum("kj,kj->k", T, T)  # |rt|^2 - |T - rt|^2
+                i = int(np.argmax(red))
+                if red[i] > self.thr[k] and (best is None or red[i] > best[0]):
+                    best = (float(red[i]), int(k), i)
+            if best is None:
+                break
+            _, k, i = best
+            found.append((k, i))
+            r[self.t.cells[k].pds] -= self._table(k, p)[i]
+        return found
+
+    def _sigma(self, meas: np.ndarray, sigma_w: np.ndarray) -> np.ndarray:
+        if self.model_rel:
+            return np.sqrt(sigma_w ** 2 + (self.model_rel * meas) ** 2)
+        return sigma_w
+
+    def estimate(self, meas: np.ndarray, powers_w: np.ndarray, sigma_w: np.ndarray) -> list:
+        """Estimate from scratch over the whole floor; returns [(cell, candidate), ...]."""
+        p = np.asarray(powers_w, float)
+        sig = self._sigma(meas, sigma_w)
+        self.prev = self._pursue(np.asarray(meas, float).copy(), sig, p, np.arange(len(self.t.cells)))
+        return self.prev
+
+    def update(self, meas: np.ndarray, powers_w: np.ndarray, sigma_w: np.ndarray) -> list:
+        """One time step: keep the previous estimates where they still explain the cells, re-estimate
+        the cells above threshold and their PD neighbours (module docstring)."""
+        p = np.asarray(powers_w, float)
+        meas = np.asarray(meas, float)
+        sig = self._sigma(meas, sigma_w)
+        r = meas.copy()
+        for k, i in self.prev:
+            r[self.t.cells[k].pds] -= self.t.change(k, i, p)
+        bad = np.flatnonzero(self.cell_stats(r, sig) > self.thr)
+        if bad.size == 0:
+            return self.prev
+        region = np.unique(np.concatenate([self.neigh[k] for k in bad]))
+        inr = np.zeros(len(self.t.cells), dtype=bool)
+        inr[region] = True
+        keep = [(k, i) for k, i in self.prev if not inr[k]]
+        r = meas.copy()
+        for k, i in keep:
+            r[self.t.cells[k].pds] -= self.t.change(k, i, p)
+        self.prev = keep + self._pursue(r, sig, p, region)
+        return self.prev
+
+    def positions(self, found: list) -> np.ndarray:
+        """Floor positions (n, 2) of a list of (cell, candidate), m."""
+        if not found:
+            return np.zeros((0, 2))
+        return np.array([self.t.cells[k].candidates_xy[i] for k, i in found])
+
+
+def measure(tables: TiledTables, xy: np.ndarray, powers_w: np.ndarray, sigma_w: np.ndarray | None,
+            rng: np.random.Generator | None) -> np.ndarray:
+    """Simulated signed PD changes (N,), W, of people at ``xy`` (n, 2): the sum of each person's change
+    from the tables at the element containing them (additive people), plus Gaussian noise of std
+    ``sigma_w`` (none when ``rng`` is None)."""
+    p = np.asarray(powers_w, float)
+    out = np.zeros(tables.N)
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    if len(xy):
+        cs, ks = tables.locate(xy)
+        for c, k in zip(cs, ks):
+            out[tables.cells[c].pds] += tables.change(int(c), int(k), p)
+    if rng is not None:
+        out += rng.normal(0.0, sigma_w)
+    return out
+
+
+def match_errors(truth: np.ndarray, est: np.ndarray) -> np.ndarray:
+    """Each true person matched greedily (closest pair first) to an unused estimate: distances (<= n), m."""
+    if len(truth) == 0 or len(est) == 0:
+        return np.zeros(0)
+    d = np.hypot(truth[:, None, 0] - est[None, :, 0], truth[:, None, 1] - est[None, :, 1])
+    out = []
+    d = d.copy()
+    for _ in range(min(d.shape)):
+        a, b = np.unravel_index(int(np.argmin(d)), d.shape)
+        out.append(float(d[a, b]))
+        d[a, :] = np.inf
+        d[:, b] = np.inf
+    return np.asarray(out)
 
 
 def count_study(sc: Scenario, tables: TiledTables, people=(1, 2, 3, 4), trials: int = 20, min_sep_m: float = 3.0,
-                powers_w: np.ndarray | None = None, seed_stream: str = "tiles-study", model_rel: float = 0.15) -> dict:
-    """Count accuracy and per-person error of :func:`estimate` on a floor small enough for one full model.
+                powers_w: np.ndarray | None = None, seed_stream: str = "tiles-study", model_rel: float = 0.15,
+                truth: str = "full") -> dict:
+    """Count accuracy and per-person error of :class:`LocalEstimator` on a floor small enough for one full model.
 
-    Truth: n people at random candidate positions at least ``min_sep_m`` apart; their signed PD
-    changes from the full-floor :class:`SensingModel` added (the same additivity the estimator
-    assumes, so this measures the tiling and the greedy search, not body overlap), plus the
-    sensing noise (``null_sigma`` at the powers, Gaussian). Errors: each true person matched to
-    the nearest unused estimate (greedy), m. Randomness: ``scenario.rng(seed_stream)``.
+    Truth (``truth = "full"``): n people at random floor elements at least ``min_sep_m`` apart,
+    their signed PD changes from the full-floor :class:`isci.sensing.SensingModel` added (the
+    additivity the estimator assumes, so this measures the cells' truncation and the search, not
+    body overlap), plus the sensing noise (``null_sigma`` at the powers). ``truth = "tables"``
+    uses the tables themselves (as the day does). Errors: greedy matching (:func:`match_errors`),
+    m. Randomness: ``scenario.rng(seed_stream)``.
     """
     from ..sensing import SensingModel
 
-    full = SensingModel(_Box(sc))
-    p = np.full(full.M, sc.leds.p_fixed_w) if powers_w is None else np.asarray(powers_w, dtype=float)
-    sigma = full.null_sigma(p)
+    z = sc.room.height_m
+    full = SensingModel(_Sys(sc, sc.led_xy(), sc.pd_xy(), z)) if truth == "full" else None
+    p = np.full(tables.M, sc.leds.p_fixed_w) if powers_w is None else np.asarray(powers_w, dtype=float)
+    sigma = full.null_sigma(p) if full is not None else FloorNoise(sc).sigma(p)
+    cand = np.vstack([c.candidates_xy for c in tables.cells])
     rng = sc.rng(seed_stream)
+    est = LocalEstimator(tables, sc.sensing.false_alarm_rate, model_rel=model_rel if full is not None else 0.0)
     out = {}
     for n in people:
         correct, errs = 0, []
         for _ in range(trials):
             pts: list = []
             while len(pts) < n:
-                q = full.candidates_xy[rng.integers(full.K)]
+                q = cand[rng.integers(len(cand))]
                 if all(np.hypot(*(q - r)) >= min_sep_m for r in pts):
                     pts.append(q)
-            truth = np.asarray(pts)
-            meas = np.einsum("i,bij->j", p, full.change_tensor(truth)) + rng.normal(0.0, sigma)
-            est = estimate(tables, meas, p, sigma, sc.sensing.false_alarm_rate, max_people=2 * n + 2,
-                           model_rel=model_rel)
-            correct += int(len(est) == n)
-            used = np.zeros(len(est), dtype=bool)
-            for t in truth:
-                if used.all():
-                    break
-                d = np.where(used, np.inf, np.hypot(*(est - t).T))
-                k = int(np.argmin(d))
-                used[k] = True
-                errs.append(float(d[k]))
+            tr = np.asarray(pts)
+            if full is not None:
+                meas = np.einsum("i,bij->j", p, full.change_tensor(tr)) + rng.normal(0.0, sigma)
+            else:
+                meas = measure(tables, tr, p, sigma, rng)
+            found = est.positions(est.estimate(meas, p, sigma))
+            correct += int(len(found) == n)
+            errs.extend(match_errors(tr, found).tolist())
         e = np.asarray(errs) if errs else np.zeros(1)
         out[str(n)] = {"count_accuracy_pct": 100.0 * correct / trials, "error_mean_m": float(e.mean()),
                        "error_p95_m": float(np.percentile(e, 95)), "trials": trials}

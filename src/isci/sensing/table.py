@@ -46,7 +46,7 @@ from .localize import require_no_user_detectable
 from .nlos import FloorGrid, floor_factors
 from .reflections import BodyReflections
 
-__all__ = ["SensingModel"]
+__all__ = ["SensingModel", "SubsetSensingModel"]
 
 _BLOCK = 64
 
@@ -472,3 +472,65 @@ class SensingModel:
             if len(self._loc_cache) > 8:
                 self._loc_cache.popitem(last=False)
         return loc
+
+
+class SubsetSensingModel(SensingModel):
+    """A :class:`SensingModel` whose table D is built only over a rectangle of its floor elements.
+
+    The floor paths (Eqs. 4, 6) still run over the whole floor of ``system`` (its room); only
+    the candidate positions (the rows of D) are restricted to the floor elements with column
+    index in ``[ix0, ix1)`` and row index in ``[iy0, iy1)`` (``cells``). Used for tiled tables
+    (:mod:`isci.building.tiles`): the room is a window around a tile, the candidates the tile.
+    Work and memory scale with the subset: D is K_sub x M x N float64 (the kernels are those of
+    :class:`SensingModel`; the body-patch lattice sums run over the subset's lattice only).
+
+    Parameters
+    ----------
+    system : as for :class:`SensingModel`.
+    cells : (ix0, iy0, ix1, iy1)
+        Half-open element index ranges of the candidates, ``0 <= ix0 < ix1 <= grid.nx`` (rows alike).
+    """
+
+    def __init__(self, system, cells, block: int = _BLOCK):
+        self._cells = tuple(int(v) for v in cells)
+        super().__init__(system, block)
+
+    @property
+    def K(self) -> int:
+        return len(self.candidates_xy)
+
+    def _subgrid(self):
+        import copy
+
+        ix0, iy0, ix1, iy1 = self._cells
+        g = self.grid
+        if not (0 <= ix0 < ix1 <= g.nx and 0 <= iy0 < iy1 <= g.ny):
+            raise ValueError(f"cells {self._cells} outside the floor grid ({g.nx} x {g.ny})")
+        sub = copy.copy(g)
+        sub.nx, sub.ny = ix1 - ix0, iy1 - iy0
+        sub.xs, sub.ys = g.xs[ix0:ix1], g.ys[iy0:iy1]
+        sub.x0, sub.y0 = float(sub.xs[0]), float(sub.ys[0])
+        gx, gy = np.meshgrid(sub.xs, sub.ys)
+        sub.xy = np.column_stack([gx.ravel(), gy.ravel()])
+        return sub
+
+    def _build_table(self) -> np.ndarray:
+        """D over the subset: as :meth:`SensingModel._build_table` with the subset's grid for the
+        candidates (lattice body sums over the subset) and the whole floor for the removed paths."""
+        s, u = self.scenario.sensing, self.scenario.user
+        sub = self._subgrid()
+        self.candidate_grid = sub
+        self.candidates_xy = xy = sub.xy
+        body = lattice_body_gain(sub, self.patches, self.led_xyz, self.pd_xyz, self.m, u.reflectivity,
+                                 s.area_m2, self.fov_rad, s.refractive_index, s.filter_gain,
+                                 luminaire=self.luminaire)
+        self.table_method = "lattice" if body is not None else "direct"
+        out = np.empty((len(xy), self.M, self.N))
+        step = 4 * self.block
+        for k0 in range(0, len(xy), step):
+            blk = xy[k0:k0 + step]
+            rem = self.removed_gain(blk)
+            out[k0:k0 + len(blk)] = (body[k0:k0 + len(blk)] if body is not None else self.body_gain(blk)) - rem
+        if self.reflections is not None:
+            out += self.reflections.change(xy)
+        return out
