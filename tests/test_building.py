@@ -39,7 +39,7 @@ def small_office(**office) -> dict:
     d["office"].update({"duration_s": 1800.0, "occupants": 4, "arrival_mean_s": 300.0, "arrival_sd_s": 60.0,
                         "stay_mean_s": 3600.0, "meetings": 1, "meeting_min_people": 2, "meeting_max_people": 3,
                         "meeting_s": 300.0, "lunch_mean_s": 900.0, "lunch_sd_s": 10.0, "lunch_min_s": 120.0,
-                        "lunch_max_s": 180.0})
+                        "lunch_max_s": 180.0, "sensing": "oracle"})  # estimated: its own tests
     d["office"].update(office)
     return d
 
@@ -299,54 +299,144 @@ def test_isci_day_cli_writes_the_must_hold_6_json(tmp_path, capsys):
 
 
 # ----------------------------------------------------------------------------- tiled sensing
-def _small_floor() -> dict:
+def _small_floor(length_m=8.0, width_m=6.0) -> dict:
+    """A regular 2 m luminaire grid (PDs 0.1 m beside), 0.2 m floor elements, no [office]."""
     d = office_dict()
     d.pop("office")
-    d["room"].update({"length_m": 8.0, "width_m": 6.0})
-    d["leds"]["positions_m"] = [[1.0 + 2 * i, 1.0 + 2 * j] for j in range(3) for i in range(4)]
+    d["room"].update({"length_m": length_m, "width_m": width_m})
+    nx, ny = int(length_m // 2), int(width_m // 2)
+    d["leds"]["positions_m"] = [[1.0 + 2 * i, 1.0 + 2 * j] for j in range(ny) for i in range(nx)]
     d["sensing"]["floor_element_m"] = 0.2
     return d
 
 
-def test_tiles_cover_the_floor_and_are_exact_when_the_box_is_the_floor():
-    from isci.building.tiles import build_tiles, plan_tiles
+def _cell_D(c):
+    """A cell's table as (K, m, n) with its luminaires and PDs sorted by global index."""
+    D = c.Dm.reshape(len(c.leds), c.K, len(c.pds)).transpose(1, 0, 2)
+    return D[:, np.argsort(c.leds)][:, :, np.argsort(c.pds)]
+
+
+def test_subset_model_rows_equal_the_full_model():
+    from isci.building.tiles import _Sys
     from isci.sensing import SensingModel
-    from isci.system import System
+    from isci.sensing.table import SubsetSensingModel
+
+    d = _small_floor(4.0, 4.0)
+    sc = scenario_from_dict(d)
+    sys_ = _Sys(sc, sc.led_xy(), sc.pd_xy(), sc.room.height_m)
+    full = SensingModel(sys_)
+    sub = SubsetSensingModel(sys_, (3, 5, 9, 8))  # columns 3..8, rows 5..7 of the 20 x 20 elements
+    assert sub.K == 18 and full.K == 400
+    idx = [r * 20 + c for r in range(5, 8) for c in range(3, 9)]
+    assert np.allclose(sub.candidates_xy, full.candidates_xy[idx], atol=1e-12)
+    assert np.allclose(sub.D, full.D[idx], rtol=1e-10, atol=1e-12 * np.abs(full.D).max())
+    with pytest.raises(ValueError):
+        SubsetSensingModel(sys_, (0, 0, 21, 1))
+
+
+def test_lattice_continued_beyond_the_walls_only_for_a_complete_grid():
+    from isci.building.tiles import _extended, _lattice
+
+    g = np.array([[1.0 + 2 * i, 1.0 + 2 * j] for j in range(2) for i in range(3)])
+    assert _lattice(g) == (1.0, 2.0, 3, 1.0, 2.0, 2)
+    pts, idx = _extended(g, 2.0, 6.0, 4.0)
+    # x in {-1, 1, 3, 5, 7}, y in {-1, 1, 3, 5}: all within 2 m of the 6 x 4 m floor
+    assert len(pts) == 20 and (idx >= 0).sum() == 6
+    assert np.allclose(pts[idx >= 0][np.argsort(idx[idx >= 0])], g)
+    assert _lattice(g[:-1]) is None  # an incomplete grid has no virtual points
+    pts, idx = _extended(g[:-1], 2.0, 6.0, 4.0)
+    assert len(pts) == 5 and (idx == np.arange(5)).all()
+
+
+def test_cell_tables_equal_the_full_model_when_the_window_is_the_floor():
+    from isci.building.tiles import _Sys, build_tiles
+    from isci.sensing import SensingModel
 
     sc = scenario_from_dict(_small_floor())
-    plan = plan_tiles(sc, tile_m=4.0, halo_m=8.0)
-    assert len(plan) == 4
-    tabs = build_tiles(sc, tile_m=4.0, halo_m=8.0)
-    full = SensingModel(System(sc))
-    xy = np.vstack([t.candidates_xy for t in tabs.tiles])
-    assert len(xy) == full.K  # every candidate in exactly one core
-    assert len(np.unique(np.round(xy, 6), axis=0)) == full.K
-    for t in tabs.tiles:
-        assert len(t.leds) == 12 and len(t.pds) == 12
-        idx = [int(np.argmin(((full.candidates_xy - q) ** 2).sum(1))) for q in t.candidates_xy]
-        assert np.allclose(t.D, full.D[idx], rtol=1e-6, atol=1e-6 * np.abs(full.D).max())
-    # a small halo keeps fewer luminaires and PDs per tile: the memory per tile falls
-    small = plan_tiles(sc, tile_m=2.0, halo_m=1.0)
-    assert max(len(t.leds) for t in small) < 12
+    full = SensingModel(_Sys(sc, sc.led_xy(), sc.pd_xy(), sc.room.height_m))
+    tabs = build_tiles(sc, cell_m=2.0, halo_m=8.0, led_reach_m=20.0, pd_reach_m=20.0, virtual=False)
+    assert len(tabs.cells) == 12
+    xy = np.vstack([c.candidates_xy for c in tabs.cells])
+    assert len(np.unique(np.round(xy, 6), axis=0)) == full.K  # every element in exactly one cell
+    for c in tabs.cells:
+        assert len(c.leds) == 12 and len(c.pds) == 12
+        idx = [int(np.argmin(((full.candidates_xy - q) ** 2).sum(1))) for q in c.candidates_xy]
+        assert np.allclose(_cell_D(c), full.D[idx], rtol=1e-5, atol=1e-6 * np.abs(full.D).max())  # float32
+    # the y-mirror is a symmetry of this floor: cells mirrored about y = 3 m share a table
+    assert len(tabs.classes) < 12 and any(c.mirror for c in tabs.cells)
 
 
-def test_local_estimator_finds_two_people_far_apart_noise_free():
-    from isci.building.tiles import build_tiles, estimate
-    from isci.sensing import SensingModel
-    from isci.system import System
+def test_shared_cell_tables_equal_tables_built_cell_by_cell():
+    """Translation (virtual luminaires beyond the walls, dropped as columns) and the y-mirror."""
+    from isci.building.tiles import build_tiles
 
     sc = scenario_from_dict(_small_floor())
-    tabs = build_tiles(sc, tile_m=4.0, halo_m=8.0)
-    full = SensingModel(System(sc))
+    kw = dict(cell_m=2.0, halo_m=2.0, led_reach_m=3.0, pd_reach_m=2.0)
+    a = build_tiles(sc, **kw)
+    b = build_tiles(sc, share=False, **kw)
+    assert len(b.classes) == 12 and len(a.classes) < len(b.classes)
+    assert any(c.mirror for c in a.cells)
+    for ca, cb in zip(a.cells, b.cells):
+        assert sorted(ca.leds) == sorted(cb.leds) and sorted(ca.pds) == sorted(cb.pds)
+        assert np.allclose(_cell_D(ca), _cell_D(cb), rtol=1e-5, atol=1e-6 * np.abs(_cell_D(cb)).max())
+
+
+def test_local_estimator_finds_people_and_follows_a_move():
+    from isci.building.tiles import LocalEstimator, build_tiles, measure
+
+    sc = scenario_from_dict(_small_floor())
+    tabs = build_tiles(sc, cell_m=2.0, halo_m=2.0, led_reach_m=3.0, pd_reach_m=2.0)
     p = np.full(12, 20.0)
-    truth = np.array([full.candidates_xy[int(np.argmin(((full.candidates_xy - q) ** 2).sum(1)))]
-                      for q in ([1.1, 1.1], [6.9, 4.9])])
-    D = full.change_tensor(truth)  # (2, M, N)
-    meas = np.einsum("i,bij->j", p, D)  # additive (people far apart)
+    truth = np.array([[1.1, 1.1], [6.9, 4.9]])
+    meas = measure(tabs, truth, p, None, None)
     sigma = np.full(12, 1e-6 * np.abs(meas).max())
-    found = estimate(tabs, meas, p, sigma, model_rel=0.0)
-    assert len(found) == 2
+    est = LocalEstimator(tabs, 1e-3)
+    found = est.positions(est.estimate(meas, p, sigma))
     assert {tuple(np.round(q, 6)) for q in found} == {tuple(np.round(q, 6)) for q in truth}
+    # the same measurement again: the previous estimates still explain every cell, no pursuit
+    n = est.pursuits
+    assert len(est.update(meas, p, sigma)) == 2 and est.pursuits == n
+    # one person moves: re-estimated locally, the other kept
+    truth2 = np.array([[1.1, 1.1], [4.1, 4.9]])
+    found = est.positions(est.update(measure(tabs, truth2, p, None, None), p, sigma))
+    assert {tuple(np.round(q, 6)) for q in found} == {tuple(np.round(q, 6)) for q in truth2}
+    assert est.pursuits == n + 1
+    # nobody: no estimate
+    assert est.update(np.zeros(12), p, sigma) == []
+
+
+def test_tracks_keep_identities_and_do_not_reuse_an_ended_slot_at_once():
+    from isci.building.sensed import Tracks
+
+    t = Tracks(3, gate_m=2.0)
+    a = t.assign(np.array([[1.0, 1.0], [5.0, 5.0]]))
+    assert np.allclose(a[:2], [[1.0, 1.0], [5.0, 5.0]]) and np.isnan(a[2]).all()
+    b = t.assign(np.array([[5.5, 5.0], [1.2, 1.0]]))  # both moved < 2 m: same slots
+    assert np.allclose(b[:2], [[1.2, 1.0], [5.5, 5.0]])
+    c = t.assign(np.array([[1.2, 1.0], [9.0, 9.0]]))  # slot 1 ends, a new track takes the free slot 2
+    assert np.allclose(c[0], [1.2, 1.0]) and np.isnan(c[1]).all() and np.allclose(c[2], [9.0, 9.0])
+    d = t.assign(np.array([[1.2, 1.0], [9.0, 9.0], [3.0, 3.0], [7.0, 7.0]]))  # one slot free: one dropped
+    assert np.isfinite(d).all() and t.dropped == 1
+
+
+def test_estimated_day_reports_its_input_and_the_sensing():
+    d = small_office(duration_s=300.0, occupants=3, arrival_mean_s=10.0, arrival_sd_s=1.0, meetings=0,
+                     sensing="estimated")
+    d["room"].update({"length_m": 12.0, "width_m": 8.0})
+    d["leds"]["positions_m"] = [[1.0 + 2 * i, 1.0 + 2 * j] for j in range(4) for i in range(6)]
+    d["sensing"]["floor_element_m"] = 0.2
+    d["office"].update({"desks_m": [[3.0, 3.2, 4.6, 4.0], [4.6, 3.2, 6.2, 4.0], [8.0, 3.2, 9.6, 4.0]],
+                        "meeting_area_m": [8.0, 5.0, 10.0, 7.0], "door_m": [0.0, 4.0], "led_reach_m": 4.0})
+    doc = run_day(scenario_from_dict(d))["day"]
+    assert doc["sensing"] == "estimated" and doc["occupancy_input"].startswith("estimated")
+    rep = doc["sensing_report"]
+    for k in ("count_accuracy_pct", "count_error_mean", "error_mean_m", "error_p95_m", "found_pct",
+              "phantoms_per_step", "tables_build_s", "table_classes"):
+        assert k in rep["personal_zones"] or k in rep
+    pz = rep["personal_zones"]
+    assert 0.0 <= pz["count_accuracy_pct"] <= 100.0 and pz["person_steps"] > 0
+    assert 0.0 <= rep["paper_rule"]["presence_detected_pct"] <= 100.0
+    assert set(doc["strategies"]) == {"fixed", "zone_occupancy", "paper_rule", "personal_zones"}
 
 
 def test_zone_occupancy_on_a_hand_made_schedule_holds_15_minutes():

@@ -504,6 +504,8 @@ class Office(_Strict):
     led_reach_m: float = _f(8.0, "m", "luminaires within this distance of a cell enter its table (measured: "
                             "4 % change error against 12 m)", gt=0, le=1000)
     pd_reach_m: float = _f(3.0, "m", "PDs within this distance of a cell are its features (choice)", gt=0, le=1000)
+    sensing_model_rel: float = _f(0.05, "-", "estimator: each PD's noise std widened by this fraction of its measured "
+                                  "change, the tables' model error (measured: 4 % reach + 1.5 % halo)", ge=0, le=1)
 
     @model_validator(mode="after")
     def _office_checks(self) -> "Office":

@@ -23,6 +23,7 @@ import numpy as np
 from .floor import Floor, floor_from_scenario
 from .schedule import Schedule, make_schedule
 from . import strategies as S
+from .sensed import SENSED_INPUT, SensedDay
 
 __all__ = ["evaluate_trace", "run_day", "STRATEGIES"]
 
@@ -89,9 +90,10 @@ def run_day(sc, strategies=STRATEGIES) -> dict:
     o = sc.office
     out: dict = {}
     wall: dict = {}
+    sensed = SensedDay(floor, sched) if o.sensing == "estimated" else None  # issue 13: estimated positions
     for name in strategies:
         t1 = time.perf_counter()
-        trace = getattr(S, name)(floor, sched)
+        trace = sensed.run(name) if sensed is not None and name in sensed.names else getattr(S, name)(floor, sched)
         wall[name] = time.perf_counter() - t1
         out[name] = evaluate_trace(floor, sched, trace)
     e_fix = out["fixed"]["energy_kwh"] if "fixed" in out else None
@@ -105,7 +107,8 @@ def run_day(sc, strategies=STRATEGIES) -> dict:
         "step_s": float(o.step_s),
         "luminaires": int(floor.n_leds),
         "desks": int(len(floor.desk_points)),
-        "occupancy_input": "oracle (the schedule's true positions and presence)",
+        "occupancy_input": SENSED_INPUT if sensed is not None else "oracle (the schedule's true positions and presence)",
+        "sensing": o.sensing,
         "person_hours": float(present.sum() * o.step_s / 3600.0),
         "peak_present": int(present.sum(axis=1).max()),
         "grid_points": int(len(floor.xy)),
@@ -113,4 +116,5 @@ def run_day(sc, strategies=STRATEGIES) -> dict:
         "cut_bound_lx": float(floor.cut_bound_lx),
         "floor_build_s": t_floor,
         "strategies": out,
+        **({"sensing_report": sensed.document()} if sensed is not None else {}),
     }}

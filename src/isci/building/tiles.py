@@ -384,6 +384,15 @@ class FloorNoise:
 class LocalEstimator:
     """Local multi-occupant estimation on :class:`TiledTables` (module docstring).
 
+    Greedy pursuit with refinement: a person is added at the candidate of largest reduction of
+    the normalised residual energy (``|r|^2 - |r - T_k|^2`` over the candidate's cell PDs) among
+    the cells above threshold; after every addition each estimate of the region is re-placed
+    (coordinate descent: its change put back into the residual, the best candidate of its own and
+    the adjacent cells taken) and dropped when no candidate reduces the energy by more than the
+    threshold. Between time steps the estimates are kept while every cell stays below threshold;
+    otherwise the failing cells and their PD neighbours are refined starting from the previous
+    estimates (tracking).
+
     Parameters
     ----------
     tables : TiledTables
@@ -393,43 +402,58 @@ class LocalEstimator:
         Each PD's std widened to ``sqrt(sigma^2 + (model_rel * meas)^2)`` for a truth that is not
         the tables themselves (0 when the measurements come from the tables, as in the day).
     max_people : int
-        Most people found in one pursuit.
+        Most people added in one update.
+    sweeps : int
+        Refinement sweeps after each addition.
     """
 
     def __init__(self, tables: TiledTables, false_alarm: float = 1e-3, model_rel: float = 0.0,
-                 max_people: int = 200):
+                 max_people: int = 200, sweeps: int = 2):
         self.t = tables
         self.model_rel = float(model_rel)
         self.max_people = int(max_people)
+        self.sweeps = int(sweeps)
         cells = tables.cells
         n = max(len(c.pds) for c in cells)
+        self.kmax = max(c.K for c in cells)
         self.pad = np.zeros((len(cells), n), dtype=int)
         self.mask = np.zeros((len(cells), n), dtype=bool)
         for k, c in enumerate(cells):
             self.pad[k, :len(c.pds)] = c.pds
             self.mask[k, :len(c.pds)] = True
         self.thr = np.array([float(chdtri(max(len(c.pds), 1), false_alarm)) for c in cells])
-        # PD neighbours: cells sharing at least one PD
+        # PD neighbours: cells sharing at least one PD; adjacent cells: the 3 x 3 block around a cell
         inc = np.zeros((len(cells), tables.N), dtype=bool)
         for k, c in enumerate(cells):
             inc[k, c.pds] = True
         share = (inc.astype(np.int32) @ inc.T.astype(np.int32)) > 0
         self.neigh = [np.flatnonzero(share[k]) for k in range(len(cells))]
+        ncx = -(-tables.NX // tables.ncx)
+        ncy = -(-tables.NY // tables.ncy)
+        self.adj = []
+        for k in range(len(cells)):
+            cy, cx = divmod(k, ncx)
+            self.adj.append(np.array([yy * ncx + xx for yy in range(max(cy - 1, 0), min(cy + 2, ncy))
+                                      for xx in range(max(cx - 1, 0), min(cx + 2, ncx))]))
         self._cache: dict = {}
         self.prev: list = []  # (cell, cand) of the last estimate
         self.pursuits = 0
+        self._stuck = None  # (measurement, powers) of the last search that left cells above threshold
 
     def reset(self) -> None:
         self.prev = []
+        self._stuck = None
         self._cache.clear()
 
     def _table(self, k: int, p: np.ndarray) -> np.ndarray:
+        """Signed table of cell k at powers p, padded to (K_max, n_max) with zeros (cached per cell)."""
         c = self.t.cells[k]
         key = p[c.leds].tobytes()
         hit = self._cache.get(k)
         if hit is not None and hit[0] == key:
             return hit[1]
-        T = self.t.signed_table(k, p)
+        T = np.zeros((self.kmax, self.pad.shape[1]))
+        T[:c.K, :len(c.pds)] = self.t.signed_table(k, p)
         self._cache[k] = (key, T)
         return T
 
@@ -438,29 +462,54 @@ class LocalEstimator:
         z = (r / sig)[self.pad]
         return np.where(self.mask, z * z, 0.0).sum(axis=1)
 
-    def _pursue(self, r: np.ndarray, sig: np.ndarray, p: np.ndarray, region: np.ndarray) -> list:
+    def _best(self, r, sig, p, cells) -> tuple[float, int, int]:
+        """(excess reduction over the cell's threshold, cell, candidate) of the best candidate in ``cells``."""
+        cells = np.asarray(cells)
+        T = np.stack([self._table(int(k), p) for k in cells])  # (C, K, n)
+        w = np.where(self.mask[cells], 1.0 / sig[self.pad[cells]], 0.0)  # (C, n)
+        rt = r[self.pad[cells]] * w
+        Tn = T * w[:, None, :]
+        red = 2.0 * np.einsum("ckn,cn->ck", Tn, rt) - np.einsum("ckn,ckn->ck", Tn, Tn)
+        red -= self.thr[cells][:, None]
+        a, i = np.unravel_index(int(np.argmax(red)), red.shape)
+        return float(red[a, i]), int(cells[a]), int(i)
+
+    def _sub(self, r, k, i, p, sign=-1.0):
+        c = self.t.cells[k]
+        r[c.pds] += sign * self._table(k, p)[i, :len(c.pds)]
+
+    def _refine(self, work: list, r, sig, p) -> list:
+        for _ in range(self.sweeps):
+            changed = False
+            out = []
+            for k, i in work:
+                self._sub(r, k, i, p, +1.0)  # put the person's change back
+                ex, k2, i2 = self._best(r, sig, p, self.adj[k])
+                if ex <= 0.0:  # not needed any more: dropped
+                    changed = True
+                    continue
+                self._sub(r, k2, i2, p)
+                out.append((k2, i2))
+                changed |= (k2, i2) != (k, i)
+            work = out
+            if not changed:
+                break
+        return work
+
+    def _pursue(self, r, sig, p, region, work: list) -> list:
         self.pursuits += 1
-        found = []
+        work = self._refine(work, r, sig, p)
         for _ in range(self.max_people):
             stats = self.cell_stats(r, sig)[region]
             live = region[stats > self.thr[region]]
             if live.size == 0:
                 break
-            best = None
-            for k in live:
-                c = self.t.cells[k]
-                rt = r[c.pds] / sig[c.pds]
-                T = self._table(k, p) / sig[c.pds]
-                red = 2.0 * (T @ rt) - np.einsum("kj,kj->k", T, T)  # |rt|^2 - |T - rt|^2
-                i = int(np.argmax(red))
-                if red[i] > self.thr[k] and (best is None or red[i] > best[0]):
-                    best = (float(red[i]), int(k), i)
-            if best is None:
+            ex, k, i = self._best(r, sig, p, live)
+            if ex <= 0.0:
                 break
-            _, k, i = best
-            found.append((k, i))
-            r[self.t.cells[k].pds] -= self._table(k, p)[i]
-        return found
+            self._sub(r, k, i, p)
+            work = self._refine(work + [(k, i)], r, sig, p)
+        return work
 
     def _sigma(self, meas: np.ndarray, sigma_w: np.ndarray) -> np.ndarray:
         if self.model_rel:
@@ -469,31 +518,59 @@ class LocalEstimator:
 
     def estimate(self, meas: np.ndarray, powers_w: np.ndarray, sigma_w: np.ndarray) -> list:
         """Estimate from scratch over the whole floor; returns [(cell, candidate), ...]."""
-        p = np.asarray(powers_w, float)
-        sig = self._sigma(meas, sigma_w)
-        self.prev = self._pursue(np.asarray(meas, float).copy(), sig, p, np.arange(len(self.t.cells)))
-        return self.prev
+        self.prev = []
+        return self.update(meas, powers_w, sigma_w, region=np.arange(len(self.t.cells)))
 
-    def update(self, meas: np.ndarray, powers_w: np.ndarray, sigma_w: np.ndarray) -> list:
-        """One time step: keep the previous estimates where they still explain the cells, re-estimate
-        the cells above threshold and their PD neighbours (module docstring)."""
+    def update(self, meas: np.ndarray, powers_w: np.ndarray, sigma_w: np.ndarray, region=None) -> list:
+        """One time step: keep the previous estimates where they still explain the cells, refine the
+        cells above threshold and their PD neighbours from the previous estimates (module docstring).
+
+        When the refinement leaves cells above threshold, the region is estimated again from no
+        estimates (cold) and the result with fewer cells above threshold (then less residual energy)
+        kept. A region left above threshold is *stuck*: it is not searched again until the
+        measurement there changes by more than the noise (``sum_j (meas_j - meas0_j)^2 / (2
+        sigma_j^2)`` over a cell's PDs above its threshold, meas0 at the last search) or the powers
+        change: a search that found nothing better is not repeated on the same data.
+        """
         p = np.asarray(powers_w, float)
         meas = np.asarray(meas, float)
         sig = self._sigma(meas, sigma_w)
         r = meas.copy()
         for k, i in self.prev:
-            r[self.t.cells[k].pds] -= self.t.change(k, i, p)
-        bad = np.flatnonzero(self.cell_stats(r, sig) > self.thr)
-        if bad.size == 0:
-            return self.prev
-        region = np.unique(np.concatenate([self.neigh[k] for k in bad]))
+            self._sub(r, k, i, p)
+        if region is None:
+            stats = self.cell_stats(r, sig)
+            bad = np.flatnonzero(stats > self.thr)
+            if bad.size == 0:
+                self._stuck = None
+                return self.prev
+            st = getattr(self, "_stuck", None)
+            if st is not None and st[1] == p.tobytes():
+                moved = self.cell_stats((meas - st[0]) / np.sqrt(2.0), sigma_w)[bad] > self.thr[bad]
+                if not moved.any():
+                    return self.prev
+            region = np.unique(np.concatenate([self.neigh[k] for k in bad]))
+        region = np.asarray(region)
         inr = np.zeros(len(self.t.cells), dtype=bool)
         inr[region] = True
         keep = [(k, i) for k, i in self.prev if not inr[k]]
-        r = meas.copy()
-        for k, i in keep:
-            r[self.t.cells[k].pds] -= self.t.change(k, i, p)
-        self.prev = keep + self._pursue(r, sig, p, region)
+        work = [(k, i) for k, i in self.prev if inr[k]]
+        r_warm = r.copy()
+        warm = self._pursue(r_warm, sig, p, region, work)
+        s_warm = self.cell_stats(r_warm, sig)[region]
+        n_warm = int((s_warm > self.thr[region]).sum())
+        best, n_bad = warm, n_warm
+        if n_warm and work:
+            r_cold = meas.copy()
+            for k, i in keep:
+                self._sub(r_cold, k, i, p)
+            cold = self._pursue(r_cold, sig, p, region, [])
+            s_cold = self.cell_stats(r_cold, sig)[region]
+            n_cold = int((s_cold > self.thr[region]).sum())
+            if (n_cold, s_cold.sum()) < (n_warm, s_warm.sum()):
+                best, n_bad = cold, n_cold
+        self._stuck = (meas.copy(), p.tobytes()) if n_bad else None
+        self.prev = keep + best
         return self.prev
 
     def positions(self, found: list) -> np.ndarray:
