@@ -1,11 +1,14 @@
 """Building-scale benchmark (issue 13, must-hold 1) on ``examples/office.toml`` (30 x 20 m, 150 luminaires).
 
-* ``tables_*``: the tiled sensing tables at 0.1 m floor elements (:mod:`isci.building.tiles`,
-  4 m cores, 3 m halo, 40 tiles). ``ISCI_BENCH_TILES`` tiles (default 1: tile 9, an interior
-  one with the most luminaires) are built and timed; ``tables_total_s_extrapolated`` is the mean
-  per built tile times the tile count, ``tables_bytes`` the stored tables extrapolated the same
-  way, ``tables_peak_traced_bytes`` the tracemalloc peak of building one tile (NumPy allocations).
-  Target: <= 30 s and <= 2 GB for all tiles.
+* ``tables_*``: the cell sensing tables of the whole floor at 0.1 m floor elements
+  (:func:`isci.building.tiles.build_tiles`: 2 m cells, 150 cells, 15 distinct tables shared by
+  translation and y-mirror, luminaires within 8 m, PDs within 3 m, 3 m floor halo), built and
+  timed in full; ``tables_bytes`` the stored tables, ``tables_peak_traced_bytes`` the
+  tracemalloc peak of the whole build (NumPy allocations). Target: <= 30 s and <= 2 GB.
+* ``sensed_step_*``: one step of the whole estimated-position controller with 30 occupants
+  (simulated PD changes -> :class:`~isci.building.tiles.LocalEstimator` update -> tracks ->
+  personal-zone LP), 200 consecutive steps at which one occupant has moved 0.6 m (every step
+  re-estimates and re-solves: the worst case). Target: <= 20 ms median.
 * ``step_*``: one step of the personal-zone controller with 30 occupants, i.e. the
   material-change test plus, when it fires, the requirement map and the warm-started sparse LP.
   Timed on 200 consecutive steps at which one occupant has moved 0.6 m (every step re-solves:
@@ -13,8 +16,9 @@
   re-solve). Target: <= 20 ms median.
 * ``study_*``: count accuracy and per-person error of the local estimator
   (:func:`isci.building.tiles.count_study`: 1-4 people >= 3 m apart, 20 trials each, sensing
-  noise, additive truth from the full model) on a 12 x 8 m cut of the office (24 luminaires of
-  the same grid) at 0.2 m elements, where one full model still fits.
+  noise, additive truth from the *full* model, so the cells' truncation is included) on a
+  12 x 8 m cut of the office (24 luminaires of the same grid) at 0.2 m elements, where one
+  full model still fits.
 * ``day_*``: :func:`isci.building.run_day` (floor, schedule, all four strategies, metrics) for
   the 10 h day at 1 s, wall-clock on one core. Target: <= 600 s.
 
@@ -40,7 +44,6 @@ OFFICE = Path(__file__).resolve().parents[1] / "examples" / "office.toml"
 def run() -> dict:
     from isci.building import floor_from_scenario, make_schedule, run_day
     from isci.building.strategies import PersonalZones
-    from isci.building.tiles import build_tiles, plan_tiles
     from isci.scenario import load_scenario
 
     res: dict = {"target_tables_s": 30.0, "target_tables_bytes": 2e9, "target_step_median_ms": 20.0,
@@ -76,27 +79,59 @@ def run() -> dict:
     res["day_solves"] = pz["info"]["solves"]
     res["day_solve_median_ms"] = pz["info"]["solve_median_ms"]
     res["day_strategy_wall_s"] = {n: r["wall_s"] for n, r in doc["strategies"].items()}
-    # ---- tiled tables at 0.1 m
-    n_tiles = len(plan_tiles(sc))
-    want = int(os.environ.get("ISCI_BENCH_TILES", "1"))
-    only = [9] if want <= 1 else list(range(min(want, n_tiles)))
+    res["day_sensing"] = doc.get("sensing", "oracle")  # issue 13 must-hold 1: the day with estimated positions
+    res["day_sensing_report"] = doc.get("sensing_report")
+    # ---- cell tables at 0.1 m (the whole floor)
+    from isci.building.sensed import Tracks, _CappedZones
+    from isci.building.tiles import FloorNoise, LocalEstimator, build_tiles, count_study, measure
+
     tracemalloc.start()
-    tabs = build_tiles(sc, only=only)
+    t0 = time.perf_counter()
+    tabs = build_tiles(sc)
+    res["tables_s"] = time.perf_counter() - t0
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    built = [t for t in tabs.tiles if t.D is not None]
-    per = statistics.mean(t.build_s for t in built)
     res["tables_floor_element_m"] = sc.sensing.floor_element_m
-    res["tables_tiles"] = n_tiles
-    res["tables_tiles_built"] = len(built)
-    res["tables_per_tile_s"] = per
-    res["tables_total_s_extrapolated"] = per * n_tiles
-    res["tables_bytes_extrapolated"] = statistics.mean(t.nbytes for t in built) * n_tiles
+    res["tables_cells"] = len(tabs.cells)
+    res["tables_classes"] = len(tabs.classes)
+    res["tables_class_build_s"] = [c.build_s for c in tabs.classes]
+    res["tables_bytes"] = tabs.nbytes
     res["tables_peak_traced_bytes"] = peak
-    # ---- multi-occupant count accuracy on a 12 x 8 m cut of the floor
+    # ---- one step of the whole estimated-position controller, 30 occupants, one moved 0.6 m per step
+    noise = FloorNoise(sc)
+    xy = sched.xy[k].copy()
+    while np.isfinite(xy[:, 0]).sum() < min(30, len(xy)):  # fill up to 30 occupants at their desks
+        j = int(np.flatnonzero(~np.isfinite(xy[:, 0]))[0])
+        r = np.asarray(sc.office.desks_m[sched.desk[j]])
+        xy[j] = [(r[0] + r[2]) / 2, (r[1] + r[3]) / 2]
+    ctl = _CappedZones(fl)
+    est = LocalEstimator(tabs, sc.sensing.false_alarm_rate, model_rel=sc.office.sensing_model_rel)
+    tracks = Tracks(2 * len(xy) + 8)
+    rng = np.random.default_rng(0)
+
+    def sensed_step(xy):
+        p = ctl.powers_w
+        sig = noise.sigma(p)
+        m = measure(tabs, xy[np.isfinite(xy[:, 0])], p, sig, rng)
+        ctl.step(tracks.assign(est.positions(est.update(m, p, sig))))
+
+    for _ in range(3):
+        sensed_step(xy)
+    dts, dsense = [], []
+    for s_ in range(200):
+        j = int(rng.choice(np.flatnonzero(np.isfinite(xy[:, 0]))))
+        ang = rng.uniform(0, 2 * np.pi)
+        xy[j] = np.clip(xy[j] + 0.6 * np.array([np.cos(ang), np.sin(ang)]), 0.5, [29.5, 19.5])
+        t0 = time.perf_counter()
+        sensed_step(xy)
+        dts.append(time.perf_counter() - t0)
+    res["sensed_step_occupants"] = int(np.isfinite(xy[:, 0]).sum())
+    res["sensed_step_median_ms"] = 1e3 * statistics.median(dts)
+    res["sensed_step_p90_ms"] = 1e3 * float(np.percentile(dts, 90))
+    res["sensed_step_pursuits"] = est.pursuits
+    # ---- multi-occupant count accuracy on a 12 x 8 m cut of the floor (truth: the full model)
     import tomllib
 
-    from isci.building.tiles import count_study
     from isci.scenario import scenario_from_dict
 
     d = tomllib.loads(OFFICE.read_text())
@@ -106,8 +141,8 @@ def run() -> dict:
     d["sensing"]["floor_element_m"] = 0.2
     sub = scenario_from_dict(d)
     t0 = time.perf_counter()
-    st = build_tiles(sub, tile_m=4.0, halo_m=3.0)
+    st = build_tiles(sub)
     res["study_tables_s"] = time.perf_counter() - t0
-    res["study"] = count_study(sub, st, trials=20)
+    res["study"] = count_study(sub, st, trials=20, model_rel=sc.office.sensing_model_rel)
     res["load_avg_1min_end"] = os.getloadavg()[0]
     return res

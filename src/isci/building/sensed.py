@@ -28,9 +28,9 @@ elements (a person is at their element's centre). Truth and estimator share the 
 day measures the noise, the search and the tracking, not the model error; ``count_study`` with
 a full-model truth measures that.
 
-Sensing report (``day.sensing`` in the JSON): ``count_accuracy_pct`` (steps at which the
-number of estimates equals the number of people on the floor), ``count_error_mean`` (mean
-absolute difference, people), per-person error (each true person matched greedily to an
+Sensing report (``day.sensing_report`` in the JSON): ``count_accuracy_pct`` (steps at which the
+number of estimates equals the number of people on the floor), ``count_within_1_pct`` (off by
+at most one), ``count_error_mean`` (mean absolute difference, people), per-person error (each true person matched greedily to an
 estimate, closest pairs first; ``error_mean_m``, ``error_median_m``, ``error_p95_m``),
 ``found_pct`` (person-steps with an estimate within ``found_radius_m`` = 1 m, a choice: half a
 desk length), ``phantoms_per_step`` (estimates with no person within 1 m), the tables' build
@@ -125,6 +125,7 @@ class _CappedZones(S.PersonalZones):
 class _Stats:
     def __init__(self, T: int):
         self.count_ok = 0
+        self.count_1 = 0
         self.count_err = 0
         self.steps = 0
         self.errors: list = []
@@ -135,6 +136,7 @@ class _Stats:
     def add(self, truth: np.ndarray, est: np.ndarray) -> None:
         self.steps += 1
         self.count_ok += int(len(truth) == len(est))
+        self.count_1 += int(abs(len(truth) - len(est)) <= 1)
         self.count_err += abs(len(truth) - len(est))
         self.persons += len(truth)
         if len(truth) == 0 or len(est) == 0:
@@ -153,6 +155,7 @@ class _Stats:
     def report(self) -> dict:
         e = np.asarray(self.errors) if self.errors else np.zeros(1)
         return {"count_accuracy_pct": 100.0 * self.count_ok / max(self.steps, 1),
+                "count_within_1_pct": 100.0 * self.count_1 / max(self.steps, 1),
                 "count_error_mean": self.count_err / max(self.steps, 1),
                 "error_mean_m": float(e.mean()), "error_median_m": float(np.median(e)),
                 "error_p95_m": float(np.percentile(e, 95)),
