@@ -391,7 +391,7 @@ class LocalEstimator:
     the adjacent cells taken) and dropped when no candidate reduces the energy by more than the
     threshold. Between time steps the estimates are kept while every cell stays below threshold;
     otherwise the failing cells and their PD neighbours are refined starting from the previous
-    estimates (tracking).
+    estimates (tracking); the region searched is the 3 x 3 block of cells around each failing cell.
 
     Parameters
     ----------
@@ -435,7 +435,8 @@ class LocalEstimator:
             cy, cx = divmod(k, ncx)
             self.adj.append(np.array([yy * ncx + xx for yy in range(max(cy - 1, 0), min(cy + 2, ncy))
                                       for xx in range(max(cx - 1, 0), min(cx + 2, ncx))]))
-        self._cache: dict = {}
+        self._T = np.zeros((len(cells), self.kmax, n))
+        self._key: list = [None] * len(cells)
         self.prev: list = []  # (cell, cand) of the last estimate
         self.pursuits = 0
         self._stuck = None  # (measurement, powers) of the last search that left cells above threshold
@@ -443,19 +444,17 @@ class LocalEstimator:
     def reset(self) -> None:
         self.prev = []
         self._stuck = None
-        self._cache.clear()
+        self._key = [None] * len(self.t.cells)
 
     def _table(self, k: int, p: np.ndarray) -> np.ndarray:
-        """Signed table of cell k at powers p, padded to (K_max, n_max) with zeros (cached per cell)."""
+        """Signed table of cell k at powers p, padded to (K_max, n_max) with zeros (cached per cell in
+        one (cells, K_max, n_max) float64 array: 150 x 400 x 12 x 8 B = 5.8 MB for the office)."""
         c = self.t.cells[k]
         key = p[c.leds].tobytes()
-        hit = self._cache.get(k)
-        if hit is not None and hit[0] == key:
-            return hit[1]
-        T = np.zeros((self.kmax, self.pad.shape[1]))
-        T[:c.K, :len(c.pds)] = self.t.signed_table(k, p)
-        self._cache[k] = (key, T)
-        return T
+        if self._key[k] != key:
+            self._T[k, :c.K, :len(c.pds)] = self.t.signed_table(k, p)
+            self._key[k] = key
+        return self._T[k]
 
     def cell_stats(self, r: np.ndarray, sig: np.ndarray) -> np.ndarray:
         """Normalised residual energy of every cell over its PDs, (cells,)."""
@@ -465,7 +464,9 @@ class LocalEstimator:
     def _best(self, r, sig, p, cells) -> tuple[float, int, int]:
         """(excess reduction over the cell's threshold, cell, candidate) of the best candidate in ``cells``."""
         cells = np.asarray(cells)
-        T = np.stack([self._table(int(k), p) for k in cells])  # (C, K, n)
+        for k in cells:
+            self._table(int(k), p)
+        T = self._T[cells]  # (C, K, n)
         w = np.where(self.mask[cells], 1.0 / sig[self.pad[cells]], 0.0)  # (C, n)
         rt = r[self.pad[cells]] * w
         Tn = T * w[:, None, :]
@@ -508,7 +509,9 @@ class LocalEstimator:
             if ex <= 0.0:
                 break
             self._sub(r, k, i, p)
-            work = self._refine(work + [(k, i)], r, sig, p)
+            near = np.isin([kk for kk, _ in work], self.adj[k]) if work else np.zeros(0, bool)
+            work = [w for w, f in zip(work, near) if not f] + \
+                self._refine([w for w, f in zip(work, near) if f] + [(k, i)], r, sig, p)
         return work
 
     def _sigma(self, meas: np.ndarray, sigma_w: np.ndarray) -> np.ndarray:
@@ -523,9 +526,10 @@ class LocalEstimator:
 
     def update(self, meas: np.ndarray, powers_w: np.ndarray, sigma_w: np.ndarray, region=None) -> list:
         """One time step: keep the previous estimates where they still explain the cells, refine the
-        cells above threshold and their PD neighbours from the previous estimates (module docstring).
+        cells above threshold and their neighbours from the previous estimates (module docstring).
 
-        When the refinement leaves cells above threshold, the region is estimated again from no
+        The region is the 3 x 3 block of cells around each cell above threshold. When the refinement
+        leaves cells above threshold, the region is estimated again from no
         estimates (cold) and the result with fewer cells above threshold (then less residual energy)
         kept. A region left above threshold is *stuck*: it is not searched again until the
         measurement there changes by more than the noise (``sum_j (meas_j - meas0_j)^2 / (2
@@ -549,7 +553,7 @@ class LocalEstimator:
                 moved = self.cell_stats((meas - st[0]) / np.sqrt(2.0), sigma_w)[bad] > self.thr[bad]
                 if not moved.any():
                     return self.prev
-            region = np.unique(np.concatenate([self.neigh[k] for k in bad]))
+            region = np.unique(np.concatenate([self.adj[k] for k in bad]))
         region = np.asarray(region)
         inr = np.zeros(len(self.t.cells), dtype=bool)
         inr[region] = True
