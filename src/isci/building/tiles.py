@@ -42,8 +42,8 @@ pursuit takes, among the cells above threshold, the candidate whose predicted ch
 reduces the normalised residual energy of its cell's PDs, and removes that change; rounds stop
 when no cell is above threshold or no candidate reduces the energy by more than the threshold.
 Across time steps the estimator keeps its previous estimates while they still explain every
-cell (all cells below threshold) and re-estimates only the cells that fail and their PD
-neighbours: the work per step follows the occupants who moved, not the floor.
+cell (all cells below threshold) and re-estimates only the 3 x 3 blocks of cells
+around the failing ones: the work per step follows the occupants who moved, not the floor.
 """
 
 from __future__ import annotations
@@ -390,7 +390,7 @@ class LocalEstimator:
     (coordinate descent: its change put back into the residual, the best candidate of its own and
     the adjacent cells taken) and dropped when no candidate reduces the energy by more than the
     threshold. Between time steps the estimates are kept while every cell stays below threshold;
-    otherwise the failing cells and their PD neighbours are refined starting from the previous
+    otherwise the 3 x 3 blocks of cells around the failing cells are refined starting from the previous
     estimates (tracking); the region searched is the 3 x 3 block of cells around each failing cell.
 
     Parameters
