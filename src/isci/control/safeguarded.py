@@ -119,6 +119,7 @@ class SafeController:
         self._prev_y = None
         self._prev_k = -1
         self._jump_hold = None
+        self.last_match = None
 
     @property
     def powers_w(self) -> np.ndarray:
@@ -331,8 +332,10 @@ class SafeController:
             if self._prev_y is not None:
                 # the step test on the innovation itself (a match that jumps to absorb the fault
                 # would hide it in the post-match residual)
+                lm = self.last_match
+                base = lm.loss / max(lm.dof, 1) if lm is not None and lm.detected else math.nan
                 new = health.step_update(t_s, np.where(keep, dy_w / math.sqrt(2.0), np.nan), keep, y / sig, sig,
-                                         expected)
+                                         expected, base)
             # vacant: no person (explained detection) for VACANT_CONFIRM_S; the noise test then
             # looks at the innovation itself
             vacant = (t_s - self.last_detect_s) >= VACANT_CONFIRM_S and (

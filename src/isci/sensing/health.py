@@ -51,6 +51,11 @@ PD_CLASS_OF_FAULT = {"pd_dead": "dead", "pd_stuck": "stuck", "pd_gain": "drift",
 LED_CLASS_OF_FAULT = {"led_dead": "dead", "led_stuck": "stuck", "led_depreciation": "depreciated"}
 
 
+def _num(x: float):
+    """A float for JSON: None for NaN / inf."""
+    return float(x) if np.isfinite(x) else None
+
+
 class PDHealthMonitor:
     """Health of the N sensing PDs.
 
@@ -197,6 +202,13 @@ class PDHealthMonitor:
         stepped = self._step is not None and self._step[0] == j  # a step on this PD just before
         share = 0.2 if stepped else 0.1
         ok = bool(np.isfinite(loo[j]) and loo[j] < share * full_loss_per_dof and loo[j] < 0.25 * second)
+        if not ok and stepped and np.isfinite(loo[j]) and loo[j] < share * full_loss_per_dof:
+            # after a step on PD j, leaving j out brings the loss back to its level before the
+            # step (the table's own mismatch at this position, which can be far above the noise
+            # for a person standing near a PD) while every other exclusion leaves at least
+            # twice as much: PD j is confirmed even when that pre-step level is high
+            base = self._step[2]
+            ok = bool(np.isfinite(base) and loo[j] < 2.0 * base + 2.0 and loo[j] < 0.5 * second)
         new: list[int] = []
         if not ok:
             self.suspect = np.maximum(self.suspect - 1, 0)  # leaky: an intermittent fault still builds up
@@ -208,14 +220,15 @@ class PDHealthMonitor:
             new.append(j)
         return new
 
-    def step_update(self, t_s: float, dr_w, keep, e_w, sigma, expected) -> list[int]:
+    def step_update(self, t_s: float, dr_w, keep, e_w, sigma, expected, base_loss_dof: float = np.nan) -> list[int]:
         """Temporal step test: ``dr_w`` (N,) whitened sample-to-sample change of the
         innovation (after the modelled change of the person's signature under a power change;
         NaN on excluded PDs), ``e_w`` (N,) whitened innovation. A change concentrated on one PD (97 % of
         an energy above (5 threshold)^2) starts a suspicion; it is flagged when the PD's
         residual level stays shifted by at least half the step for ``confirm`` samples
         (a persistent step: gain, offset, dead, stuck at another value), cancelled otherwise
-        (a spike)."""
+        (a spike). ``base_loss_dof`` is the match loss per degree of freedom of the sample
+        before (NaN if nobody was detected), kept with the step for :meth:`outlier_update`."""
         d = np.where(keep & np.isfinite(dr_w), dr_w, 0.0)
         if self._step is not None:
             j, delta, base, count = self._step
@@ -226,7 +239,7 @@ class PDHealthMonitor:
         if E > (5.0 * self.threshold) ** 2:
             j = int(np.argmax(d * d))
             if d[j] * d[j] > 0.97 * E:
-                self._step = (j, float(d[j]) * np.sqrt(2.0), 0.0, 0)
+                self._step = (j, float(d[j]) * np.sqrt(2.0), float(base_loss_dof), 0)
         return []
 
     def clear_suspicion(self) -> None:
@@ -239,7 +252,7 @@ class PDHealthMonitor:
                 "events": list(self.events), "readings_w": self.r.tolist(), "residuals": self.e.tolist(),
                 "samples": int(self.n), "suspect": self.suspect.tolist(), "vacant_run": int(self.vacant_run),
                 "step": None if self._step is None else [int(self._step[0]), float(self._step[1]),
-                                                          float(self._step[2]), int(self._step[3])]}
+                                                          _num(self._step[2]), int(self._step[3])]}
 
     def load_state_dict(self, d: dict) -> None:
         self.flagged = np.asarray(d["flagged"], bool)
@@ -253,7 +266,8 @@ class PDHealthMonitor:
         self.suspect = np.asarray(d["suspect"], int)
         self.vacant_run = int(d.get("vacant_run", 0))
         st = d.get("step")
-        self._step = None if st is None else (int(st[0]), float(st[1]), float(st[2]), int(st[3]))
+        self._step = None if st is None else (int(st[0]), float(st[1]), np.nan if st[2] is None else float(st[2]),
+                                               int(st[3]))
 
 
 class LEDMonitor:
