@@ -205,10 +205,12 @@ class PDHealthMonitor:
         if not ok and stepped and np.isfinite(loo[j]) and loo[j] < share * full_loss_per_dof:
             # after a step on PD j, leaving j out brings the loss back to its level before the
             # step (the table's own mismatch at this position, which can be far above the noise
-            # for a person standing near a PD) while every other exclusion leaves at least
-            # twice as much: PD j is confirmed even when that pre-step level is high
+            # for a person standing near a PD) while the full loss jumped (> 5x that level) and
+            # every other exclusion leaves at least twice as much: PD j is confirmed even when
+            # that pre-step level is high
             base = self._step[2]
-            ok = bool(np.isfinite(base) and loo[j] < 2.0 * base + 2.0 and loo[j] < 0.5 * second)
+            ok = bool(np.isfinite(base) and full_loss_per_dof > 5.0 * base and loo[j] < 2.0 * base + 2.0
+                      and loo[j] < 0.5 * second)
         new: list[int] = []
         if not ok:
             self.suspect = np.maximum(self.suspect - 1, 0)  # leaky: an intermittent fault still builds up
