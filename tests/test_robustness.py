@@ -336,3 +336,31 @@ def test_cli_faults_json_schema(tmp_path, capsys):
         assert set(c["error_m"]) == {"mean", "median", "p95", "max"}
     assert d["faults"]["cases"][0]["fault"] in FAULT_KINDS and d["faults"]["cases"][0]["flagged"]
     assert "pd_dead" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------- PD offset next to a person standing still
+def test_pd_offset_beside_still_person_flagged_error_bounded(stack):
+    """A person standing still next to PD1 (the study's still position 1, 0.045 m off the
+    candidate grid: the table's own mismatch there is ~4e4 per degree of freedom, far above
+    the noise) and a 2e-5 W offset on PD1 from 5 s: the step marks PD1 and leaving it out
+    brings the loss back to its pre-step level, so PD1 is flagged (class drift) within 5 s,
+    no other PD is, and the error stays <= 2x the healthy run's (it was 0.61 m mean, 13x)."""
+    from isci.control.simulation import simulate
+    from isci.control.trajectory import TrajectoryData
+
+    system, sensing, modes = stack
+    T, dt = 150, 0.1
+    q = np.array([2.0722, 3.7111])
+    tr = TrajectoryData(np.arange(T) * dt, np.tile(q, (T, 1)), np.full(T, "still"), "still", dt)
+
+    def run(faults):
+        return simulate(system, tr, sensing=sensing, modes=modes, faults=faults, policy="safeguarded",
+                        rng=np.random.default_rng(3), fault_rng=np.random.default_rng(4))
+
+    h = run([])
+    r = run([Fault(kind="pd_offset", target=1, start_s=5.0, offset_w=2e-5)])
+    ev = r.summary["events"]
+    assert ev and all(e.get("pd") == 1 for e in ev) and ev[0]["class"] == "drift"
+    assert 0.0 <= ev[0]["t_s"] - 5.0 <= 5.0
+    assert r.summary["false_vacancy_steps"] == 0
+    assert np.nanmean(r.timeline["error_m"]) <= 2 * np.nanmean(h.timeline["error_m"]) + 1e-9
