@@ -364,3 +364,31 @@ def test_pd_offset_beside_still_person_flagged_error_bounded(stack):
     assert 0.0 <= ev[0]["t_s"] - 5.0 <= 5.0
     assert r.summary["false_vacancy_steps"] == 0
     assert np.nanmean(r.timeline["error_m"]) <= 2 * np.nanmean(h.timeline["error_m"]) + 1e-9
+
+
+# ---------------------------------------------------------------- LED depreciation while occupied (tracked)
+def test_led_depreciation_while_occupied_tracked(paper_stack, paper_healthy):
+    """LED1 (the LED that carries the enhanced mode, 80 W) loses 30 % of its output over 60 s
+    while a person walks (the matrix case, 98.5 % common mode at the PDs, so the projection
+    hides it and the LED monitor does not see it): the LED output factors tracked from the
+    post-match residual of the moving person keep the common-mode-free part of the reference
+    within half of the untracked drift, nobody loses light, and the walk's mean error stays
+    <= 2x healthy (it was 0.33 m, 5.7x, without the tracking)."""
+    system, sensing, modes = paper_stack
+    r = _sim(paper_stack, [Fault(kind="led_depreciation", target=1, start_s=10.0, output_pct=70.0, ramp_s=60.0)])
+    assert r.summary["false_vacancy_steps"] == 0
+    assert r.summary["error_m"]["mean"] <= 2 * paper_healthy.summary["error_m"]["mean"]
+    ctl = r.controller
+    p = ctl.powers_w
+    a_true = p * np.where(np.arange(sensing.M) == 1, 0.7, 1.0)  # the ramp has ended (70 s)
+    keep = ctl.health.keep
+    _, w, P, *_ = ctl.matcher._prepared(ctl.ref.actual(p), keep)
+    G = sensing.empty_gain
+
+    def cm_free(err):  # whitened, common-mode-free norm of a reference error (N,) W
+        return float(np.linalg.norm(P @ (err[keep] * w)))
+
+    tracked = cm_free(ctl.ref.reference(p) - a_true @ G)
+    untracked = cm_free((p - a_true) @ G)
+    assert untracked > 100.0  # the drift is far above the noise (noise std = 1 here)
+    assert tracked < 0.5 * untracked

@@ -47,6 +47,9 @@ __all__ = ["SafeController", "SafeDecision", "VACANT_CONFIRM_S", "TAU_OCCUPIED_S
 
 VACANT_CONFIRM_S = 1.0   #: nobody detected this long before the reference is re-learned, s
 TAU_OCCUPIED_S = 60.0    #: decay time of the reference trend while occupied (nothing is learned then), s
+GAIN_MIN_SPEED_M_S = 0.3  #: LED output factors are tracked only while the track moves at least this fast, m/s
+GAIN_PRIOR_STD = 0.0032   #: prior std of one sample's fractional LED output change (ridge of the estimate)
+GAIN_APPLY_STEPS = 5      #: the tracked factors are applied every this many samples (fingerprint cache)
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,8 @@ class SafeController:
         self._prev_k = -1
         self._jump_hold = None
         self.last_match = None
+        self._gain_acc = np.zeros(self.sensing.M)
+        self._gain_n = 0
 
     @property
     def powers_w(self) -> np.ndarray:
@@ -153,6 +158,7 @@ class SafeController:
                 # resumes the same test)
                 "led_test_from_w": None if self._acc_p0 is None else self._acc_p0.tolist(),
                 "led_test_sum": None if self._acc_dr is None else [float(v) for v in self._acc_dr],
+                "led_gain_pending": [float(v) for v in self._gain_acc], "led_gain_samples": int(self._gain_n),
             },
         }
 
@@ -179,6 +185,8 @@ class SafeController:
         a0, ad = c.get("led_test_from_w"), c.get("led_test_sum")
         self._acc_p0 = None if a0 is None else np.asarray(a0, float)
         self._acc_dr = None if ad is None else np.asarray(ad, float)
+        self._gain_acc = np.asarray(c.get("led_gain_pending", np.zeros(self.sensing.M)), float)
+        self._gain_n = int(c.get("led_gain_samples", 0))
         pr = c["prev_residual_w"]
         self._prev_res = None if pr is None else np.array([np.nan if v is None else v for v in pr], float)
         self.mode_powers_w = {m: np.asarray(p, float) for m, p in c["mode_powers_w"].items()}
@@ -237,6 +245,42 @@ class SafeController:
                                 "max_violation": float(r.max_violation),
                                 "message": (r.diagnosis or {}).get("message") if r.diagnosis else None}
         self._set_target(self.mode, self.t_prev if self.t_prev is not None else 0.0, force=True)
+
+    # ------------------------------------------------------------------ LED output factors
+    def _track_gains(self, m, p, dt: float) -> None:
+        """Track the LEDs' output factors from this sample's match ``m`` under powers ``p``.
+
+        The whitened, common-mode-free post-match residual ``e = P (y - F_k*) / sigma`` is
+        regressed on each LED's change per unit fractional output ``P (p_i (G_i + D_k*i)) /
+        sigma`` (:meth:`ReferenceTracker.gain_step`, ridge prior ``GAIN_PRIOR_STD``); the
+        estimate enters the factors with ``alpha = dt / led_gain_tau_s`` (an exponential
+        average over a walking person's many fixes, whose table mismatch averages out; a
+        still person's mismatch would not, hence ``GAIN_MIN_SPEED_M_S``). The factors are
+        applied every ``GAIN_APPLY_STEPS`` samples, so the fingerprints ``D a`` are
+        recomputed at most that often."""
+        ref = self.ref
+        keep = self.health.keep
+        a = ref.actual(p)
+        _, w, P, *_ = self.matcher._prepared(a, keep)
+        res = m.residual[keep]
+        e = P @ (np.where(np.isfinite(res), res, 0.0) * w)
+        U = ((ref.G + self.sensing.D[m.index])[:, keep] * (p[:, None] * w[None, :])) @ P
+        U[np.isfinite(ref.led_fixed)] = 0.0
+        alpha = min(1.0, dt / self.cfg.led_gain_tau_s)
+        self._gain_acc = self._gain_acc + alpha * ref.gain_step(U, e, GAIN_PRIOR_STD)
+        self._gain_n += 1
+        if self._gain_n >= GAIN_APPLY_STEPS:
+            before = ref.reference(p)
+            ref.add_factors(self._gain_acc)
+            # the sample-to-sample tests (LED monitor, PD step test) compare with the previous
+            # sample: express it in the new model, so a model update is not a change of the room
+            jump = ref.reference(p) - before
+            if self._prev_y is not None:
+                self._prev_y = self._prev_y - jump
+            if self._prev_res is not None:
+                self._prev_res = self._prev_res - jump
+            self._gain_acc = np.zeros(self.sensing.M)
+            self._gain_n = 0
 
     # ------------------------------------------------------------------ fades
     def _set_target(self, mode: str, t_s: float, force: bool = False) -> None:
@@ -353,6 +397,15 @@ class SafeController:
                 health.clear_suspicion()
             if new:
                 ref.frozen = health.flagged.copy()
+                # the occupied LED factors are tracked with every PD kept only: dropped here
+                # (their weakly attributed part would be wrong under the new projection)
+                jump = -ref.reference(p)
+                ref.discard_factors()
+                jump += ref.reference(p)
+                if self._prev_y is not None:
+                    self._prev_y = self._prev_y - jump
+                if self._prev_res is not None:
+                    self._prev_res = self._prev_res - jump
                 events += [{"pd": j, "class": health.kind[j], "t_s": float(t_s)} for j in new]
                 continue
             break
@@ -371,7 +424,8 @@ class SafeController:
         # rejected per step (in the matcher), nothing is learned, so a person is never absorbed
         if not suspected:
             if not detected and (t_s - self.last_detect_s) >= VACANT_CONFIRM_S:
-                ref.update_vacant(y, dt)
+                ref.fold_factors(p)  # the occupied LED factors end with the occupancy
+                ref.update_vacant(r - ref.reference(p), dt)
             elif detected:
                 ref.update_occupied(dt)
         # ---- tracking and presence
@@ -418,6 +472,16 @@ class SafeController:
         else:
             self._pending = None
             self._set_target(want, t_s)
+        # ---- LED output factors while a moving person is detected (slow LED drift is ~98.5 %
+        # common mode, so the projection hides it and nothing else would see it while occupied)
+        # Only with every PD kept: with one excluded the matcher falls back to the uniform
+        # pattern, which leaves the LED patterns (and the table's mismatch) 100x more energy,
+        # and the weakly attributed estimate then hurts more than the drift (measured: walk
+        # errors 0.25-0.4 m with PD4 / PD5 / PD0 excluded, against 0.05 m without tracking).
+        if (detected and not suspected and self.cfg.led_gain_tau_s > 0 and self.cfg.tracker == "alpha-beta"
+                and not health.flagged.any() and self.matcher.patterns_for(int(health.keep.sum())) >= 3
+                and self.tracker.active and math.hypot(*self.tracker.v) >= GAIN_MIN_SPEED_M_S):
+            self._track_gains(m, p, dt)
         self._advance_fade(t_s, dt)
         return SafeDecision(detected, m.xy if detected else np.full(2, np.nan), region, self.mode, self.p.copy(),
                             self.mode_fallback[self.mode], tracked_xy=np.asarray(xt, float),

@@ -61,8 +61,13 @@ class ReferenceTracker:
         self.v = np.zeros(self.N)
         self.led_factor = np.ones(self.M)
         self.led_fixed = np.full(self.M, np.nan)  # stuck / dead LEDs: constant output, W
+        self.occ_factor = np.ones(self.M)         # output factors tracked while occupied (gain_step)
         self.frozen = np.zeros(self.N, bool)
         self._nominal = True
+
+    def _renominal(self) -> None:
+        self._nominal = bool(np.all(self.led_factor == 1.0) and np.all(self.occ_factor == 1.0)
+                             and not np.isfinite(self.led_fixed).any())
 
     @property
     def extra_var(self) -> float:
@@ -75,7 +80,7 @@ class ReferenceTracker:
         """Modelled actual LED output (M,) W for commanded powers p (M,) W."""
         if self._nominal:  # no LED modelled off its command (the common case): a = p
             return np.asarray(p, float)
-        a = np.asarray(p, float) * self.led_factor
+        a = np.asarray(p, float) * self.led_factor * self.occ_factor
         return np.where(np.isfinite(self.led_fixed), self.led_fixed, a)
 
     def reference(self, p) -> np.ndarray:
@@ -98,6 +103,48 @@ class ReferenceTracker:
         """Occupied step: nothing is learned (the trend v decays with ``tau_occ_s``)."""
         self.v = self.v * math.exp(-dt / self.tau_occ_s)
 
+    def gain_step(self, U, e, prior_std: float) -> np.ndarray:
+        """One least-squares estimate of the LEDs' fractional output errors (M,) from the
+        common-mode-free post-match residual of an occupied sample (ridge regression):
+
+            df = argmin ||e - U^T df||^2 + ||df||^2 / prior_std^2 = (U U^T + I / prior_std^2)^-1 U e
+
+        ``U`` (M, n): the whitened, projected change of the readings per unit fractional
+        output change of each LED at the powers in force, ``P (p_i (G_i + D_k*i)) / sigma``
+        (zero rows for LEDs modelled at a fixed output); ``e`` (n,) the whitened, projected
+        residual ``P (y - F_k*) / sigma``. The projected LED patterns are nearly collinear
+        (8 patterns in 5 dimensions), so the prior keeps the estimate to the smallest gain
+        change that explains the residual; which LED is blamed matters only once the powers
+        change (the fingerprint scale and the reference at other powers)."""
+        U = np.asarray(U, float)
+        A = U @ U.T + np.eye(self.M) / prior_std ** 2
+        return np.linalg.solve(A, U @ np.asarray(e, float))
+
+    def add_factors(self, df, lo: float = 0.2, hi: float = 1.5) -> None:
+        """Add ``df`` (M,) to the occupied output factors of the LEDs not modelled at a fixed
+        output (clipped to [lo, hi])."""
+        free = ~np.isfinite(self.led_fixed)
+        self.occ_factor = np.where(free, np.clip(self.occ_factor + np.asarray(df, float), lo, hi), self.occ_factor)
+        self._renominal()
+
+    def discard_factors(self) -> None:
+        """Reset the occupied factors to 1 (the reference returns to the untracked model)."""
+        self.occ_factor = np.ones(self.M)
+        self._renominal()
+
+    def fold_factors(self, p) -> None:
+        """At vacancy: fold the occupied factors into ``b`` at the powers ``p`` in force (the
+        reference there is unchanged) and reset them to 1. While vacant at constant power a
+        gain is not observable (it is the same wrong level as an additive change), so the
+        vacant re-learning takes over; the per-LED attribution of the occupied estimate is
+        weak (nearly collinear projected patterns) and is not kept across occupancies."""
+        if np.all(self.occ_factor == 1.0):
+            return
+        before = self.actual(p)
+        self.occ_factor = np.ones(self.M)
+        self._renominal()
+        self.b = self.b + (before - self.actual(p)) @ self.G
+
     def set_led(self, i: int, factor: float | None = None, fixed_w: float | None = None) -> None:
         """Model LED i as depreciated (``factor``) or constant (``fixed_w``, stuck or dead)."""
         if fixed_w is not None:
@@ -105,14 +152,15 @@ class ReferenceTracker:
         else:
             self.led_fixed[i] = np.nan
             self.led_factor[i] = float(factor if factor is not None else 1.0)
-        self._nominal = bool(np.all(self.led_factor == 1.0) and not np.isfinite(self.led_fixed).any())
+        self.occ_factor[i] = 1.0  # the LED monitor's estimate is absolute (output / command)
+        self._renominal()
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict:
         """JSON-serialisable state (lists of floats; NaN stored as None)."""
         return {"b_w": self.b.tolist(), "v_w_per_s": self.v.tolist(), "led_factor": self.led_factor.tolist(),
                 "led_fixed_w": [None if not np.isfinite(x) else float(x) for x in self.led_fixed],
-                "frozen": self.frozen.tolist()}
+                "frozen": self.frozen.tolist(), "occupied_factor": self.occ_factor.tolist()}
 
     def load_state_dict(self, d: dict) -> None:
         self.b = np.asarray(d["b_w"], float)
@@ -120,4 +168,5 @@ class ReferenceTracker:
         self.led_factor = np.asarray(d["led_factor"], float)
         self.led_fixed = np.array([np.nan if x is None else x for x in d["led_fixed_w"]], float)
         self.frozen = np.asarray(d["frozen"], bool)
-        self._nominal = bool(np.all(self.led_factor == 1.0) and not np.isfinite(self.led_fixed).any())
+        self.occ_factor = np.asarray(d.get("occupied_factor", np.ones(self.M)), float)
+        self._renominal()
