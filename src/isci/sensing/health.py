@@ -127,7 +127,7 @@ class PDHealthMonitor:
         self.suspect[j] = 0
         self.events.append({"pd": int(j), "class": kind, "t_s": float(t_s)})
 
-    def _classify(self, j: int, sigma_j: float, expected_j: float) -> str:
+    def _classify(self, j: int, sigma_j: float, expected_j: float, since_step: int | None = None) -> str:
         n = min(self.n, self.W)
         r = self.r[-n:, j]
         if np.all(r[-3:] < 0.1 * expected_j):
@@ -136,6 +136,12 @@ class PDHealthMonitor:
         if d.size >= 3 and np.std(d) < 0.05 * sigma_j:
             return "stuck"
         e = self.e[-5:, j]  # the samples since the onset (the outlier test confirms within a few)
+        if since_step is not None:
+            # a step marked this PD: only the samples after it tell noise from a level shift
+            # (the step itself, and a high pre-step mismatch, are not noise)
+            if since_step < 3:
+                return "drift"
+            e = self.e[-min(5, since_step):, j]
         de = np.diff(e)
         spread = 1.4826 * np.median(np.abs(de - np.median(de)))
         if spread / np.sqrt(2.0) > max(6.0, abs(np.median(e))):
@@ -218,7 +224,8 @@ class PDHealthMonitor:
         self.suspect[np.arange(self.N) != j] = 0
         self.suspect[j] += 3 if stepped else 2
         if self.suspect[j] >= 2 * self.confirm:
-            self._flag(j, self._classify(j, float(sigma[j]), float(expected[j])), t_s)
+            self._flag(j, self._classify(j, float(sigma[j]), float(expected[j]),
+                                         self._step[3] + 1 if stepped else None), t_s)
             new.append(j)
         return new
 
