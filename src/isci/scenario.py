@@ -606,9 +606,9 @@ class Control(_Strict):
                               ge=1, le=1000)
     reference_tau_s: float = _f(1.0, "s", "time constant of the empty-room reference re-learned while vacant",
                                 gt=0, le=1e6)
-    led_gain_tau_s: float = _f(
-        3.0, "s", "time constant of the LEDs' output factors tracked while a moving person is detected (from the "
-        "post-match residual; slow LED depreciation / thermal drift); 0 = off", ge=0, le=1e6)
+    led_gain_tracking: bool = _f(
+        True, "-", "track the LEDs' output factors while a moving person is detected (slow LED depreciation or "
+        "thermal drift while occupied, which the common-mode projection hides)")
     common_mode: Literal["none", "uniform", "planar"] = _f(
         "planar", "-", "common-mode light changes rejected per step: none, uniform (1), planar (3 patterns)")
     health: bool = _f(True, "-", "per-PD health monitoring and exclusion of faulty PDs")

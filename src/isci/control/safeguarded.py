@@ -48,7 +48,9 @@ __all__ = ["SafeController", "SafeDecision", "VACANT_CONFIRM_S", "TAU_OCCUPIED_S
 VACANT_CONFIRM_S = 1.0   #: nobody detected this long before the reference is re-learned, s
 TAU_OCCUPIED_S = 60.0    #: decay time of the reference trend while occupied (nothing is learned then), s
 GAIN_MIN_SPEED_M_S = 0.3  #: LED output factors are tracked only while the track moves at least this fast, m/s
-GAIN_PRIOR_STD = 0.0032   #: prior std of one sample's fractional LED output change (ridge of the estimate)
+GAIN_RATE = 0.01          #: random-walk rate of an LED's output factor, per sqrt(s) (0.3 % per 60 s ramp: 0.005 /s)
+GAIN_MISMATCH_VAR = 1e4   #: variance of the table's mismatch per whitened dimension for a moving person
+GAIN_P0 = 0.02            #: prior std of the occupied output factors at the start of an occupancy
 GAIN_APPLY_STEPS = 5      #: the tracked factors are applied every this many samples (fingerprint cache)
 
 
@@ -251,13 +253,13 @@ class SafeController:
         """Track the LEDs' output factors from this sample's match ``m`` under powers ``p``.
 
         The whitened, common-mode-free post-match residual ``e = P (y - F_k*) / sigma`` is
-        regressed on each LED's change per unit fractional output ``P (p_i (G_i + D_k*i)) /
-        sigma`` (:meth:`ReferenceTracker.gain_step`, ridge prior ``GAIN_PRIOR_STD``); the
-        estimate enters the factors with ``alpha = dt / led_gain_tau_s`` (an exponential
-        average over a walking person's many fixes, whose table mismatch averages out; a
-        still person's mismatch would not, hence ``GAIN_MIN_SPEED_M_S``). The factors are
-        applied every ``GAIN_APPLY_STEPS`` samples, so the fingerprints ``D a`` are
-        recomputed at most that often."""
+        explained by each LED's change per unit fractional output ``P (p_i (G_i + D_k*i)) /
+        sigma`` in a Kalman filter (:meth:`ReferenceTracker.gain_update`; random walk
+        ``GAIN_RATE``, table mismatch ``GAIN_MISMATCH_VAR``, prior ``GAIN_P0``): over a walking
+        person's many fixes the table's mismatch averages out while a drifting LED's pattern
+        persists; a still person's mismatch would not average out, hence
+        ``GAIN_MIN_SPEED_M_S``. The factors are applied every ``GAIN_APPLY_STEPS`` samples, so
+        the fingerprints ``D a`` are recomputed at most that often."""
         ref = self.ref
         keep = self.health.keep
         a = ref.actual(p)
@@ -266,8 +268,8 @@ class SafeController:
         e = P @ (np.where(np.isfinite(res), res, 0.0) * w)
         U = ((ref.G + self.sensing.D[m.index])[:, keep] * (p[:, None] * w[None, :])) @ P
         U[np.isfinite(ref.led_fixed)] = 0.0
-        alpha = min(1.0, dt / self.cfg.led_gain_tau_s)
-        self._gain_acc = self._gain_acc + alpha * ref.gain_step(U, e, GAIN_PRIOR_STD)
+        self._gain_acc = self._gain_acc + ref.gain_update(U, e, self._gain_acc, dt, GAIN_RATE, GAIN_MISMATCH_VAR,
+                                                          GAIN_P0)
         self._gain_n += 1
         if self._gain_n >= GAIN_APPLY_STEPS:
             before = ref.reference(p)
@@ -361,6 +363,7 @@ class SafeController:
                     self._acc_p0 = None
                 if ev is not None:
                     i = ev["led"]
+                    self._gain_acc[i] = 0.0  # the LED monitor's estimate of LED i is absolute
                     if ev["class"] == "depreciated":
                         ref.set_led(i, factor=ev["factor"])  # output / command
                     else:
@@ -401,6 +404,8 @@ class SafeController:
                 # (their weakly attributed part would be wrong under the new projection)
                 jump = -ref.reference(p)
                 ref.discard_factors()
+                self._gain_acc[:] = 0.0
+                self._gain_n = 0
                 jump += ref.reference(p)
                 if self._prev_y is not None:
                     self._prev_y = self._prev_y - jump
@@ -425,6 +430,8 @@ class SafeController:
         if not suspected:
             if not detected and (t_s - self.last_detect_s) >= VACANT_CONFIRM_S:
                 ref.fold_factors(p)  # the occupied LED factors end with the occupancy
+                self._gain_acc[:] = 0.0
+                self._gain_n = 0
                 ref.update_vacant(r - ref.reference(p), dt)
             elif detected:
                 ref.update_occupied(dt)
@@ -478,7 +485,7 @@ class SafeController:
         # pattern, which leaves the LED patterns (and the table's mismatch) 100x more energy,
         # and the weakly attributed estimate then hurts more than the drift (measured: walk
         # errors 0.25-0.4 m with PD4 / PD5 / PD0 excluded, against 0.05 m without tracking).
-        if (detected and not suspected and self.cfg.led_gain_tau_s > 0 and self.cfg.tracker == "alpha-beta"
+        if (detected and not suspected and self.cfg.led_gain_tracking and self.cfg.tracker == "alpha-beta"
                 and not health.flagged.any() and self.matcher.patterns_for(int(health.keep.sum())) >= 3
                 and self.tracker.active and math.hypot(*self.tracker.v) >= GAIN_MIN_SPEED_M_S):
             self._track_gains(m, p, dt)

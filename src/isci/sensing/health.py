@@ -127,7 +127,8 @@ class PDHealthMonitor:
         self.suspect[j] = 0
         self.events.append({"pd": int(j), "class": kind, "t_s": float(t_s)})
 
-    def _classify(self, j: int, sigma_j: float, expected_j: float, since_step: int | None = None) -> str:
+    def _classify(self, j: int, sigma_j: float, expected_j: float, since_step: int | None = None,
+                  step_w: float = 0.0) -> str:
         n = min(self.n, self.W)
         r = self.r[-n:, j]
         if np.all(r[-3:] < 0.1 * expected_j):
@@ -144,7 +145,10 @@ class PDHealthMonitor:
             e = self.e[-min(5, since_step):, j]
         de = np.diff(e)
         spread = 1.4826 * np.median(np.abs(de - np.median(de)))
-        if spread / np.sqrt(2.0) > max(6.0, abs(np.median(e))):
+        # a level shift is not noise: the level is the residual's median or, after a step on
+        # this PD (whitened size step_w; a match that jumps to absorb the shift leaves a small,
+        # scattered residual on the PD), an eighth of the step
+        if spread / np.sqrt(2.0) > max(6.0, abs(np.median(e)), abs(step_w) / 8.0):
             return "noisy"
         return "drift"
 
@@ -208,6 +212,7 @@ class PDHealthMonitor:
         stepped = self._step is not None and self._step[0] == j  # a step on this PD just before
         share = 0.2 if stepped else 0.1
         ok = bool(np.isfinite(loo[j]) and loo[j] < share * full_loss_per_dof and loo[j] < 0.25 * second)
+        via_base = False
         if not ok and stepped and np.isfinite(loo[j]) and loo[j] < share * full_loss_per_dof:
             # after a step on PD j, leaving j out brings the loss back to its level before the
             # step (the table's own mismatch at this position, which can be far above the noise
@@ -215,8 +220,8 @@ class PDHealthMonitor:
             # every other exclusion leaves at least twice as much: PD j is confirmed even when
             # that pre-step level is high
             base = self._step[2]
-            ok = bool(np.isfinite(base) and full_loss_per_dof > 5.0 * base and loo[j] < 2.0 * base + 2.0
-                      and loo[j] < 0.5 * second)
+            ok = via_base = bool(np.isfinite(base) and full_loss_per_dof > 5.0 * base and loo[j] < 2.0 * base + 2.0
+                                 and loo[j] < 0.5 * second)
         new: list[int] = []
         if not ok:
             self.suspect = np.maximum(self.suspect - 1, 0)  # leaky: an intermittent fault still builds up
@@ -225,7 +230,8 @@ class PDHealthMonitor:
         self.suspect[j] += 3 if stepped else 2
         if self.suspect[j] >= 2 * self.confirm:
             self._flag(j, self._classify(j, float(sigma[j]), float(expected[j]),
-                                         self._step[3] + 1 if stepped else None), t_s)
+                                         self._step[3] + 1 if via_base else None,
+                                         self._step[1] if stepped else 0.0), t_s)
             new.append(j)
         return new
 

@@ -61,7 +61,8 @@ class ReferenceTracker:
         self.v = np.zeros(self.N)
         self.led_factor = np.ones(self.M)
         self.led_fixed = np.full(self.M, np.nan)  # stuck / dead LEDs: constant output, W
-        self.occ_factor = np.ones(self.M)         # output factors tracked while occupied (gain_step)
+        self.occ_factor = np.ones(self.M)         # output factors tracked while occupied (gain_update)
+        self.gain_cov = None                      # their Kalman covariance (M, M); None = the prior
         self.frozen = np.zeros(self.N, bool)
         self._nominal = True
 
@@ -103,22 +104,33 @@ class ReferenceTracker:
         """Occupied step: nothing is learned (the trend v decays with ``tau_occ_s``)."""
         self.v = self.v * math.exp(-dt / self.tau_occ_s)
 
-    def gain_step(self, U, e, prior_std: float) -> np.ndarray:
-        """One least-squares estimate of the LEDs' fractional output errors (M,) from the
-        common-mode-free post-match residual of an occupied sample (ridge regression):
+    def gain_update(self, U, e, pending, dt: float, rate: float, mismatch_var: float, p0: float) -> np.ndarray:
+        """One Kalman step on the occupied output factors ``x = occ_factor - 1`` (M,), from the
+        common-mode-free post-match residual of an occupied sample; returns the update (M,).
 
-            df = argmin ||e - U^T df||^2 + ||df||^2 / prior_std^2 = (U U^T + I / prior_std^2)^-1 U e
-
-        ``U`` (M, n): the whitened, projected change of the readings per unit fractional
-        output change of each LED at the powers in force, ``P (p_i (G_i + D_k*i)) / sigma``
-        (zero rows for LEDs modelled at a fixed output); ``e`` (n,) the whitened, projected
-        residual ``P (y - F_k*) / sigma``. The projected LED patterns are nearly collinear
-        (8 patterns in 5 dimensions), so the prior keeps the estimate to the smallest gain
-        change that explains the residual; which LED is blamed matters only once the powers
-        change (the fingerprint scale and the reference at other powers)."""
-        U = np.asarray(U, float)
-        A = U @ U.T + np.eye(self.M) / prior_std ** 2
-        return np.linalg.solve(A, U @ np.asarray(e, float))
+        State model: a random walk, ``x_k = x_(k-1) + w``, ``w ~ N(0, rate^2 dt I)`` (``rate``
+        per sqrt(s): how fast an LED's output may drift). Measurement: ``e = U^T x + v`` with
+        ``U`` (M, n) the whitened, projected change of the readings per unit fractional output
+        change of each LED at the powers in force, ``P (p_i (G_i + D_k*i)) / sigma`` (zero rows
+        for LEDs modelled at a fixed output), ``e`` (n,) the whitened projected residual
+        ``P (y - F_k*) / sigma`` and ``v ~ N(0, mismatch_var I)`` the table's quantisation
+        mismatch of a moving person (far above the unit noise). ``pending`` (M,): updates
+        estimated but not yet applied to the model (so ``e`` does not contain them yet). The
+        projected LED patterns are nearly collinear (8 patterns in 5 dimensions): the filter
+        learns only the directions the residual observes; the others keep their prior
+        (``p0``, reset at every fold), so the estimate does not wander there.
+        """
+        M = self.M
+        if self.gain_cov is None:
+            self.gain_cov = np.eye(M) * p0 ** 2
+        Pc = self.gain_cov + np.eye(M) * (rate ** 2 * dt)
+        H = np.asarray(U, float).T  # (n, M)
+        innov = np.asarray(e, float) - H @ np.asarray(pending, float)
+        HP = H @ Pc
+        S = HP @ H.T + mismatch_var * np.eye(H.shape[0])
+        K = np.linalg.solve(S, HP).T  # (M, n)
+        self.gain_cov = Pc - K @ HP
+        return K @ innov
 
     def add_factors(self, df, lo: float = 0.2, hi: float = 1.5) -> None:
         """Add ``df`` (M,) to the occupied output factors of the LEDs not modelled at a fixed
@@ -130,6 +142,7 @@ class ReferenceTracker:
     def discard_factors(self) -> None:
         """Reset the occupied factors to 1 (the reference returns to the untracked model)."""
         self.occ_factor = np.ones(self.M)
+        self.gain_cov = None
         self._renominal()
 
     def fold_factors(self, p) -> None:
@@ -138,6 +151,7 @@ class ReferenceTracker:
         gain is not observable (it is the same wrong level as an additive change), so the
         vacant re-learning takes over; the per-LED attribution of the occupied estimate is
         weak (nearly collinear projected patterns) and is not kept across occupancies."""
+        self.gain_cov = None
         if np.all(self.occ_factor == 1.0):
             return
         before = self.actual(p)
@@ -160,7 +174,8 @@ class ReferenceTracker:
         """JSON-serialisable state (lists of floats; NaN stored as None)."""
         return {"b_w": self.b.tolist(), "v_w_per_s": self.v.tolist(), "led_factor": self.led_factor.tolist(),
                 "led_fixed_w": [None if not np.isfinite(x) else float(x) for x in self.led_fixed],
-                "frozen": self.frozen.tolist(), "occupied_factor": self.occ_factor.tolist()}
+                "frozen": self.frozen.tolist(), "occupied_factor": self.occ_factor.tolist(),
+                "occupied_factor_cov": None if self.gain_cov is None else self.gain_cov.tolist()}
 
     def load_state_dict(self, d: dict) -> None:
         self.b = np.asarray(d["b_w"], float)
@@ -169,4 +184,6 @@ class ReferenceTracker:
         self.led_fixed = np.array([np.nan if x is None else x for x in d["led_fixed_w"]], float)
         self.frozen = np.asarray(d["frozen"], bool)
         self.occ_factor = np.asarray(d.get("occupied_factor", np.ones(self.M)), float)
+        cov = d.get("occupied_factor_cov")
+        self.gain_cov = None if cov is None else np.asarray(cov, float)
         self._renominal()
