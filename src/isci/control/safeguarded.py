@@ -289,6 +289,14 @@ class SafeController:
         if mode == self.mode and not force:
             return
         self.mode = mode
+        # a command change is the LED monitor's test: it judges the response against the
+        # untracked model, so the occupied LED factors (weakly attributed per LED: their error
+        # would scale with the change and shift the blame between nearly collinear LED
+        # patterns; measured: a stuck LED6 went unflagged) are folded into b at the powers in
+        # force (the reference there is unchanged) and re-learned from the prior after it
+        self.ref.fold_factors(self.p)
+        self._gain_acc[:] = 0.0
+        self._gain_n = 0
         target = self.mode_powers_w[mode]
         up = float(target.sum()) > float(self.p.sum())
         dur = self.cfg.fade_up_s if up else self.cfg.fade_down_s
