@@ -375,6 +375,9 @@ def test_led_depreciation_while_occupied_tracked(paper_stack, paper_healthy):
     within half of the untracked drift, nobody loses light, and the walk's mean error stays
     <= 2x healthy (it was 0.33 m, 5.7x, without the tracking)."""
     system, sensing, modes = paper_stack
+    # the tracking itself flags nothing in the healthy walk (a wandering factor once made the
+    # LED monitor flag a healthy LED1 'stuck' at a command change)
+    assert paper_healthy.summary["events"] == [] and paper_healthy.summary["false_vacancy_steps"] == 0
     r = _sim(paper_stack, [Fault(kind="led_depreciation", target=1, start_s=10.0, output_pct=70.0, ramp_s=60.0)])
     assert r.summary["false_vacancy_steps"] == 0
     assert r.summary["error_m"]["mean"] <= 2 * paper_healthy.summary["error_m"]["mean"]

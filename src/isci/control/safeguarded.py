@@ -489,12 +489,15 @@ class SafeController:
             self._set_target(want, t_s)
         # ---- LED output factors while a moving person is detected (slow LED drift is ~98.5 %
         # common mode, so the projection hides it and nothing else would see it while occupied)
-        # Only with every PD kept: with one excluded the matcher falls back to the uniform
+        # Not once the LED monitor has flagged an LED (its model of the outputs is then
+        # authoritative; tracking on top of it once led to a healthy PD0 flagged after LED0
+        # died). Only with every PD kept: with one excluded the matcher falls back to the uniform
         # pattern, which leaves the LED patterns (and the table's mismatch) 100x more energy,
         # and the weakly attributed estimate then hurts more than the drift (measured: walk
         # errors 0.25-0.4 m with PD4 / PD5 / PD0 excluded, against 0.05 m without tracking).
         if (detected and not suspected and self.cfg.led_gain_tracking and self.cfg.tracker == "alpha-beta"
                 and not health.flagged.any() and self.matcher.patterns_for(int(health.keep.sum())) >= 3
+                and not led.flagged.any()
                 and self.tracker.active and math.hypot(*self.tracker.v) >= GAIN_MIN_SPEED_M_S):
             self._track_gains(m, p, dt)
         self._advance_fade(t_s, dt)
