@@ -187,6 +187,7 @@ SAFEGUARDS = {
     "fades": {"fade_up_s": 0.0, "fade_down_s": 0.0},
     "tracker": {"tracker": "none"},
     "health monitoring": {"health": False, "led_monitor": False},
+    "LED output tracking": {"led_gain_tracking": False},
 }
 
 
