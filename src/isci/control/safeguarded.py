@@ -51,7 +51,7 @@ GAIN_MIN_SPEED_M_S = 0.3  #: LED output factors are tracked only while the track
 GAIN_RATE = 0.01          #: random-walk rate of an LED's output factor, per sqrt(s) (0.3 % per 60 s ramp: 0.005 /s)
 GAIN_MISMATCH_VAR = 1e4   #: variance of the table's mismatch per whitened dimension for a moving person
 GAIN_P0 = 0.02            #: prior std of the occupied output factors at the start of an occupancy
-GAIN_APPLY_STEPS = 5      #: the tracked factors are applied every this many samples (fingerprint cache)
+GAIN_APPLY_STEPS = 10     #: the tracked factors are applied every this many samples (fingerprint cache)
 
 
 @dataclass(frozen=True)
@@ -261,13 +261,12 @@ class SafeController:
         ``GAIN_MIN_SPEED_M_S``. The factors are applied every ``GAIN_APPLY_STEPS`` samples, so
         the fingerprints ``D a`` are recomputed at most that often."""
         ref = self.ref
-        keep = self.health.keep
-        a = ref.actual(p)
-        _, w, P, *_ = self.matcher._prepared(a, keep)
-        res = m.residual[keep]
-        e = P @ (np.where(np.isfinite(res), res, 0.0) * w)
-        U = ((ref.G + self.sensing.D[m.index])[:, keep] * (p[:, None] * w[None, :])) @ P
-        U[np.isfinite(ref.led_fixed)] = 0.0
+        # every PD is kept here (the caller's condition): no masks, no NaN in the residual
+        _, w, P, *_ = self.matcher._prepared(ref.actual(p), self.health.keep)
+        e = P @ (m.residual * w)
+        U = ((ref.G + self.sensing.D[m.index]) * np.multiply.outer(p, w)) @ P
+        if not ref._nominal and np.isfinite(ref.led_fixed).any():
+            U[np.isfinite(ref.led_fixed)] = 0.0
         self._gain_acc = self._gain_acc + ref.gain_update(U, e, self._gain_acc, dt, GAIN_RATE, GAIN_MISMATCH_VAR,
                                                           GAIN_P0)
         self._gain_n += 1

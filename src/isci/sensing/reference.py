@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg import lapack
 
 __all__ = ["ReferenceTracker"]
 
@@ -123,13 +124,16 @@ class ReferenceTracker:
         M = self.M
         if self.gain_cov is None:
             self.gain_cov = np.eye(M) * p0 ** 2
-        Pc = self.gain_cov + np.eye(M) * (rate ** 2 * dt)
-        H = np.asarray(U, float).T  # (n, M)
-        innov = np.asarray(e, float) - H @ np.asarray(pending, float)
+        Pc = self.gain_cov
+        Pc.flat[:: M + 1] += rate ** 2 * dt  # + Q (in place: gain_cov is this filter's own array)
+        H = U.T  # (n, M)
+        innov = e - H @ pending
         HP = H @ Pc
-        S = HP @ H.T + mismatch_var * np.eye(H.shape[0])
-        K = np.linalg.solve(S, HP).T  # (M, n)
-        self.gain_cov = Pc - K @ HP
+        S = HP @ U
+        S.flat[:: S.shape[0] + 1] += mismatch_var
+        _, X, info = lapack.dposv(S, HP)  # S is symmetric positive definite (r I + H P H^T)
+        K = (X if info == 0 else np.linalg.solve(S, HP)).T  # (M, n); dposv: ~4 us, solve ~20 us
+        Pc -= K @ HP
         return K @ innov
 
     def add_factors(self, df, lo: float = 0.2, hi: float = 1.5) -> None:
