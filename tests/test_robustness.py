@@ -39,11 +39,11 @@ def paper_healthy(paper_stack):
     return _sim(paper_stack, [])
 
 
-def _sim(stack, faults, policy="safeguarded", seed=1):
+def _sim(stack, faults, policy="safeguarded", seed=1, control=None):
     from isci.control.simulation import simulate
 
     system, sensing, modes = stack
-    return simulate(system, sensing=sensing, modes=modes, faults=faults, policy=policy,
+    return simulate(system, sensing=sensing, modes=modes, faults=faults, policy=policy, control=control,
                     rng=np.random.default_rng(seed), fault_rng=np.random.default_rng(seed + 1))
 
 
@@ -375,10 +375,14 @@ def test_led_depreciation_while_occupied_tracked(paper_stack, paper_healthy):
     within half of the untracked drift, nobody loses light, and the walk's mean error stays
     <= 2x healthy (it was 0.33 m, 5.7x, without the tracking)."""
     system, sensing, modes = paper_stack
+    on = system.scenario.control.model_copy(update={"led_gain_tracking": True})  # off by default
+    healthy = _sim(paper_stack, [], control=on)
     # the tracking itself flags nothing in the healthy walk (a wandering factor once made the
     # LED monitor flag a healthy LED1 'stuck' at a command change)
-    assert paper_healthy.summary["events"] == [] and paper_healthy.summary["false_vacancy_steps"] == 0
-    r = _sim(paper_stack, [Fault(kind="led_depreciation", target=1, start_s=10.0, output_pct=70.0, ramp_s=60.0)])
+    assert healthy.summary["events"] == [] and healthy.summary["false_vacancy_steps"] == 0
+    assert healthy.summary["error_m"]["mean"] <= 1.2 * paper_healthy.summary["error_m"]["mean"]
+    r = _sim(paper_stack, [Fault(kind="led_depreciation", target=1, start_s=10.0, output_pct=70.0, ramp_s=60.0)],
+             control=on)
     assert r.summary["false_vacancy_steps"] == 0
     assert r.summary["error_m"]["mean"] <= 2 * paper_healthy.summary["error_m"]["mean"]
     ctl = r.controller
