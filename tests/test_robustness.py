@@ -370,7 +370,8 @@ def test_pd_offset_beside_still_person_flagged_error_bounded(stack):
 def test_led_depreciation_while_occupied_tracked(paper_stack, paper_healthy):
     """LED1 (the LED that carries the enhanced mode, 80 W) loses 30 % of its output over 60 s
     while a person walks (the matrix case, 98.5 % common mode at the PDs, so the projection
-    hides it and the LED monitor does not see it): the LED output factors tracked from the
+    hides it and the LED monitor does not see it): with the opt-in LED output tracking
+    (`[control] led_gain_tracking`, off by default) the factors tracked from the
     post-match residual of the moving person keep the common-mode-free part of the reference
     within half of the untracked drift, nobody loses light, and the walk's mean error stays
     <= 2x healthy (it was 0.33 m, 5.7x, without the tracking)."""
