@@ -39,11 +39,11 @@ def paper_healthy(paper_stack):
     return _sim(paper_stack, [])
 
 
-def _sim(stack, faults, policy="safeguarded", seed=1):
+def _sim(stack, faults, policy="safeguarded", seed=1, control=None):
     from isci.control.simulation import simulate
 
     system, sensing, modes = stack
-    return simulate(system, sensing=sensing, modes=modes, faults=faults, policy=policy,
+    return simulate(system, sensing=sensing, modes=modes, faults=faults, policy=policy, control=control,
                     rng=np.random.default_rng(seed), fault_rng=np.random.default_rng(seed + 1))
 
 
@@ -336,3 +336,67 @@ def test_cli_faults_json_schema(tmp_path, capsys):
         assert set(c["error_m"]) == {"mean", "median", "p95", "max"}
     assert d["faults"]["cases"][0]["fault"] in FAULT_KINDS and d["faults"]["cases"][0]["flagged"]
     assert "pd_dead" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------- PD offset next to a person standing still
+def test_pd_offset_beside_still_person_flagged_error_bounded(stack):
+    """A person standing still next to PD1 (the study's still position 1, 0.045 m off the
+    candidate grid: the table's own mismatch there is ~4e4 per degree of freedom, far above
+    the noise) and a 2e-5 W offset on PD1 from 5 s: the step marks PD1 and leaving it out
+    brings the loss back to its pre-step level, so PD1 is flagged (class drift) within 5 s,
+    no other PD is, and the error stays <= 2x the healthy run's (it was 0.61 m mean, 13x)."""
+    from isci.control.simulation import simulate
+    from isci.control.trajectory import TrajectoryData
+
+    system, sensing, modes = stack
+    T, dt = 150, 0.1
+    q = np.array([2.0722, 3.7111])
+    tr = TrajectoryData(np.arange(T) * dt, np.tile(q, (T, 1)), np.full(T, "still"), "still", dt)
+
+    def run(faults):
+        return simulate(system, tr, sensing=sensing, modes=modes, faults=faults, policy="safeguarded",
+                        rng=np.random.default_rng(3), fault_rng=np.random.default_rng(4))
+
+    h = run([])
+    r = run([Fault(kind="pd_offset", target=1, start_s=5.0, offset_w=2e-5)])
+    ev = r.summary["events"]
+    assert ev and all(e.get("pd") == 1 for e in ev) and ev[0]["class"] == "drift"
+    assert 0.0 <= ev[0]["t_s"] - 5.0 <= 5.0
+    assert r.summary["false_vacancy_steps"] == 0
+    assert np.nanmean(r.timeline["error_m"]) <= 2 * np.nanmean(h.timeline["error_m"]) + 1e-9
+
+
+# ---------------------------------------------------------------- LED depreciation while occupied (tracked)
+def test_led_depreciation_while_occupied_tracked(paper_stack, paper_healthy):
+    """LED1 (the LED that carries the enhanced mode, 80 W) loses 30 % of its output over 60 s
+    while a person walks (the matrix case, 98.5 % common mode at the PDs, so the projection
+    hides it and the LED monitor does not see it): with the opt-in LED output tracking
+    (`[control] led_gain_tracking`, off by default) the factors tracked from the
+    post-match residual of the moving person keep the common-mode-free part of the reference
+    within half of the untracked drift, nobody loses light, and the walk's mean error stays
+    <= 2x healthy (it was 0.33 m, 5.7x, without the tracking)."""
+    system, sensing, modes = paper_stack
+    on = system.scenario.control.model_copy(update={"led_gain_tracking": True})  # off by default
+    healthy = _sim(paper_stack, [], control=on)
+    # the tracking itself flags nothing in the healthy walk (a wandering factor once made the
+    # LED monitor flag a healthy LED1 'stuck' at a command change)
+    assert healthy.summary["events"] == [] and healthy.summary["false_vacancy_steps"] == 0
+    assert healthy.summary["error_m"]["mean"] <= 1.2 * paper_healthy.summary["error_m"]["mean"]
+    r = _sim(paper_stack, [Fault(kind="led_depreciation", target=1, start_s=10.0, output_pct=70.0, ramp_s=60.0)],
+             control=on)
+    assert r.summary["false_vacancy_steps"] == 0
+    assert r.summary["error_m"]["mean"] <= 2 * paper_healthy.summary["error_m"]["mean"]
+    ctl = r.controller
+    p = ctl.powers_w
+    a_true = p * np.where(np.arange(sensing.M) == 1, 0.7, 1.0)  # the ramp has ended (70 s)
+    keep = ctl.health.keep
+    _, w, P, *_ = ctl.matcher._prepared(ctl.ref.actual(p), keep)
+    G = sensing.empty_gain
+
+    def cm_free(err):  # whitened, common-mode-free norm of a reference error (N,) W
+        return float(np.linalg.norm(P @ (err[keep] * w)))
+
+    tracked = cm_free(ctl.ref.reference(p) - a_true @ G)
+    untracked = cm_free((p - a_true) @ G)
+    assert untracked > 100.0  # the drift is far above the noise (noise std = 1 here)
+    assert tracked < 0.5 * untracked

@@ -47,6 +47,11 @@ __all__ = ["SafeController", "SafeDecision", "VACANT_CONFIRM_S", "TAU_OCCUPIED_S
 
 VACANT_CONFIRM_S = 1.0   #: nobody detected this long before the reference is re-learned, s
 TAU_OCCUPIED_S = 60.0    #: decay time of the reference trend while occupied (nothing is learned then), s
+GAIN_MIN_SPEED_M_S = 0.3  #: LED output factors are tracked only while the track moves at least this fast, m/s
+GAIN_RATE = 0.01          #: random-walk rate of an LED's output factor, per sqrt(s) (0.3 % per 60 s ramp: 0.005 /s)
+GAIN_MISMATCH_VAR = 1e4   #: variance of the table's mismatch per whitened dimension for a moving person
+GAIN_P0 = 0.02            #: prior std of the occupied output factors at the start of an occupancy
+GAIN_APPLY_STEPS = 10     #: the tracked factors are applied every this many samples (fingerprint cache)
 
 
 @dataclass(frozen=True)
@@ -119,6 +124,9 @@ class SafeController:
         self._prev_y = None
         self._prev_k = -1
         self._jump_hold = None
+        self.last_match = None
+        self._gain_acc = np.zeros(self.sensing.M)
+        self._gain_n = 0
 
     @property
     def powers_w(self) -> np.ndarray:
@@ -152,6 +160,7 @@ class SafeController:
                 # resumes the same test)
                 "led_test_from_w": None if self._acc_p0 is None else self._acc_p0.tolist(),
                 "led_test_sum": None if self._acc_dr is None else [float(v) for v in self._acc_dr],
+                "led_gain_pending": [float(v) for v in self._gain_acc], "led_gain_samples": int(self._gain_n),
             },
         }
 
@@ -178,6 +187,8 @@ class SafeController:
         a0, ad = c.get("led_test_from_w"), c.get("led_test_sum")
         self._acc_p0 = None if a0 is None else np.asarray(a0, float)
         self._acc_dr = None if ad is None else np.asarray(ad, float)
+        self._gain_acc = np.asarray(c.get("led_gain_pending", np.zeros(self.sensing.M)), float)
+        self._gain_n = int(c.get("led_gain_samples", 0))
         pr = c["prev_residual_w"]
         self._prev_res = None if pr is None else np.array([np.nan if v is None else v for v in pr], float)
         self.mode_powers_w = {m: np.asarray(p, float) for m, p in c["mode_powers_w"].items()}
@@ -237,11 +248,54 @@ class SafeController:
                                 "message": (r.diagnosis or {}).get("message") if r.diagnosis else None}
         self._set_target(self.mode, self.t_prev if self.t_prev is not None else 0.0, force=True)
 
+    # ------------------------------------------------------------------ LED output factors
+    def _track_gains(self, m, p, dt: float) -> None:
+        """Track the LEDs' output factors from this sample's match ``m`` under powers ``p``.
+
+        The whitened, common-mode-free post-match residual ``e = P (y - F_k*) / sigma`` is
+        explained by each LED's change per unit fractional output ``P (p_i (G_i + D_k*i)) /
+        sigma`` in a Kalman filter (:meth:`ReferenceTracker.gain_update`; random walk
+        ``GAIN_RATE``, table mismatch ``GAIN_MISMATCH_VAR``, prior ``GAIN_P0``): over a walking
+        person's many fixes the table's mismatch averages out while a drifting LED's pattern
+        persists; a still person's mismatch would not average out, hence
+        ``GAIN_MIN_SPEED_M_S``. The factors are applied every ``GAIN_APPLY_STEPS`` samples, so
+        the fingerprints ``D a`` are recomputed at most that often."""
+        ref = self.ref
+        # every PD is kept here (the caller's condition): no masks, no NaN in the residual
+        _, w, P, *_ = self.matcher._prepared(ref.actual(p), self.health.keep)
+        e = P @ (m.residual * w)
+        U = ((ref.G + self.sensing.D[m.index]) * np.multiply.outer(p, w)) @ P
+        if not ref._nominal and np.isfinite(ref.led_fixed).any():
+            U[np.isfinite(ref.led_fixed)] = 0.0
+        self._gain_acc = self._gain_acc + ref.gain_update(U, e, self._gain_acc, dt, GAIN_RATE, GAIN_MISMATCH_VAR,
+                                                          GAIN_P0)
+        self._gain_n += 1
+        if self._gain_n >= GAIN_APPLY_STEPS:
+            before = ref.reference(p)
+            ref.add_factors(self._gain_acc)
+            # the sample-to-sample tests (LED monitor, PD step test) compare with the previous
+            # sample: express it in the new model, so a model update is not a change of the room
+            jump = ref.reference(p) - before
+            if self._prev_y is not None:
+                self._prev_y = self._prev_y - jump
+            if self._prev_res is not None:
+                self._prev_res = self._prev_res - jump
+            self._gain_acc = np.zeros(self.sensing.M)
+            self._gain_n = 0
+
     # ------------------------------------------------------------------ fades
     def _set_target(self, mode: str, t_s: float, force: bool = False) -> None:
         if mode == self.mode and not force:
             return
         self.mode = mode
+        # a command change is the LED monitor's test: it judges the response against the
+        # untracked model, so the occupied LED factors (weakly attributed per LED: their error
+        # would scale with the change and shift the blame between nearly collinear LED
+        # patterns; measured: a stuck LED6 went unflagged) are folded into b at the powers in
+        # force (the reference there is unchanged) and re-learned from the prior after it
+        self.ref.fold_factors(self.p)
+        self._gain_acc[:] = 0.0
+        self._gain_n = 0
         target = self.mode_powers_w[mode]
         up = float(target.sum()) > float(self.p.sum())
         dur = self.cfg.fade_up_s if up else self.cfg.fade_down_s
@@ -316,6 +370,7 @@ class SafeController:
                     self._acc_p0 = None
                 if ev is not None:
                     i = ev["led"]
+                    self._gain_acc[i] = 0.0  # the LED monitor's estimate of LED i is absolute
                     if ev["class"] == "depreciated":
                         ref.set_led(i, factor=ev["factor"])  # output / command
                     else:
@@ -331,8 +386,10 @@ class SafeController:
             if self._prev_y is not None:
                 # the step test on the innovation itself (a match that jumps to absorb the fault
                 # would hide it in the post-match residual)
+                lm = self.last_match
+                base = lm.loss / max(lm.dof, 1) if lm is not None and lm.detected else math.nan
                 new = health.step_update(t_s, np.where(keep, dy_w / math.sqrt(2.0), np.nan), keep, y / sig, sig,
-                                         expected)
+                                         expected, base)
             # vacant: no person (explained detection) for VACANT_CONFIRM_S; the noise test then
             # looks at the innovation itself
             vacant = (t_s - self.last_detect_s) >= VACANT_CONFIRM_S and (
@@ -350,6 +407,17 @@ class SafeController:
                 health.clear_suspicion()
             if new:
                 ref.frozen = health.flagged.copy()
+                # the occupied LED factors are tracked with every PD kept only: dropped here
+                # (their weakly attributed part would be wrong under the new projection)
+                jump = -ref.reference(p)
+                ref.discard_factors()
+                self._gain_acc[:] = 0.0
+                self._gain_n = 0
+                jump += ref.reference(p)
+                if self._prev_y is not None:
+                    self._prev_y = self._prev_y - jump
+                if self._prev_res is not None:
+                    self._prev_res = self._prev_res - jump
                 events += [{"pd": j, "class": health.kind[j], "t_s": float(t_s)} for j in new]
                 continue
             break
@@ -368,7 +436,10 @@ class SafeController:
         # rejected per step (in the matcher), nothing is learned, so a person is never absorbed
         if not suspected:
             if not detected and (t_s - self.last_detect_s) >= VACANT_CONFIRM_S:
-                ref.update_vacant(y, dt)
+                ref.fold_factors(p)  # the occupied LED factors end with the occupancy
+                self._gain_acc[:] = 0.0
+                self._gain_n = 0
+                ref.update_vacant(r - ref.reference(p), dt)
             elif detected:
                 ref.update_occupied(dt)
         # ---- tracking and presence
@@ -415,6 +486,19 @@ class SafeController:
         else:
             self._pending = None
             self._set_target(want, t_s)
+        # ---- LED output factors while a moving person is detected (slow LED drift is ~98.5 %
+        # common mode, so the projection hides it and nothing else would see it while occupied)
+        # Not once the LED monitor has flagged an LED (its model of the outputs is then
+        # authoritative; tracking on top of it once led to a healthy PD0 flagged after LED0
+        # died). Only with every PD kept: with one excluded the matcher falls back to the uniform
+        # pattern, which leaves the LED patterns (and the table's mismatch) 100x more energy,
+        # and the weakly attributed estimate then hurts more than the drift (measured: walk
+        # errors 0.25-0.4 m with PD4 / PD5 / PD0 excluded, against 0.05 m without tracking).
+        if (detected and not suspected and self.cfg.led_gain_tracking and self.cfg.tracker == "alpha-beta"
+                and not health.flagged.any() and self.matcher.patterns_for(int(health.keep.sum())) >= 3
+                and not led.flagged.any()
+                and self.tracker.active and math.hypot(*self.tracker.v) >= GAIN_MIN_SPEED_M_S):
+            self._track_gains(m, p, dt)
         self._advance_fade(t_s, dt)
         return SafeDecision(detected, m.xy if detected else np.full(2, np.nan), region, self.mode, self.p.copy(),
                             self.mode_fallback[self.mode], tracked_xy=np.asarray(xt, float),
