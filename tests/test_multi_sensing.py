@@ -263,3 +263,18 @@ def test_backward_step_drops_the_phantom(model10):
     assert sorted(back[0].tolist()) == sorted(true.tolist())
     assert L[0] <= 1e-6 * float(np.sum(m * m))
     assert loc._loss(m, fit)[0] > L[0]  # the phantom made the fit worse
+
+
+def test_refinement_of_one_fix_equals_the_batch_refinement(model10):
+    # the closed loop refines one fix at a time on a path without the batch axis: it must pick
+    # exactly the candidates the batch path picks for the same fix (here: the fix twice in a batch)
+    loc = MultiLocalizer(model10, model10.system.baseline_powers())
+    joint, rng = JointModel(model10), np.random.default_rng(8)
+    for t in range(40):
+        n = 1 + t % 4
+        x = sample_separated(model10.system, n, 1.0, rng)
+        m = joint.measure(x, model10.system.baseline_powers(), rng)[None, :]
+        start = rng.integers(0, len(loc.S), size=(1, n))
+        one = loc._refine(m.copy(), start.copy(), n)
+        two = loc._refine(np.vstack([m, m]), np.vstack([start, start]), n)
+        assert np.array_equal(one[0], two[0]) and np.array_equal(two[0], two[1])

@@ -439,6 +439,9 @@ class MultiLocalizer:
         """Coordinate descent of the n occupants of each fix over the fine windows; idx (B, n)."""
         S = self.S
         B = len(m)
+        if B == 1:  # one fix (the closed loop's case): the same arithmetic without the batch axis
+            idx[0] = self._refine_one(m[0], idx[0], n, sweeps)
+            return idx
         rows = np.arange(B)
         c = len(self._du) // 2
         tot = S[idx].sum(axis=1)  # (B, F) running sum of the n occupants
@@ -456,6 +459,29 @@ class MultiLocalizer:
                     moved = True
                     tot = P_other + S[best]
                     idx[:, q] = best
+            if not moved:
+                break
+        return idx
+
+    def _refine_one(self, m, idx, n, sweeps):
+        """:meth:`_refine` of one fix: m (F,), idx (n,) -- a step of the closed loop refines one
+        fix about ten times, where NumPy's per-call cost on the (W2, F) windows dominates."""
+        S, nbr, inf = self.S, self._nbr, self._inf_invalid
+        c = len(self._du) // 2
+        tot = S[idx].sum(axis=0)  # (F,) running sum of the n occupants
+        for _ in range(sweeps):
+            moved = False
+            for q in range(n):
+                P_other = tot - S[idx[q]]
+                win = nbr[idx[q]]  # (W2,)
+                d = m - np.abs(P_other + S[win])  # (W2, F)
+                L = np.einsum("wf,wf->w", d, d) + inf[win]
+                L[c] = np.einsum("f,f->", d[c], d[c])  # staying is always allowed
+                best = win[np.argmin(L)]
+                if best != idx[q]:
+                    moved = True
+                    tot = P_other + S[best]
+                    idx[q] = best
             if not moved:
                 break
         return idx
