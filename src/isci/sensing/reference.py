@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import lapack
 
 __all__ = ["ReferenceTracker"]
 
@@ -131,6 +130,8 @@ class ReferenceTracker:
         HP = H @ Pc
         S = HP @ U
         S.flat[:: S.shape[0] + 1] += mismatch_var
+        from scipy.linalg import lapack  # lazy: scipy.linalg costs ~0.2 s of imports (issue 13)
+
         _, X, info = lapack.dposv(S, HP)  # S is symmetric positive definite (r I + H P H^T)
         K = (X if info == 0 else np.linalg.solve(S, HP)).T  # (M, n); dposv: ~4 us, solve ~20 us
         Pc -= K @ HP
