@@ -173,6 +173,37 @@ class Controller:
         cx, cy, r2 = self._mic
         return "activity" if (x - cx) ** 2 + (y - cy) ** 2 <= r2 else "non_activity"
 
+    def decide(self, measurements, mode: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The decisions of :meth:`step` for a batch of measurements all taken under the powers of
+        ``mode``, without reading or changing the controller's state.
+
+        Row b is what :meth:`step` returns for ``measurements[b]`` when the controller is in
+        ``mode``: one batched localisation (the same exact argmin, first candidate on ties, as
+        the one-measurement path) and the same scalar region test per detected row. A closed
+        loop then only has to follow the modes (:func:`isci.control.simulation.simulate`).
+
+        Parameters
+        ----------
+        measurements : array_like, shape (B, F)
+            Measured power changes Delta P, W, under ``mode_powers(mode)``.
+        mode : str
+
+        Returns
+        -------
+        detected : ndarray (B,) bool
+        estimate_xy : ndarray (B, 2), m (NaN where not detected)
+        region : ndarray (B,) of str
+        """
+        m = np.asarray(measurements, dtype=float)
+        m = m.reshape(len(m), -1)
+        res = self._loc[mode].locate(m)
+        detected = np.asarray(res.detected, bool)
+        est = np.where(detected[:, None], np.asarray(res.xy, dtype=float), np.nan)
+        region = np.full(len(m), "none", dtype="<U12")
+        for b in np.flatnonzero(detected).tolist():
+            region[b] = self.region_of(float(est[b, 0]), float(est[b, 1]))
+        return detected, est, region
+
     def step(self, measurement) -> Decision:
         """Process one measurement taken under :attr:`powers_w`; switch mode; return the decision.
 

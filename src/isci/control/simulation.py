@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .controller import MODES, Controller, classify_regions, mode_of_region
+from .controller import MODE_OF_REGION, MODES, Controller, classify_regions, mode_of_region
 from ..errors import InputError
 from .trajectory import TrajectoryData, generate_trajectory
 
@@ -212,17 +212,34 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
     pre = _premeasure(sensing, xy, occ, {m: ctl.mode_powers(m) for m in MODES}, rng)
     # -------------------------------------------------------------- the closed loop (sequential:
     # each decision sets the powers of the next measurement)
-    for k in range(T):
-        if pre is not None:
-            meas = pre[ctl.mode][k]
-        else:
+    if pre is not None:
+        # Every step's decision under each mode's powers in one batch per mode (Controller.decide:
+        # row k is what Controller.step returns for pre[mode][k]); the loop then only follows the
+        # modes: the decision of step k under the mode in force sets the mode of step k + 1.
+        dec = [ctl.decide(pre[m], m) for m in MODES]  # (detected (T,), est (T, 2), region (T,)) per mode
+        nxt = [np.array([code[MODE_OF_REGION[r]] for r in d[2].tolist()], np.int8) for d in dec]
+        src = np.empty(T, np.int8)  # mode in force while step k is measured
+        cur = code[ctl.mode]
+        for k in range(T):
+            src[k] = cur
+            cur = int(nxt[cur][k])
+        ctl.mode = MODES[cur]
+        for i in range(len(MODES)):
+            sel = src == i
+            detected[sel] = dec[i][0][sel]
+            est[sel] = dec[i][1][sel]
+            region[sel] = dec[i][2][sel]
+            mode_idx[sel] = nxt[i][sel]
+        fallback[:] = np.array([ctl._fallback[m] for m in MODES])[mode_idx]
+    else:
+        for k in range(T):
             meas = sensing.measure(xy[k] if occ[k] else None, ctl.powers_w, rng)
-        d = ctl.step(meas)
-        detected[k] = d.detected
-        est[k] = d.estimate_xy
-        mode_idx[k] = code[d.mode]
-        region[k] = d.region
-        fallback[k] = d.fallback
+            d = ctl.step(meas)
+            detected[k] = d.detected
+            est[k] = d.estimate_xy
+            mode_idx[k] = code[d.mode]
+            region[k] = d.region
+            fallback[k] = d.fallback
 
     mode = np.asarray(MODES)[mode_idx]
     powers = np.stack([ctl.mode_powers(m) for m in MODES])[mode_idx]  # (T, M) W

@@ -41,6 +41,10 @@ N_BEST_WEIGHTED = 4
 _QUAD_CLIP = 0.5
 _DIRECT_TABLE = 1 << 16  #: tables of at most this many entries (K F) answer 1-NN queries directly
 _DIRECT_BLOCK = 1 << 18  #: entries (queries x K) per block of the direct evaluation
+#: OpenBLAS runs a GEMM on several threads when m n k >= 65536 x 4; on a loaded machine a
+#: threaded (104 x 8) @ (8 x 2,500) product took 4.6 ms instead of 0.19 ms on one thread. The
+#: screening products of the direct 1-NN are split into sub-blocks below this size.
+_GEMM_SERIAL = 1 << 18
 
 # least-squares fit of a 2-D quadratic on the 3 x 3 stencil, (6, 9)
 _U, _V = np.meshgrid([-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0])  # rows v (y), columns u (x)
@@ -148,7 +152,13 @@ class Localizer:
         for b0 in range(0, len(q), step):
             qb = q[b0:b0 + step]
             q2 = np.einsum("bf,bf->b", qb, qb)
-            s = t2[None, :] - 2.0 * (qb @ T.T) + q2[:, None]  # (b, K)
+            s = np.empty((len(qb), len(T)))
+            sub = max(1, (_GEMM_SERIAL - 1) // max(T.size, 1))  # rows per single-threaded GEMM
+            for r0 in range(0, len(qb), sub):
+                np.matmul(qb[r0:r0 + sub], T.T, out=s[r0:r0 + sub])
+            s *= -2.0
+            s += t2[None, :]
+            s += q2[:, None]  # (b, K): |t|^2 - 2 t.q + |q|^2
             tol = 1e-12 * (t2max + q2) + 1e-300  # >> the expansion's round-off (~1e-16 of the scale)
             near = s <= (s.min(axis=1) + tol)[:, None]
             rb, kb = np.nonzero(near)  # row-major: candidates of each query in index order
