@@ -245,9 +245,13 @@ class SensingModel:
         return t1 + t2 - t3
 
     def _pairs_looped(self, B, r0L, nL, sL, ulL, urL, r0P, nP, sP, ulP, urP):
-        """Intersection term ``sum_k w_ij s_ik t_jk`` (B, M, N), pair (i, j) by pair: each pair's
-        prefix sums (2 (nx+1) ny values) stay in cache; ragged over (b, row) on the rows
-        common to both y-extents. For large blocks."""
+        """Intersection term ``sum_k w_ij s_ik t_jk`` (B, M, N), LED by LED: for LED i one
+        ragged list over (position b, PD j, row) on the rows common to both y-extents (the
+        LED's prefix sums, 2 N (nx+1) ny values, stay in cache). For large blocks.
+
+        Each (b, i, j) segment holds the same values in the same row order as a pair-by-pair
+        loop (and as :meth:`_pairs_flat`), so its sum is the same to the last bit; M loop
+        iterations instead of M N (issue 13: 1.5x on the paper table)."""
         g = self.grid
         ny, nx = g.shape
         M, N = self.M, self.N
@@ -255,29 +259,30 @@ class SensingModel:
         t3 = np.zeros((B, M, N))
         Wp = self._W_pair
         endL, endP = r0L + nL, r0P + nP
-        offL, offP = sL - r0L, sP - r0P  # entry index = off + row
-        bidx = np.arange(B)
+        offL, offP = sL - r0L, (sP - r0P).ravel()  # entry index = off + row
         stride = ny * (nx + 1)
         take = np.take
+        seg_all = np.arange(B * N)
         for i in range(M):
-            oL, eLi, rLi = offL[:, i], endL[:, i], r0L[:, i]
-            for j in range(N):
-                a0 = np.maximum(rLi, r0P[:, j])
-                n3 = np.maximum(np.minimum(eLi, endP[:, j]) - a0, 0)
-                E3 = int(n3.sum())
-                if not E3:
-                    continue
-                st3 = np.cumsum(n3) - n3
-                seg = np.repeat(bidx, n3)
-                row = take(a0, seg) + (np.arange(E3) - take(st3, seg))
-                eL = take(oL, seg) + row
-                eP = take(offP[:, j], seg) + row
-                ul3 = np.maximum(take(ulL, eL), take(ulP, eP))
-                ur3 = np.maximum(np.minimum(take(urL, eL), take(urP, eP)), ul3)
-                base = (i * N + j) * stride + row * (nx + 1)
-                vals = F(Wp, base, ur3) - F(Wp, base, ul3)
-                nz = n3 > 0
-                t3[nz, i, j] = np.add.reduceat(vals, st3[nz])
+            a0 = np.maximum(r0L[:, i:i + 1], r0P)  # (B, N)
+            n3 = np.maximum(np.minimum(endL[:, i:i + 1], endP) - a0, 0).ravel()  # segments in (b, j) order
+            E3 = int(n3.sum())
+            if not E3:
+                continue
+            st3 = np.cumsum(n3) - n3
+            seg = np.repeat(seg_all, n3)
+            row = take(a0.ravel(), seg) + (np.arange(E3) - take(st3, seg))
+            sb, sj = np.divmod(seg, N)
+            eL = take(offL[:, i], sb) + row
+            eP = take(offP, seg) + row
+            ul3 = np.maximum(take(ulL, eL), take(ulP, eP))
+            ur3 = np.maximum(np.minimum(take(urL, eL), take(urP, eP)), ul3)
+            base = (i * N + sj) * stride + row * (nx + 1)
+            vals = F(Wp, base, ur3) - F(Wp, base, ul3)
+            nz = n3 > 0
+            acc = np.zeros(B * N)
+            acc[nz] = np.add.reduceat(vals, st3[nz])
+            t3[:, i, :] = acc.reshape(B, N)
         return t3
 
     def _pairs_flat(self, B, r0L, nL, sL, ulL, urL, r0P, nP, sP, ulP, urP):
@@ -358,8 +363,9 @@ class SensingModel:
     def _change_tensor(self, xy) -> np.ndarray:
         out = np.empty((len(xy), self.M, self.N))
         bar = progress.start(len(xy), "change tensor", "position", show=None if len(xy) > 4 * self.block else False)
-        for k0 in range(0, len(xy), self.block):
-            blk = xy[k0:k0 + self.block]
+        step = 4 * self.block  # the removed gain's ragged lists amortise their NumPy calls over more positions
+        for k0 in range(0, len(xy), step):  # (every position's D is independent of its block: same values)
+            blk = xy[k0:k0 + step]
             out[k0:k0 + len(blk)] = self.body_gain(blk) - self.removed_gain(blk)
             bar.update(len(blk))
         bar.close()
