@@ -42,6 +42,10 @@ __all__ = ["BodyPatches", "body_patches", "patch_sum_gain", "lattice_body_gain",
 
 
 _PATCH_BLOCK = 1 << 17  #: elements (positions x ceiling points x patches) per sub-block of patch_sum_gain
+#: columns per slab of the lattice column sums: (C, M + N, npz) temporaries of 128 x 16 x 34
+#: float64 = 0.56 MB. 512-column slabs (2.2 MB temporaries) were 2x slower on the shared
+#: machine (issue 13): every fresh multi-MB temporary costs page faults.
+_COLUMN_SLAB = 128
 
 
 class BodyPatches:
@@ -237,6 +241,21 @@ def _lattice_ratio(side, pitch):
     return None
 
 
+def _cumsum0(X, out):
+    """``np.cumsum(X, axis=0, out=out)`` as a loop of whole-slice additions: ``out[0] = X[0]``,
+    ``out[t] = out[t - 1] + X[t]``, the same additions in the same order (identical to the last
+    bit; ``out`` may be ``X``). NumPy's accumulate walks the leading axis innermost, with a
+    stride of the whole slice: on the (108, 104, 8, 8) top-face sums it took 9.9 ms against
+    0.3 ms for this loop (issue 13). For another axis pass ``np.moveaxis`` views."""
+    if len(X) == 0:
+        return out
+    if out is not X:
+        out[0] = X[0]
+    for t in range(1, len(X)):
+        np.add(out[t - 1], X[t], out=out[t])
+    return out
+
+
 def _strided_prefix(F, k, axis):
     """Prefix sums of ``F`` along ``axis`` within each residue class modulo ``k``, with ``k``
     leading zeros: ``C[t + k] = F[t] + C[t]``, so the sum of ``F[t0], F[t0 + k], ..., F[t1]`` is
@@ -247,7 +266,7 @@ def _strided_prefix(F, k, axis):
     C = np.zeros((n_pad + k,) + F.shape[1:])
     C[k:k + n] = F
     body = C[k:].reshape((n_pad // k, k) + F.shape[1:])
-    np.cumsum(body, axis=0, out=body)
+    _cumsum0(body, body)
     return np.moveaxis(C, 0, axis)
 
 
@@ -314,8 +333,8 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
         On a side face the normal is horizontal, so ``n . (S - q)`` and the horizontal distance
         are the same for every patch of a column; only ``z_S - z`` changes:
         ``a = (z_S - z)^m n.(S - q) / d^(m+3)``, ``b = (z_S - z) n.(S - q) T_s g / d^4`` inside the FOV.
-        Slabs of 512 columns keep the (C, M + N, npz) temporaries (1.1 MB) in cache (larger
-        slabs are several times slower: fresh pages for every temporary); the patch
+        Slabs of ``_COLUMN_SLAB`` (128) columns keep the (C, M + N, npz) temporaries (0.56 MB) in
+        cache (larger slabs are several times slower: fresh pages for every temporary); the patch
         rows (z, the axis summed over) are innermost, so the batched product contracts
         contiguous rows. ``n . (S - q)`` is the same for the whole column and is applied to the
         (M, N) sums, not to every patch.
@@ -324,8 +343,8 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
         vz = S[:, 2:3] - cz[None, :]  # (S, Z)
         vz2 = vz * vz
         lim = (cos2 - 1e-12)
-        for c0 in range(0, len(cols_xy), 512):
-            q = cols_xy[c0:c0 + 512]
+        for c0 in range(0, len(cols_xy), _COLUMN_SLAB):
+            q = cols_xy[c0:c0 + _COLUMN_SLAB]
             rx_ = S[None, :, 0] - q[:, 0:1]  # (C, S)
             ry_ = S[None, :, 1] - q[:, 1:2]
             rho2 = rx_ * rx_ + ry_ * ry_
@@ -358,8 +377,9 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
         P = np.zeros((a.shape[0] + 1, a.shape[1] + 1, M, N))
         F = P[1:, 1:]
         np.multiply(a[..., :, None], b[..., None, :], out=F)  # (nXl, nYl, M, N), in place
-        np.cumsum(F, axis=0, out=F)
-        np.cumsum(F, axis=1, out=F)
+        _cumsum0(F, F)
+        Ft = np.moveaxis(F, 1, 0)
+        _cumsum0(Ft, Ft)
     else:  # strided windows: prefix sums per residue class (a 0.025 m element with 0.05 m patches)
         P = _strided_prefix(_strided_prefix(a[..., :, None] * b[..., None, :], kx, 0), ky, 1)
     top = P[X0 + xe, Y0 + ye] - P[X0, Y0 + ye] - P[X0 + xe, Y0] + P[X0, Y0]
@@ -370,7 +390,7 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
         G = column_sums(np.column_stack([gx.ravel(), gy.ravel()]), (sign, 0.0)).reshape(nx, len(Yl), M, N)
         if ky == 1:
             cs = np.zeros((len(Yl) + 1, nx, M, N))
-            np.cumsum(G.transpose(1, 0, 2, 3), axis=0, out=cs[1:])
+            _cumsum0(G.transpose(1, 0, 2, 3), cs[1:])
         else:
             cs = _strided_prefix(G.transpose(1, 0, 2, 3), ky, 0)
         out += (cs[y0i + ye] - cs[y0i]) * (py * pz)  # (ny, nx, M, N)
@@ -380,7 +400,7 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
         G = column_sums(np.column_stack([gx.ravel(), gy.ravel()]), (0.0, sign)).reshape(len(Xl), ny, M, N)
         if kx == 1:
             cs = np.zeros((len(Xl) + 1, ny, M, N))
-            np.cumsum(G, axis=0, out=cs[1:])
+            _cumsum0(G, cs[1:])
         else:
             cs = _strided_prefix(G, kx, 0)
         win = cs[x0i + xe] - cs[x0i]  # (nx, ny, M, N)
