@@ -156,6 +156,10 @@ def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2
     xy = np.asarray(xy, float).reshape(-1, 2)
     led = np.asarray(led_xyz, float).reshape(-1, 3)
     pd = np.asarray(pd_xyz, float).reshape(-1, 3)
+    if luminaire is None:
+        cols = _side_columns(patches)
+        if cols is not None:
+            return _patch_sum_columns(xy, patches, cols, led, pd, m, rho, pd_area_m2, fov_rad, g, filter_gain)
     S = np.vstack([led, pd])  # (S, 3) ceiling points
     step = max(1, _PATCH_BLOCK // max(S.shape[0] * patches.n, 1))
     if len(xy) > step:  # sub-blocks of ~1 MB temporaries (cache-sized; large temporaries cost page faults)
@@ -187,6 +191,91 @@ def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2
     ca = rho * (m + 1.0) * pd_area_m2 / (2.0 * math.pi**2) * patches.area  # (P,)
     fa = f[:, :M] * ca  # (B, M, P)
     return np.matmul(fa, fb.transpose(0, 2, 1))
+
+
+_COLUMN_BLOCK = 1 << 16  #: elements (positions x ceiling points x columns x patch rows) per sub-block
+
+
+class _Patches:
+    """A subset of patches (the attributes :func:`patch_sum_gain` reads)."""
+
+    def __init__(self, offset, normal, area):
+        self.offset, self.normal, self.area = offset, normal, area
+        self.n = len(area)
+
+
+def _side_columns(patches):
+    """The patches with a horizontal axis-aligned normal grouped into vertical columns, or None.
+
+    A column is the patches with the same (x, y) offset and normal; every column must have
+    the same heights (in the same order once sorted) and one area. Returns ``(off (C, 2),
+    nrm (C, 2), area (C,), z (Z,), rest)``: column offsets, normals, patch area, patch heights
+    and the other patches (the top face) as a patch set, or None when the side patches do not
+    form such columns."""
+    off, nrm, area = patches.offset, patches.normal, patches.area
+    side = (nrm[:, 2] == 0.0) & (np.abs(nrm[:, 0]) + np.abs(nrm[:, 1]) == 1.0) & (nrm[:, 0] * nrm[:, 1] == 0.0)
+    si = np.flatnonzero(side)
+    if si.size < 2:
+        return None
+    keys = np.column_stack([off[si, 0], off[si, 1], nrm[si, 0], nrm[si, 1]])
+    uk, inv, cnt = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    if not np.all(cnt == cnt[0]) or cnt[0] < 2:
+        return None
+    idx = si[np.lexsort((off[si, 2], inv.reshape(-1)))].reshape(len(uk), cnt[0])  # (C, Z) by column, then height
+    z = off[idx, 2]
+    a = area[idx]
+    if not (np.all(z == z[:1]) and np.all(a == a[:, :1])):
+        return None
+    rest = np.flatnonzero(~side)
+    return uk[:, :2], uk[:, 2:], a[:, 0], z[0], _Patches(off[rest], nrm[rest], area[rest])
+
+
+def _patch_sum_columns(xy, patches, cols, led, pd, m, rho, pd_area_m2, fov_rad, g, filter_gain):
+    """:func:`patch_sum_gain` (Lambertian LEDs) with the side faces summed column by column.
+
+    On a side face the normal is horizontal, so ``n . (S - q)`` and the horizontal distance
+    ``rho^2`` are the same for every patch of a vertical column; per patch only
+    ``vz / (rho^2 + vz^2)^2`` is left (and, for m != 1, ``(vz / d)^(m - 1)`` on the LED rows).
+    The column's sum over its patches is one small product per (position, column),
+    ``H[i, j] = sum_z a_i(z) b_j(z)``, scaled by ``n.(S_i - q) n.(S_j - q) A k0 T_s g`` afterwards
+    (as the lattice's ``column_sums``). The top face (and any other patch) goes through the
+    general path. The same sum as the patch-by-patch form up to floating-point re-association
+    (issue 13: 2-3x fewer passes over the (positions, points, patches) temporaries).
+    """
+    col_off, col_nrm, col_area, z, rest = cols
+    M = len(led)
+    S = np.vstack([led, pd])
+    nS, C, Z = len(S), len(col_off), len(z)
+    k0 = rho * (m + 1.0) * pd_area_m2 / (2.0 * math.pi**2)
+    tg = filter_gain * g
+    lim = math.cos(fov_rad) ** 2 - 1e-12
+    vz = S[:, 2:3] - z[None, :]  # (S, Z): height of the ceiling point above each patch row
+    vz2 = vz * vz
+    pd_ok = (vz[M:] > 0)[None, :, None, :]  # (1, N, 1, Z)
+    powm = None if m == 1.0 else m - 1.0
+    wA = col_area * k0  # (C,)
+    out = np.empty((len(xy), M, len(pd)))
+    step = max(1, _COLUMN_BLOCK // (nS * C * Z))
+    for b0 in range(0, len(xy), step):
+        xb = xy[b0:b0 + step]
+        vx = S[None, :, 0:1] - (xb[:, 0:1] + col_off[None, :, 0])[:, None, :]  # (b, S, C)
+        vy = S[None, :, 1:2] - (xb[:, 1:2] + col_off[None, :, 1])[:, None, :]
+        rho2 = vx * vx + vy * vy
+        dot = np.maximum(col_nrm[:, 0] * vx + col_nrm[:, 1] * vy, 0.0)  # n . (S - q), (b, S, C)
+        d2 = rho2[..., None] + vz2[None, :, None, :]  # (b, S, C, Z)
+        h = d2 * d2
+        np.divide(vz[None, :, None, :], h, out=h)  # vz / d^4
+        hA = h[:, :M]
+        if powm is not None:
+            hA = hA * np.power(vz[None, :M, None, :] / np.sqrt(d2[:, :M]), powm)
+        hB = np.where(pd_ok & (vz2[None, M:, None, :] >= lim * d2[:, M:]), h[:, M:], 0.0)
+        H = np.matmul(hA.transpose(0, 2, 1, 3), hB.transpose(0, 2, 3, 1))  # (b, C, M, N)
+        H *= (dot[:, :M] * wA).transpose(0, 2, 1)[..., :, None]
+        H *= (dot[:, M:] * tg).transpose(0, 2, 1)[..., None, :]
+        out[b0:b0 + len(xb)] = H.sum(axis=1)
+    if rest.n:  # the top face: no side patches, so patch_sum_gain takes the patch-by-patch path
+        out += patch_sum_gain(xy, rest, led, pd, m, rho, pd_area_m2, fov_rad, g, filter_gain)
+    return out
 
 
 def _face_dot(normal, vx, vy, vz):
