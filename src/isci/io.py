@@ -24,6 +24,11 @@ import numpy as np
 
 from .errors import IsciIOError
 
+try:  # the C string encoder json itself uses (ensure_ascii)
+    from json.encoder import encode_basestring_ascii as _enc_str
+except ImportError:  # pragma: no cover
+    from json.encoder import py_encode_basestring_ascii as _enc_str
+
 __all__ = ["to_json_text", "write_json", "write_text", "atomic_write", "file_mode", "warn", "TMP_PREFIX"]
 
 
@@ -44,9 +49,85 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
+class _NotFast(Exception):
+    """A value the fast writer does not handle: :func:`to_json_text` falls back to ``json``."""
+
+
+def _fast_scalar(x: Any) -> str:
+    t = type(x)
+    if t is float:
+        return float.__repr__(x) if math.isfinite(x) else "null"
+    if t is str:
+        return _enc_str(x)
+    if x is None:
+        return "null"
+    if x is True:
+        return "true"
+    if x is False:
+        return "false"
+    if t is int:
+        return int.__repr__(x)
+    if isinstance(x, np.bool_):
+        return "true" if x else "false"
+    if isinstance(x, np.integer):
+        return int.__repr__(int(x))
+    if isinstance(x, (float, np.floating)):
+        v = float(x)
+        return float.__repr__(v) if math.isfinite(v) else "null"
+    if isinstance(x, str):
+        return _enc_str(x)
+    if isinstance(x, int):
+        return int.__repr__(x)
+    raise _NotFast
+
+
+def _fast_json(x: Any, ind: str) -> str:
+    """``json.dumps(_jsonable(x), indent=2)`` of ``x`` at the indentation ``ind`` ("\n" + spaces)."""
+    if isinstance(x, dict):
+        if not x:
+            return "{}"
+        inner = ind + "  "
+        return "{" + inner + ("," + inner).join(
+            _enc_str(str(k)) + ": " + _fast_json(v, inner) for k, v in x.items()) + ind + "}"
+    if isinstance(x, np.ndarray):
+        if x.dtype.kind == "f" and x.ndim == 1 and x.size and np.isfinite(x).all():
+            return "[" + ind + "  " + ("," + ind + "  ").join(map(float.__repr__, x.tolist())) + ind + "]"
+        x = x.tolist()
+        if not isinstance(x, list):
+            return _fast_json(x, ind)
+    if isinstance(x, (list, tuple)):
+        if not x:
+            return "[]"
+        inner = ind + "  "
+        parts = []
+        add = parts.append
+        isfinite, frepr = math.isfinite, float.__repr__
+        for v in x:  # the long lists are columns of floats / None / str: those inline
+            t = type(v)
+            if t is float:
+                add(frepr(v) if isfinite(v) else "null")
+            elif v is None:
+                add("null")
+            elif t is str:
+                add(_enc_str(v))
+            else:
+                add(_fast_json(v, inner))
+        return "[" + inner + ("," + inner).join(parts) + ind + "]"
+    return _fast_scalar(x)
+
+
 def to_json_text(data: Any) -> str:
-    """JSON text with NumPy values converted and non-finite floats written as null."""
-    return json.dumps(_jsonable(data), indent=2, allow_nan=False)
+    """JSON text with NumPy values converted and non-finite floats written as null.
+
+    The text is ``json.dumps(_jsonable(data), indent=2, allow_nan=False)``, written by a
+    direct recursive writer (``json``'s indented encoder is pure Python: the paper report's
+    0.2 MB took ~15 ms, issue 13); any value it does not know goes through ``json`` itself
+    (same text, same errors).
+    """
+    try:
+        return _fast_json(data, "\n")
+    except _NotFast:
+        return json.dumps(_jsonable(data), indent=2, allow_nan=False)
 
 
 def _umask() -> int:

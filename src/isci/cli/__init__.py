@@ -77,15 +77,39 @@ class UsageError(InputError):
 _ARGV: list[str] = []
 
 
-def build_parser() -> argparse.ArgumentParser:
+class _VersionAction(argparse._VersionAction):
+    """``--version``: the version is looked up only when asked for (``importlib.metadata``
+    scans every installed distribution, ~7 ms of every command otherwise)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        self.version = f"isci {_version()}"
+        super().__call__(parser, namespace, values, option_string)
+
+
+def _command_parser(argv: list[str]) -> argparse.ArgumentParser | None:
+    """A parser with only the command ``argv`` runs, when only global flags precede its name
+    (``isci --debug reproduce ...``) and its module registers that name; else None (help, a bad
+    or unknown name, ``sweep-report``: the full parser, with its messages)."""
+    name = next((tok for tok in argv if tok not in GLOBAL_OPTIONS), None)
+    mod = None if name is None else name.replace("-", "_")
+    if mod not in COMMANDS:
+        return None
+    parser = build_parser(mod)
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return parser if name in sub.choices else None
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``isci`` parser with every command of :data:`COMMANDS`, or with the commands of the
+    one module ``only`` (what :func:`main` uses to run a named command: importing and
+    registering the other commands' modules is work no run needs)."""
     parser = _Parser(prog="isci", description="Adaptive ISCI for indoor visible light systems. "
                      "Exit status: 0 ok, 2 bad input, 3 infeasible, 4 solver failure, 5 I/O failure, "
                      "130 interrupted (see docs/cli.md).", _top=True)
-    parser.add_argument("--version", action="version", version=f"isci {_version()}",
-                        help="print the version and exit")
+    parser.add_argument("--version", action=_VersionAction, help="print the version and exit")
     add_global_options(parser, top=True)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in COMMANDS:
+    for name in COMMANDS if only is None else [only]:
         try:
             mod = importlib.import_module(f".{name}", __name__)
         except ModuleNotFoundError as err:  # a command not built yet
@@ -169,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         old_term = signal.signal(signal.SIGTERM, raise_terminated)  # clean up (flush, stop workers), exit 143
     old_progress = progress.mode()
     try:
-        parser = build_parser()
+        parser = _command_parser(argv) or build_parser()
         try:
             args = parser.parse_args(argv)
         except SystemExit as ex:  # --help, --version
