@@ -154,14 +154,20 @@ class Localizer:
             q2 = np.einsum("bf,bf->b", qb, qb)
             s = np.empty((len(qb), len(T)))
             sub = max(1, (_GEMM_SERIAL - 1) // max(T.size, 1))  # rows per single-threaded GEMM
+            qm2 = -2.0 * qb  # (-2 q) . t == -2 (q . t) exactly (a power-of-two scale)
             for r0 in range(0, len(qb), sub):
-                np.matmul(qb[r0:r0 + sub], T.T, out=s[r0:r0 + sub])
-            s *= -2.0
+                np.matmul(qm2[r0:r0 + sub], T.T, out=s[r0:r0 + sub])
             s += t2[None, :]
             s += q2[:, None]  # (b, K): |t|^2 - 2 t.q + |q|^2
             tol = 1e-12 * (t2max + q2) + 1e-300  # >> the expansion's round-off (~1e-16 of the scale)
-            near = s <= (s.min(axis=1) + tol)[:, None]
-            rb, kb = np.nonzero(near)  # row-major: candidates of each query in index order
+            kmin = s.argmin(axis=1)
+            rr = np.arange(len(qb))
+            near = s <= (s[rr, kmin] + tol)[:, None]
+            one = np.count_nonzero(near, axis=1) == 1  # normally every query: its screened minimum only
+            rm = np.flatnonzero(~one)
+            rb, kb = np.nonzero(near[rm])  # the others: every candidate near the minimum, in index order
+            rb = np.concatenate([rr[one], rm[rb]])
+            kb = np.concatenate([kmin[one], kb])
             diff = T[kb] - qb[rb]
             ex = diff[:, 0] * diff[:, 0]
             for f in range(1, diff.shape[1]):  # accumulated feature by feature, as the k-d tree does
