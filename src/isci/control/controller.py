@@ -194,9 +194,9 @@ class Controller:
         estimate_xy : ndarray (B, 2), m (NaN where not detected)
         region : ndarray (B,) of str
         """
-        m = np.asarray(measurements, dtype=float)
-        m = m.reshape(len(m), -1)
-        res = self._loc[mode].locate(m)
+        loc = self._loc[mode]
+        m = np.asarray(measurements, dtype=float).reshape(-1, loc.n_features)
+        res = loc.locate(m)
         detected = np.asarray(res.detected, bool)
         est = np.where(detected[:, None], np.asarray(res.xy, dtype=float), np.nan)
         region = np.full(len(m), "none", dtype="<U12")
