@@ -2,13 +2,28 @@
 
 Targets (issue 5): ``isci reproduce --no-figures`` <= 2 s and with figures <= 6 s on the
 2-core machine, imports included (fresh interpreter per run); controller median per-step
-latency <= 100 us. Issue 13, must-hold 3: ``--no-figures`` <= 0.7 s. Medians over repeats;
-the child's CPU time (user + sys) is recorded beside the wall time, and the load average (the
-machine is shared: wall time under load is not the quiet-machine figure).
+latency <= 100 us. Issue 13, must-hold 3: ``--no-figures`` <= 0.7 s wall on an idle machine.
+
+The CLI runs in a child process (``python -m isci``, this tree's ``src`` first on the path)
+WITHOUT ``PYTHONDONTWRITEBYTECODE`` (a user's install has its ``.pyc`` files; the sandbox's
+``PYTHONDONTWRITEBYTECODE=1`` adds ~0.2 s of compilation to every run), after one untimed run
+that writes them. Medians over repeats; the child's CPU time (user + sys) is recorded beside
+the wall time, and the load average (on a shared machine the wall time under load is not the
+quiet-machine figure: compare CPU times, or A/B runs back to back).
+
+``phases_cpu_ms``: CPU time of each stage of one cold run in a fresh interpreter (imports,
+scenario, System, modes, fingerprint table, the walk's change tensor, the paper loop, the
+safeguarded loop, JSON), median over repeats.
+
+A/B against another tree (e.g. a checkout of main): ``python benchmarks/bench_reproduce.py
+--against /path/to/other/src [--repeats 5]`` runs the two CLIs interleaved and prints the
+medians and their ratio.
 """
 
 from __future__ import annotations
 
+import json
+import os
 import statistics
 import subprocess
 import sys
@@ -19,24 +34,71 @@ from pathlib import Path
 import numpy as np
 
 REPEATS = 3
-
+SRC = Path(__file__).resolve().parent.parent / "src"
 
 _CPU: list[float] = []
 
+#: one cold run, stage by stage (CPU ms), printed as JSON by a fresh interpreter
+_PHASES = r"""
+import time, json, os, tempfile
+c = time.process_time
+t = [c()]
+import isci.cli
+getattr(isci.cli, "_tune_malloc", lambda: None)()  # absent in trees before issue 13
+from isci.reporting.report import evaluate_report, paper_table
+from isci.scenario import load_scenario
+from isci.sensing import SensingModel
+from isci.control.simulation import simulate, timeline_json
+from isci.control.trajectory import generate_trajectory
+from isci.system import System
+from isci.io import write_json
+import numpy as np
+t.append(c())
+sc = load_scenario(None); t.append(c())
+system = System(sc); t.append(c())
+report, modes = evaluate_report(system, None); t.append(c())
+sensing = SensingModel(system); t.append(c())
+traj = generate_trajectory(system)
+sensing.change_tensor(np.unique(traj.xy[traj.occupied], axis=0)); t.append(c())
+sim = simulate(system, traj, sensing=sensing, modes=modes); t.append(c())
+safe = simulate(system, sim.trajectory, rng=sc.rng("noise"), sensing=sensing, modes=modes, policy="safeguarded")
+t.append(c())
+report["trajectory"] = sim.summary
+report["timeline"] = timeline_json(sim.timeline)
+report["trajectory_safeguarded"] = {k: v for k, v in safe.summary.items() if k != "events"}
+report["paper_comparison"] = paper_table(report)
+write_json(os.path.join(tempfile.mkdtemp(), "report.json"), report); t.append(c())
+names = ["imports", "scenario", "system", "modes", "fingerprint_table", "walk_change_tensor", "paper_loop",
+         "safeguarded_loop", "json"]
+print(json.dumps({n: 1e3 * (b - a) for n, a, b in zip(names, t, t[1:])}))
+"""
 
-def _wall(args: list[str]) -> float:
+
+def _env(src: Path) -> dict:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPATH"] = str(src) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+def _wall(args: list[str], src: Path = SRC) -> float:
+    """Wall seconds of one ``isci reproduce`` child run (its CPU seconds appended to ``_CPU``)."""
     import resource
 
-    exe = Path(sys.executable).with_name("isci")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "isci.cli"]
     with tempfile.TemporaryDirectory() as d:
         r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        subprocess.run(cmd + ["reproduce", "--out", d] + args, check=True, capture_output=True)
+        subprocess.run([sys.executable, "-m", "isci", "reproduce", "--out", d] + args, check=True,
+                       capture_output=True, env=_env(src))
         t = time.perf_counter() - t0
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         _CPU.append((r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime))
         return t
+
+
+def _phases(src: Path = SRC, repeats: int = REPEATS) -> dict:
+    runs = [json.loads(subprocess.run([sys.executable, "-c", _PHASES], check=True, capture_output=True, text=True,
+                                      env=_env(src)).stdout.strip().splitlines()[-1]) for _ in range(repeats)]
+    return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
 
 
 def _step_latency() -> dict:
@@ -76,18 +138,44 @@ def _step_latency() -> dict:
 
 def run() -> dict:
     out = _step_latency()
+    _wall(["--no-figures"])  # untimed: writes the .pyc files, as an installed package has them
     _CPU.clear()
     out["reproduce_no_figures_wall_s"] = statistics.median(_wall(["--no-figures"]) for _ in range(REPEATS))
     out["reproduce_no_figures_cpu_s"] = statistics.median(_CPU)
     out["reproduce_no_figures_target_s"] = 0.7  # issue 13 must-hold 3 (issue 5: 2 s)
-    out["load_average_1min"] = float(__import__("os").getloadavg()[0])
+    out["load_average_1min"] = float(os.getloadavg()[0])
+    out["phases_cpu_ms"] = _phases()
     out["reproduce_figures_wall_s"] = statistics.median(_wall([]) for _ in range(REPEATS))
     out["reproduce_figures_target_s"] = 6.0
     out["repeats"] = REPEATS
     return out
 
 
-if __name__ == "__main__":
-    import json
+def ab(other_src: Path, repeats: int = 5) -> dict:
+    """``--no-figures`` wall and CPU of this tree (B) and ``other_src`` (A), runs interleaved."""
+    res = {"A": {"wall_s": [], "cpu_s": []}, "B": {"wall_s": [], "cpu_s": []}}
+    for src in (other_src, SRC):  # .pyc files of both
+        _wall(["--no-figures"], src)
+    for _ in range(repeats):
+        for name, src in (("A", other_src), ("B", SRC)):
+            _CPU.clear()
+            res[name]["wall_s"].append(_wall(["--no-figures"], src))
+            res[name]["cpu_s"].append(_CPU[-1])
+    out = {"A_src": str(other_src), "B_src": str(SRC), "repeats": repeats, "load_average_1min": os.getloadavg()[0]}
+    for name in ("A", "B"):
+        for k in ("wall_s", "cpu_s"):
+            out[f"{name}_{k}_median"] = statistics.median(res[name][k])
+    out["cpu_ratio_B_over_A"] = out["B_cpu_s_median"] / out["A_cpu_s_median"]
+    out["wall_ratio_B_over_A"] = out["B_wall_s_median"] / out["A_wall_s_median"]
+    out["A_phases_cpu_ms"], out["B_phases_cpu_ms"] = _phases(other_src, 1), _phases(SRC, 1)
+    return out
 
-    print(json.dumps(run(), indent=2))
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--against", type=Path, help="another tree's src folder: A/B the --no-figures CLI runs")
+    ap.add_argument("--repeats", type=int, default=5)
+    a = ap.parse_args()
+    print(json.dumps(ab(a.against, a.repeats) if a.against else run(), indent=2))
