@@ -193,6 +193,20 @@ def test_column_form_of_the_body_sums_equals_patch_by_patch(stack, monkeypatch, 
     np.testing.assert_allclose(fast[3:4], ref[3:4], rtol=1e-13, atol=1e-14 * np.abs(ref).max())
 
 
+def test_table_with_a_worker_thread_equals_the_sequential_build(stack, monkeypatch):
+    from isci.sensing import SensingModel, table
+
+    system, ref, _ = stack
+    xy = np.random.default_rng(8).uniform(0.3, 4.7, (40, 2))
+    want = ref._change_tensor(xy)
+    for threads in (True, False):
+        monkeypatch.setattr(table, "_TABLE_THREADS", threads)
+        m = SensingModel(system, prefetch_xy=xy)
+        np.testing.assert_array_equal(m.D, ref.D)
+        assert m._ct_last[0] == xy.tobytes()
+        np.testing.assert_array_equal(m.change_tensor(xy), want)  # the prefetched tensor, from the cache
+
+
 # ---------------------------------------------------------------------------- JSON
 def test_json_writer_writes_the_text_of_json_dumps():
     from isci.io import _jsonable, to_json_text

@@ -35,11 +35,19 @@ def run_pipeline(system: System, *, sensing=None, modes=None, trajectory=None, r
     (report, modes, sim) : (dict, dict, SimulationResult)
         ``report`` holds the evaluate sections, ``trajectory`` and ``timeline``.
     """
+    import numpy as np
+
+    from ..control.trajectory import generate_trajectory
     from ..sensing import SensingModel
 
     report, modes = evaluate_report(system, modes)
-    sensing = SensingModel(system) if sensing is None else sensing
-    sim = simulate(system, trajectory, rng=rng, sensing=sensing, modes=modes)
+    traj = generate_trajectory(system) if trajectory is None else trajectory  # what simulate would draw
+    if sensing is None:
+        # the walk's change tensor is built beside the table (SensingModel prefetch_xy): the
+        # positions simulate asks for (the distinct occupied ones), so it finds them cached
+        occ = traj.occupied
+        sensing = SensingModel(system, prefetch_xy=np.unique(traj.xy[occ], axis=0) if occ.any() else None)
+    sim = simulate(system, traj, rng=rng, sensing=sensing, modes=modes)
     report["trajectory"] = sim.summary
     report["timeline"] = timeline_json(sim.timeline)
     sc = system.scenario

@@ -33,6 +33,7 @@ float64 = 23 MB factor arrays; a removal block of 256 positions holds ragged row
 from __future__ import annotations
 
 import math
+import os
 from collections import OrderedDict
 
 import numpy as np
@@ -49,6 +50,9 @@ from .reflections import BodyReflections
 __all__ = ["SensingModel", "SubsetSensingModel"]
 
 _BLOCK = 64
+#: build the lattice body sums (and a prefetched change tensor) in a worker thread (issue 13);
+#: ``ISCI_TABLE_THREADS=0`` in the environment keeps everything in the calling thread
+_TABLE_THREADS = os.environ.get("ISCI_TABLE_THREADS", "1") != "0"
 _CT_CACHE_MAX = 100_000  #: change_tensor keeps its last result for up to this many positions (51 MB at M = N = 8)
 
 
@@ -62,6 +66,10 @@ class SensingModel:
         facing down, all higher than the body).
     block : int, optional
         Candidate positions per block while building D (memory above).
+    prefetch_xy : array_like (B, 2), optional
+        Positions whose change tensor is computed alongside the table (in the table's worker
+        thread, see :meth:`_build_table`) and kept as :meth:`change_tensor`'s last result: a
+        closed-loop run over a known trajectory (``isci reproduce``) then finds it there.
 
     Attributes
     ----------
@@ -80,7 +88,8 @@ class SensingModel:
         candidate, W per W.
     """
 
-    def __init__(self, system, block: int = _BLOCK):
+    def __init__(self, system, block: int = _BLOCK, prefetch_xy=None):
+        self._prefetch = None if prefetch_xy is None else np.asarray(prefetch_xy, float).reshape(-1, 2)
         sc = system.scenario
         self.system = system
         self.scenario = sc
@@ -360,9 +369,10 @@ class SensingModel:
             self._ct_last = (key, out.copy())
         return out
 
-    def _change_tensor(self, xy) -> np.ndarray:
+    def _change_tensor(self, xy, show: bool | None = None) -> np.ndarray:
         out = np.empty((len(xy), self.M, self.N))
-        bar = progress.start(len(xy), "change tensor", "position", show=None if len(xy) > 4 * self.block else False)
+        bar = progress.start(len(xy), "change tensor", "position",
+                             show=False if show is False or len(xy) <= 4 * self.block else None)
         step = 4 * self.block  # the removed gain's ragged lists amortise their NumPy calls over more positions
         for k0 in range(0, len(xy), step):  # (every position's D is independent of its block: same values)
             blk = xy[k0:k0 + step]
@@ -376,24 +386,53 @@ class SensingModel:
     def _build_table(self) -> np.ndarray:
         """D at every candidate: lattice sums for the body patches when the element side is a
         multiple of the patch pitch (:func:`lattice_body_gain`), else the direct sum; the
-        removed floor gain in blocks of ``4 * block`` candidates."""
+        removed floor gain in blocks of ``4 * block`` candidates.
+
+        With more than one CPU the lattice sums (and then the change tensor at ``prefetch_xy``)
+        run in a worker thread while this thread sums the removed floor gain: both are NumPy
+        loops over arrays of 10^4-10^5 elements, which run without the GIL (issue 13: on the
+        paper table ~60 ms of lattice and ~60 ms of the walk's D beside ~100 ms of removed
+        gain). The arithmetic is the same as in sequence: D is bit-identical.
+        """
         s, u = self.scenario.sensing, self.scenario.user
         xy = self.candidates_xy
-        body = lattice_body_gain(self.grid, self.patches, self.led_xyz, self.pd_xyz, self.m, u.reflectivity,
-                                 s.area_m2, self.fov_rad, s.refractive_index, s.filter_gain,
-                                 luminaire=self.luminaire)
-        self.table_method = "lattice" if body is not None else "direct"
-        out = np.empty((len(xy), self.M, self.N))
-        step = 4 * self.block
-        bar = progress.start(len(xy), "fingerprint table", "candidate", show=None if len(xy) > step else False)
-        for k0 in range(0, len(xy), step):
-            blk = xy[k0:k0 + step]
-            rem = self.removed_gain(blk)
-            out[k0:k0 + len(blk)] = (body[k0:k0 + len(blk)] if body is not None else self.body_gain(blk)) - rem
-            bar.update(len(blk))
-        bar.close()
-        if self.reflections is not None:
-            out += self.reflections.change(xy)
+
+        def lattice():
+            return lattice_body_gain(self.grid, self.patches, self.led_xyz, self.pd_xyz, self.m, u.reflectivity,
+                                     s.area_m2, self.fov_rad, s.refractive_index, s.filter_gain,
+                                     luminaire=self.luminaire)
+
+        pre = self._prefetch
+        pool = None
+        if _TABLE_THREADS and ((os.cpu_count() or 1) > 1):
+            from concurrent.futures import ThreadPoolExecutor
+
+            pool = ThreadPoolExecutor(1, thread_name_prefix="isci-table")
+        try:
+            body_job = pool.submit(lattice) if pool is not None else None
+            pre_job = pool.submit(self._change_tensor, pre, False) if pool is not None and pre is not None else None
+            out = np.empty((len(xy), self.M, self.N))
+            step = 4 * self.block
+            bar = progress.start(len(xy), "fingerprint table", "candidate", show=None if len(xy) > step else False)
+            for k0 in range(0, len(xy), step):  # out = removed gain first, body - out once the body is known
+                out[k0:k0 + step] = self.removed_gain(xy[k0:k0 + step])
+                bar.update(len(out[k0:k0 + step]))
+            bar.close()
+            body = body_job.result() if body_job is not None else lattice()
+            self.table_method = "lattice" if body is not None else "direct"
+            if body is not None:
+                np.subtract(body, out, out=out)
+            else:
+                for k0 in range(0, len(xy), step):
+                    out[k0:k0 + step] = self.body_gain(xy[k0:k0 + step]) - out[k0:k0 + step]
+            if self.reflections is not None:
+                out += self.reflections.change(xy)
+            if pre is not None and len(pre) <= _CT_CACHE_MAX:
+                ct = pre_job.result() if pre_job is not None else self._change_tensor(pre, False)
+                self._ct_last = (pre.tobytes(), ct)
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
         return out
 
     # ------------------------------------------------------------------ tables at a power vector
