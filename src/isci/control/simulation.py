@@ -38,6 +38,9 @@ from .trajectory import TrajectoryData, generate_trajectory
 
 __all__ = ["simulate", "account", "account_raw", "SimulationResult", "energy_summary", "timeline_json"]
 
+#: batch sizes of the paper loop's decisions (simulate): after a mode switch, and the largest
+_FIRST_BATCH, _MAX_BATCH = 8, 256
+
 # relative tolerance on an illuminance bound (floating-point round-off only)
 _BOUND_RTOL = 1e-9
 
@@ -213,23 +216,27 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
     # -------------------------------------------------------------- the closed loop (sequential:
     # each decision sets the powers of the next measurement)
     if pre is not None:
-        # Every step's decision under each mode's powers in one batch per mode (Controller.decide:
-        # row k is what Controller.step returns for pre[mode][k]); the loop then only follows the
-        # modes: the decision of step k under the mode in force sets the mode of step k + 1.
-        dec = [ctl.decide(pre[m], m) for m in MODES]  # (detected (T,), est (T, 2), region (T,)) per mode
-        nxt = [np.array([code[MODE_OF_REGION[r]] for r in d[2].tolist()], np.int8) for d in dec]
-        src = np.empty(T, np.int8)  # mode in force while step k is measured
-        cur = code[ctl.mode]
-        for k in range(T):
-            src[k] = cur
-            cur = int(nxt[cur][k])
+        # The decisions in batches (Controller.decide: row k is what Controller.step returns for
+        # pre[mode][k]) under the mode in force: a batch runs from the current step until the
+        # first decision that switches the mode; the rest of that batch is discarded and the
+        # next batch starts at the following step under the new mode. Batches start at 8 steps
+        # after a switch and double while the mode holds (up to 256): few wasted decisions at
+        # the switches, few calls while it holds.
+        k, cur, n = 0, code[ctl.mode], _FIRST_BATCH
+        while k < T:
+            e = min(T, k + n)
+            det_b, est_b, reg_b = ctl.decide(pre[MODES[cur]][k:e], MODES[cur])
+            nxt_b = np.array([code[MODE_OF_REGION[r]] for r in reg_b.tolist()], np.int8)
+            sw = np.flatnonzero(nxt_b != cur)
+            j = e - k if sw.size == 0 else int(sw[0]) + 1  # steps k .. k + j - 1 decided under cur
+            detected[k:k + j], est[k:k + j], region[k:k + j], mode_idx[k:k + j] = \
+                det_b[:j], est_b[:j], reg_b[:j], nxt_b[:j]
+            k += j
+            if sw.size:
+                cur, n = int(nxt_b[j - 1]), _FIRST_BATCH
+            else:
+                n = min(2 * n, _MAX_BATCH)
         ctl.mode = MODES[cur]
-        for i in range(len(MODES)):
-            sel = src == i
-            detected[sel] = dec[i][0][sel]
-            est[sel] = dec[i][1][sel]
-            region[sel] = dec[i][2][sel]
-            mode_idx[sel] = nxt[i][sel]
         fallback[:] = np.array([ctl._fallback[m] for m in MODES])[mode_idx]
     else:
         for k in range(T):
