@@ -11,9 +11,11 @@ that writes them. Medians over repeats; the child's CPU time (user + sys) is rec
 the wall time, and the load average (on a shared machine the wall time under load is not the
 quiet-machine figure: compare CPU times, or A/B runs back to back).
 
-``phases_cpu_ms``: CPU time of each stage of one cold run in a fresh interpreter (imports,
-scenario, System, modes, fingerprint table, the walk's change tensor, the paper loop, the
-safeguarded loop, JSON), median over repeats.
+``phases``: CPU and wall time of each stage of one cold run in a fresh interpreter (imports,
+scenario, System, modes, the fingerprint table with the walk's change tensor beside it, the
+paper loop, the safeguarded loop, JSON), medians over repeats. The table stage runs two
+threads (``SensingModel(prefetch_xy=...)``): its wall time on an idle machine is below its CPU
+time.
 
 A/B against another tree (e.g. a checkout of main): ``python benchmarks/bench_reproduce.py
 --against /path/to/other/src [--repeats 5]`` runs the two CLIs interleaved and prints the
@@ -41,8 +43,10 @@ _CPU: list[float] = []
 #: one cold run, stage by stage (CPU ms), printed as JSON by a fresh interpreter
 _PHASES = r"""
 import time, json, os, tempfile
-c = time.process_time
-t = [c()]
+c, w = time.process_time, time.perf_counter
+t, tw = [c()], [w()]
+def mark():
+    t.append(c()); tw.append(w())
 import isci.cli
 getattr(isci.cli, "_tune_malloc", lambda: None)()  # absent in trees before issue 13
 from isci.reporting.report import evaluate_report, paper_table
@@ -53,24 +57,29 @@ from isci.control.trajectory import generate_trajectory
 from isci.system import System
 from isci.io import write_json
 import numpy as np
-t.append(c())
-sc = load_scenario(None); t.append(c())
-system = System(sc); t.append(c())
-report, modes = evaluate_report(system, None); t.append(c())
-sensing = SensingModel(system); t.append(c())
+mark()
+sc = load_scenario(None); mark()
+system = System(sc); mark()
+report, modes = evaluate_report(system, None); mark()
 traj = generate_trajectory(system)
-sensing.change_tensor(np.unique(traj.xy[traj.occupied], axis=0)); t.append(c())
-sim = simulate(system, traj, sensing=sensing, modes=modes); t.append(c())
+uniq = np.unique(traj.xy[traj.occupied], axis=0)
+try:  # the table and the walk's change tensor, as isci reproduce builds them
+    sensing = SensingModel(system, prefetch_xy=uniq)
+except TypeError:  # trees before issue 13: one after the other
+    sensing = SensingModel(system)
+sensing.change_tensor(uniq); mark()
+sim = simulate(system, traj, sensing=sensing, modes=modes); mark()
 safe = simulate(system, sim.trajectory, rng=sc.rng("noise"), sensing=sensing, modes=modes, policy="safeguarded")
-t.append(c())
+mark()
 report["trajectory"] = sim.summary
 report["timeline"] = timeline_json(sim.timeline)
 report["trajectory_safeguarded"] = {k: v for k, v in safe.summary.items() if k != "events"}
 report["paper_comparison"] = paper_table(report)
-write_json(os.path.join(tempfile.mkdtemp(), "report.json"), report); t.append(c())
-names = ["imports", "scenario", "system", "modes", "fingerprint_table", "walk_change_tensor", "paper_loop",
+write_json(os.path.join(tempfile.mkdtemp(), "report.json"), report); mark()
+names = ["imports", "scenario", "system", "modes", "table_and_walk_change_tensor", "paper_loop",
          "safeguarded_loop", "json"]
-print(json.dumps({n: 1e3 * (b - a) for n, a, b in zip(names, t, t[1:])}))
+print(json.dumps({"cpu_ms": {n: 1e3 * (b - a) for n, a, b in zip(names, t, t[1:])},
+                  "wall_ms": {n: 1e3 * (b - a) for n, a, b in zip(names, tw, tw[1:])}}))
 """
 
 
@@ -96,9 +105,10 @@ def _wall(args: list[str], src: Path = SRC) -> float:
 
 
 def _phases(src: Path = SRC, repeats: int = REPEATS) -> dict:
+    """Median CPU and wall ms of each stage of a cold run in a fresh interpreter."""
     runs = [json.loads(subprocess.run([sys.executable, "-c", _PHASES], check=True, capture_output=True, text=True,
                                       env=_env(src)).stdout.strip().splitlines()[-1]) for _ in range(repeats)]
-    return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+    return {u: {k: statistics.median(r[u][k] for r in runs) for k in runs[0][u]} for u in ("cpu_ms", "wall_ms")}
 
 
 def _step_latency() -> dict:
@@ -144,7 +154,7 @@ def run() -> dict:
     out["reproduce_no_figures_cpu_s"] = statistics.median(_CPU)
     out["reproduce_no_figures_target_s"] = 0.7  # issue 13 must-hold 3 (issue 5: 2 s)
     out["load_average_1min"] = float(os.getloadavg()[0])
-    out["phases_cpu_ms"] = _phases()
+    out["phases"] = _phases()
     out["reproduce_figures_wall_s"] = statistics.median(_wall([]) for _ in range(REPEATS))
     out["reproduce_figures_target_s"] = 6.0
     out["repeats"] = REPEATS
@@ -167,7 +177,7 @@ def ab(other_src: Path, repeats: int = 5) -> dict:
             out[f"{name}_{k}_median"] = statistics.median(res[name][k])
     out["cpu_ratio_B_over_A"] = out["B_cpu_s_median"] / out["A_cpu_s_median"]
     out["wall_ratio_B_over_A"] = out["B_wall_s_median"] / out["A_wall_s_median"]
-    out["A_phases_cpu_ms"], out["B_phases_cpu_ms"] = _phases(other_src, 1), _phases(SRC, 1)
+    out["A_phases"], out["B_phases"] = _phases(other_src, 1), _phases(SRC, 1)
     return out
 
 
