@@ -56,6 +56,45 @@ _TABLE_THREADS = os.environ.get("ISCI_TABLE_THREADS", "1") != "0"
 _CT_CACHE_MAX = 100_000  #: change_tensor keeps its last result for up to this many positions (51 MB at M = N = 8)
 
 
+class _Worker:
+    """Run ``jobs`` (callables) one after the other in a daemon thread; :meth:`result` waits for
+    job i and returns its value or raises its exception. (``threading`` only: concurrent.futures
+    would import logging, ~5 ms of every run.)"""
+
+    def __init__(self, jobs):
+        import threading
+
+        self._jobs = list(jobs)
+        self._out: list = [None] * len(self._jobs)
+        self._done = [threading.Event() for _ in self._jobs]
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="isci-table", daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        for i, job in enumerate(self._jobs):
+            if self._stop:
+                self._out[i] = (False, RuntimeError("cancelled"))
+            else:
+                try:
+                    self._out[i] = (True, job())
+                except BaseException as err:  # handed to the waiting thread
+                    self._out[i] = (False, err)
+            self._done[i].set()
+
+    def result(self, i: int):
+        self._done[i].wait()
+        ok, value = self._out[i]
+        if not ok:
+            raise value
+        return value
+
+    def stop(self) -> None:
+        """Skip the jobs not started and wait for the running one (nothing is left running)."""
+        self._stop = True
+        self._thread.join()
+
+
 class SensingModel:
     """NLOS sensing model of one system: floor gains, body model, change tensor D.
 
@@ -402,15 +441,10 @@ class SensingModel:
                                      s.area_m2, self.fov_rad, s.refractive_index, s.filter_gain,
                                      luminaire=self.luminaire)
 
-        pre = self._prefetch
-        pool = None
-        if _TABLE_THREADS and ((os.cpu_count() or 1) > 1):
-            from concurrent.futures import ThreadPoolExecutor
-
-            pool = ThreadPoolExecutor(1, thread_name_prefix="isci-table")
+        pre = self._prefetch if self._prefetch is not None and len(self._prefetch) <= _CT_CACHE_MAX else None
+        jobs = [lattice] + ([lambda: self._change_tensor(pre, False)] if pre is not None else [])
+        worker = _Worker(jobs) if _TABLE_THREADS and (os.cpu_count() or 1) > 1 else None
         try:
-            body_job = pool.submit(lattice) if pool is not None else None
-            pre_job = pool.submit(self._change_tensor, pre, False) if pool is not None and pre is not None else None
             out = np.empty((len(xy), self.M, self.N))
             step = 4 * self.block
             bar = progress.start(len(xy), "fingerprint table", "candidate", show=None if len(xy) > step else False)
@@ -418,7 +452,7 @@ class SensingModel:
                 out[k0:k0 + step] = self.removed_gain(xy[k0:k0 + step])
                 bar.update(len(out[k0:k0 + step]))
             bar.close()
-            body = body_job.result() if body_job is not None else lattice()
+            body = worker.result(0) if worker is not None else lattice()
             self.table_method = "lattice" if body is not None else "direct"
             if body is not None:
                 np.subtract(body, out, out=out)
@@ -427,12 +461,12 @@ class SensingModel:
                     out[k0:k0 + step] = self.body_gain(xy[k0:k0 + step]) - out[k0:k0 + step]
             if self.reflections is not None:
                 out += self.reflections.change(xy)
-            if pre is not None and len(pre) <= _CT_CACHE_MAX:
-                ct = pre_job.result() if pre_job is not None else self._change_tensor(pre, False)
+            if pre is not None:
+                ct = worker.result(1) if worker is not None else self._change_tensor(pre, False)
                 self._ct_last = (pre.tobytes(), ct)
         finally:
-            if pool is not None:
-                pool.shutdown(wait=True, cancel_futures=True)
+            if worker is not None:
+                worker.stop()
         return out
 
     # ------------------------------------------------------------------ tables at a power vector
