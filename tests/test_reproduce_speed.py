@@ -207,6 +207,21 @@ def test_table_with_a_worker_thread_equals_the_sequential_build(stack, monkeypat
         np.testing.assert_array_equal(m.change_tensor(xy), want)  # the prefetched tensor, from the cache
 
 
+def test_an_error_in_the_table_worker_reaches_the_caller(stack, monkeypatch):
+    import threading
+
+    from isci.sensing import SensingModel, table
+
+    def boom(*args, **kwargs):
+        raise MemoryError("lattice")
+
+    monkeypatch.setattr(table, "_TABLE_THREADS", True)
+    monkeypatch.setattr(table, "lattice_body_gain", boom)
+    with pytest.raises(MemoryError, match="lattice"):
+        SensingModel(stack[0], prefetch_xy=[[1.0, 1.0]])
+    assert not [t for t in threading.enumerate() if t.name == "isci-table"]
+
+
 # ---------------------------------------------------------------------------- JSON
 def test_json_writer_writes_the_text_of_json_dumps():
     from isci.io import _jsonable, to_json_text
