@@ -57,22 +57,38 @@ _CT_CACHE_MAX = 100_000  #: change_tensor keeps its last result for up to this m
 
 
 class _Worker:
-    """Run ``jobs`` (callables) one after the other in a daemon thread; :meth:`result` waits for
-    job i and returns its value or raises its exception. (``threading`` only: concurrent.futures
-    would import logging, ~5 ms of every run.)"""
+    """Run ``jobs`` (callables, more with :meth:`add`) one after the other in a daemon thread;
+    :meth:`result` waits for job i and returns its value or raises its exception; :meth:`stop`
+    ends the thread. (``threading`` and ``queue`` only: concurrent.futures would import
+    logging, ~5 ms of every run.)"""
 
     def __init__(self, jobs):
+        import queue
         import threading
 
-        self._jobs = list(jobs)
-        self._out: list = [None] * len(self._jobs)
-        self._done = [threading.Event() for _ in self._jobs]
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._out: list = []
+        self._done: list = []
         self._stop = False
+        for job in jobs:
+            self.add(job)
         self._thread = threading.Thread(target=self._run, name="isci-table", daemon=True)
         self._thread.start()
 
+    def add(self, job) -> int:
+        """Queue one more job; returns its index for :meth:`result`."""
+        import threading
+
+        self._out.append(None)
+        self._done.append(threading.Event())
+        self._queue.put((len(self._out) - 1, job))
+        return len(self._out) - 1
+
     def _run(self):
-        for i, job in enumerate(self._jobs):
+        while True:
+            i, job = self._queue.get()
+            if job is None:
+                return
             if self._stop:
                 self._out[i] = (False, RuntimeError("cancelled"))
             else:
@@ -92,6 +108,7 @@ class _Worker:
     def stop(self) -> None:
         """Skip the jobs not started and wait for the running one (nothing is left running)."""
         self._stop = True
+        self._queue.put((-1, None))
         self._thread.join()
 
 
@@ -442,8 +459,11 @@ class SensingModel:
                                      luminaire=self.luminaire)
 
         pre = self._prefetch if self._prefetch is not None and len(self._prefetch) <= _CT_CACHE_MAX else None
-        jobs = [lattice] + ([lambda: self._change_tensor(pre, False)] if pre is not None else [])
-        worker = _Worker(jobs) if _TABLE_THREADS and (os.cpu_count() or 1) > 1 else None
+        worker = _Worker([lattice]) if _TABLE_THREADS and (os.cpu_count() or 1) > 1 else None
+        # the prefetched change tensor in the worker too, unless room reflections are modelled
+        # (their lazily built lattice is shared state; then it is computed here, after the table)
+        pre_job = worker.add(lambda: self._change_tensor(pre, False)) if worker is not None and pre is not None \
+            and self.reflections is None else None
         try:
             out = np.empty((len(xy), self.M, self.N))
             step = 4 * self.block
@@ -462,7 +482,7 @@ class SensingModel:
             if self.reflections is not None:
                 out += self.reflections.change(xy)
             if pre is not None:
-                ct = worker.result(1) if worker is not None else self._change_tensor(pre, False)
+                ct = worker.result(pre_job) if pre_job is not None else self._change_tensor(pre, False)
                 self._ct_last = (pre.tobytes(), ct)
         finally:
             if worker is not None:
