@@ -91,6 +91,32 @@ def test_decide_equals_step_row_by_row(stack):
     assert ctl.decide(pre["no_user"][:0], "no_user")[0].shape == (0,)
 
 
+def test_decide_with_a_duck_typed_localiser(stack):
+    """A localiser without ``n_features`` (any object with ``locate``): rows as ``step`` sees them."""
+    from types import SimpleNamespace
+
+    system, _, _ = stack
+
+    class Echo:  # the measurement is the estimate; NaN = nobody
+        def localizer(self, powers):
+            def locate(m):
+                det = np.isfinite(m).all(axis=1)
+                return SimpleNamespace(detected=det, xy=np.where(det[:, None], m, np.nan))
+            return SimpleNamespace(locate=locate)
+
+    modes = {m: SimpleNamespace(powers_w=np.full(system.n_leds, 10.0 * (i + 1)), fallback=False)
+             for i, m in enumerate(MODES)}
+    ctl = Controller(system, Echo(), modes)
+    meas = np.array([system.regions.mic.center, [np.nan, np.nan], [0.1, 0.1]])
+    det, est, reg = ctl.decide(meas, "uniformity")
+    for k in range(len(meas)):
+        ctl.mode = "uniformity"
+        d = ctl.step(meas[k])
+        assert (d.detected, d.region) == (det[k], reg[k])
+        np.testing.assert_array_equal(d.estimate_xy, est[k])
+    assert list(reg) == ["activity", "none", "outside"]
+
+
 def test_simulate_equals_the_step_by_step_loop(stack):
     system, sensing, modes = stack
     from isci.control.simulation import _premeasure, simulate

@@ -195,7 +195,9 @@ class Controller:
         region : ndarray (B,) of str
         """
         loc = self._loc[mode]
-        m = np.asarray(measurements, dtype=float).reshape(-1, loc.n_features)
+        m = np.asarray(measurements, dtype=float)
+        nf = getattr(loc, "n_features", None)  # a duck-typed localiser may not say
+        m = m.reshape(-1, nf) if nf is not None else m.reshape(len(m), -1) if m.ndim else m.reshape(1, 1)
         res = loc.locate(m)
         detected = np.asarray(res.detected, bool)
         est = np.where(detected[:, None], np.asarray(res.xy, dtype=float), np.nan)
