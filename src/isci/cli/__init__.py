@@ -77,15 +77,39 @@ class UsageError(InputError):
 _ARGV: list[str] = []
 
 
-def build_parser() -> argparse.ArgumentParser:
+class _VersionAction(argparse._VersionAction):
+    """``--version``: the version is looked up only when asked for (``importlib.metadata``
+    scans every installed distribution, ~7 ms of every command otherwise)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        self.version = f"isci {_version()}"
+        super().__call__(parser, namespace, values, option_string)
+
+
+def _command_parser(argv: list[str]) -> argparse.ArgumentParser | None:
+    """A parser with only the command ``argv`` runs, when only global flags precede its name
+    (``isci --debug reproduce ...``) and its module registers that name; else None (help, a bad
+    or unknown name, ``sweep-report``: the full parser, with its messages)."""
+    name = next((tok for tok in argv if tok not in GLOBAL_OPTIONS), None)
+    mod = None if name is None else name.replace("-", "_")
+    if mod not in COMMANDS:
+        return None
+    parser = build_parser(mod)
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return parser if name in sub.choices else None
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``isci`` parser with every command of :data:`COMMANDS`, or with the commands of the
+    one module ``only`` (what :func:`main` uses to run a named command: importing and
+    registering the other commands' modules is work no run needs)."""
     parser = _Parser(prog="isci", description="Adaptive ISCI for indoor visible light systems. "
                      "Exit status: 0 ok, 2 bad input, 3 infeasible, 4 solver failure, 5 I/O failure, "
                      "130 interrupted (see docs/cli.md).", _top=True)
-    parser.add_argument("--version", action="version", version=f"isci {_version()}",
-                        help="print the version and exit")
+    parser.add_argument("--version", action=_VersionAction, help="print the version and exit")
     add_global_options(parser, top=True)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in COMMANDS:
+    for name in COMMANDS if only is None else [only]:
         try:
             mod = importlib.import_module(f".{name}", __name__)
         except ModuleNotFoundError as err:  # a command not built yet
@@ -158,9 +182,38 @@ def _print_error(message: str, debug: bool) -> None:
     print(f"isci: {message}", file=sys.stderr)
 
 
+_MALLOC_TUNED: list[bool] = []
+
+
+def _tune_malloc() -> None:
+    """Let glibc keep freed memory for reuse: blocks under 4 MB from the heap
+    (``M_MMAP_THRESHOLD``), up to 32 MB of free heap kept (``M_TRIM_THRESHOLD``). Once per process.
+
+    A command allocates and frees many NumPy temporaries of 0.1-3 MB; by default glibc hands
+    each back to the kernel and the next one faults in fresh zeroed pages: ~28,000 page faults
+    in ``isci reproduce --no-figures``, ~40 ms of system time (issue 13); with these settings
+    ~16,000, peak RSS +1 MB. Arrays of 4 MB and more are still mapped and unmapped one by one, so
+    large runs keep their peak. Not glibc (macOS, musl): nothing.
+    """
+    if _MALLOC_TUNED:
+        return
+    _MALLOC_TUNED.append(True)
+    try:
+        if not os.confstr("CS_GNU_LIBC_VERSION"):
+            return
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        libc.mallopt(-3, 4 << 20)  # M_MMAP_THRESHOLD (malloc.h)
+        libc.mallopt(-1, 32 << 20)  # M_TRIM_THRESHOLD
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - not glibc
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one ``isci`` command; return its exit status (never raises, except ``SystemExit``
     from ``--help`` / ``--version`` being turned into their status)."""
+    _tune_malloc()
     argv = list(sys.argv[1:] if argv is None else argv)
     _ARGV[:] = argv
     debug = "--debug" in argv[: argv.index("--")] if "--" in argv else "--debug" in argv
@@ -169,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         old_term = signal.signal(signal.SIGTERM, raise_terminated)  # clean up (flush, stop workers), exit 143
     old_progress = progress.mode()
     try:
-        parser = build_parser()
+        parser = _command_parser(argv) or build_parser()
         try:
             args = parser.parse_args(argv)
         except SystemExit as ex:  # --help, --version

@@ -32,11 +32,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .controller import MODES, Controller, classify_regions, mode_of_region
+from .controller import MODE_OF_REGION, MODES, Controller, classify_regions, mode_of_region
 from ..errors import InputError
 from .trajectory import TrajectoryData, generate_trajectory
 
 __all__ = ["simulate", "account", "account_raw", "SimulationResult", "energy_summary", "timeline_json"]
+
+#: batch sizes of the paper loop's decisions (simulate): after a mode switch, and the largest
+_FIRST_BATCH, _MAX_BATCH = 8, 256
 
 # relative tolerance on an illuminance bound (floating-point round-off only)
 _BOUND_RTOL = 1e-9
@@ -212,17 +215,38 @@ def simulate(system, trajectory: TrajectoryData | None = None, *, rng: np.random
     pre = _premeasure(sensing, xy, occ, {m: ctl.mode_powers(m) for m in MODES}, rng)
     # -------------------------------------------------------------- the closed loop (sequential:
     # each decision sets the powers of the next measurement)
-    for k in range(T):
-        if pre is not None:
-            meas = pre[ctl.mode][k]
-        else:
+    if pre is not None:
+        # The decisions in batches (Controller.decide: row k is what Controller.step returns for
+        # pre[mode][k]) under the mode in force: a batch runs from the current step until the
+        # first decision that switches the mode; the rest of that batch is discarded and the
+        # next batch starts at the following step under the new mode. Batches start at 8 steps
+        # after a switch and double while the mode holds (up to 256): few wasted decisions at
+        # the switches, few calls while it holds.
+        k, cur, n = 0, code[ctl.mode], _FIRST_BATCH
+        while k < T:
+            e = min(T, k + n)
+            det_b, est_b, reg_b = ctl.decide(pre[MODES[cur]][k:e], MODES[cur])
+            nxt_b = np.array([code[MODE_OF_REGION[r]] for r in reg_b.tolist()], np.int8)
+            sw = np.flatnonzero(nxt_b != cur)
+            j = e - k if sw.size == 0 else int(sw[0]) + 1  # steps k .. k + j - 1 decided under cur
+            detected[k:k + j], est[k:k + j], region[k:k + j], mode_idx[k:k + j] = \
+                det_b[:j], est_b[:j], reg_b[:j], nxt_b[:j]
+            k += j
+            if sw.size:
+                cur, n = int(nxt_b[j - 1]), _FIRST_BATCH
+            else:
+                n = min(2 * n, _MAX_BATCH)
+        ctl.mode = MODES[cur]
+        fallback[:] = np.array([ctl._fallback[m] for m in MODES])[mode_idx]
+    else:
+        for k in range(T):
             meas = sensing.measure(xy[k] if occ[k] else None, ctl.powers_w, rng)
-        d = ctl.step(meas)
-        detected[k] = d.detected
-        est[k] = d.estimate_xy
-        mode_idx[k] = code[d.mode]
-        region[k] = d.region
-        fallback[k] = d.fallback
+            d = ctl.step(meas)
+            detected[k] = d.detected
+            est[k] = d.estimate_xy
+            mode_idx[k] = code[d.mode]
+            region[k] = d.region
+            fallback[k] = d.fallback
 
     mode = np.asarray(MODES)[mode_idx]
     powers = np.stack([ctl.mode_powers(m) for m in MODES])[mode_idx]  # (T, M) W

@@ -42,6 +42,10 @@ __all__ = ["BodyPatches", "body_patches", "patch_sum_gain", "lattice_body_gain",
 
 
 _PATCH_BLOCK = 1 << 17  #: elements (positions x ceiling points x patches) per sub-block of patch_sum_gain
+#: columns per slab of the lattice column sums: (C, M + N, npz) temporaries of 128 x 16 x 34
+#: float64 = 0.56 MB. 512-column slabs (2.2 MB temporaries) were 2x slower on the shared
+#: machine (issue 13): every fresh multi-MB temporary costs page faults.
+_COLUMN_SLAB = 128
 
 
 class BodyPatches:
@@ -152,6 +156,10 @@ def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2
     xy = np.asarray(xy, float).reshape(-1, 2)
     led = np.asarray(led_xyz, float).reshape(-1, 3)
     pd = np.asarray(pd_xyz, float).reshape(-1, 3)
+    if luminaire is None:
+        cols = _side_columns(patches)
+        if cols is not None:
+            return _patch_sum_columns(xy, patches, cols, led, pd, m, rho, pd_area_m2, fov_rad, g, filter_gain)
     S = np.vstack([led, pd])  # (S, 3) ceiling points
     step = max(1, _PATCH_BLOCK // max(S.shape[0] * patches.n, 1))
     if len(xy) > step:  # sub-blocks of ~1 MB temporaries (cache-sized; large temporaries cost page faults)
@@ -183,6 +191,91 @@ def patch_sum_gain(xy, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_area_m2
     ca = rho * (m + 1.0) * pd_area_m2 / (2.0 * math.pi**2) * patches.area  # (P,)
     fa = f[:, :M] * ca  # (B, M, P)
     return np.matmul(fa, fb.transpose(0, 2, 1))
+
+
+_COLUMN_BLOCK = 1 << 16  #: elements (positions x ceiling points x columns x patch rows) per sub-block
+
+
+class _Patches:
+    """A subset of patches (the attributes :func:`patch_sum_gain` reads)."""
+
+    def __init__(self, offset, normal, area):
+        self.offset, self.normal, self.area = offset, normal, area
+        self.n = len(area)
+
+
+def _side_columns(patches):
+    """The patches with a horizontal axis-aligned normal grouped into vertical columns, or None.
+
+    A column is the patches with the same (x, y) offset and normal; every column must have
+    the same heights (in the same order once sorted) and one area. Returns ``(off (C, 2),
+    nrm (C, 2), area (C,), z (Z,), rest)``: column offsets, normals, patch area, patch heights
+    and the other patches (the top face) as a patch set, or None when the side patches do not
+    form such columns."""
+    off, nrm, area = patches.offset, patches.normal, patches.area
+    side = (nrm[:, 2] == 0.0) & (np.abs(nrm[:, 0]) + np.abs(nrm[:, 1]) == 1.0) & (nrm[:, 0] * nrm[:, 1] == 0.0)
+    si = np.flatnonzero(side)
+    if si.size < 2:
+        return None
+    keys = np.column_stack([off[si, 0], off[si, 1], nrm[si, 0], nrm[si, 1]])
+    uk, inv, cnt = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    if not np.all(cnt == cnt[0]) or cnt[0] < 2:
+        return None
+    idx = si[np.lexsort((off[si, 2], inv.reshape(-1)))].reshape(len(uk), cnt[0])  # (C, Z) by column, then height
+    z = off[idx, 2]
+    a = area[idx]
+    if not (np.all(z == z[:1]) and np.all(a == a[:, :1])):
+        return None
+    rest = np.flatnonzero(~side)
+    return uk[:, :2], uk[:, 2:], a[:, 0], z[0], _Patches(off[rest], nrm[rest], area[rest])
+
+
+def _patch_sum_columns(xy, patches, cols, led, pd, m, rho, pd_area_m2, fov_rad, g, filter_gain):
+    """:func:`patch_sum_gain` (Lambertian LEDs) with the side faces summed column by column.
+
+    On a side face the normal is horizontal, so ``n . (S - q)`` and the horizontal distance
+    ``rho^2`` are the same for every patch of a vertical column; per patch only
+    ``vz / (rho^2 + vz^2)^2`` is left (and, for m != 1, ``(vz / d)^(m - 1)`` on the LED rows).
+    The column's sum over its patches is one small product per (position, column),
+    ``H[i, j] = sum_z a_i(z) b_j(z)``, scaled by ``n.(S_i - q) n.(S_j - q) A k0 T_s g`` afterwards
+    (as the lattice's ``column_sums``). The top face (and any other patch) goes through the
+    general path. The same sum as the patch-by-patch form up to floating-point re-association
+    (issue 13: 2-3x fewer passes over the (positions, points, patches) temporaries).
+    """
+    col_off, col_nrm, col_area, z, rest = cols
+    M = len(led)
+    S = np.vstack([led, pd])
+    nS, C, Z = len(S), len(col_off), len(z)
+    k0 = rho * (m + 1.0) * pd_area_m2 / (2.0 * math.pi**2)
+    tg = filter_gain * g
+    lim = math.cos(fov_rad) ** 2 - 1e-12
+    vz = S[:, 2:3] - z[None, :]  # (S, Z): height of the ceiling point above each patch row
+    vz2 = vz * vz
+    pd_ok = (vz[M:] > 0)[None, :, None, :]  # (1, N, 1, Z)
+    powm = None if m == 1.0 else m - 1.0
+    wA = col_area * k0  # (C,)
+    out = np.empty((len(xy), M, len(pd)))
+    step = max(1, _COLUMN_BLOCK // (nS * C * Z))
+    for b0 in range(0, len(xy), step):
+        xb = xy[b0:b0 + step]
+        vx = S[None, :, 0:1] - (xb[:, 0:1] + col_off[None, :, 0])[:, None, :]  # (b, S, C)
+        vy = S[None, :, 1:2] - (xb[:, 1:2] + col_off[None, :, 1])[:, None, :]
+        rho2 = vx * vx + vy * vy
+        dot = np.maximum(col_nrm[:, 0] * vx + col_nrm[:, 1] * vy, 0.0)  # n . (S - q), (b, S, C)
+        d2 = rho2[..., None] + vz2[None, :, None, :]  # (b, S, C, Z)
+        h = d2 * d2
+        np.divide(vz[None, :, None, :], h, out=h)  # vz / d^4
+        hA = h[:, :M]
+        if powm is not None:
+            hA = hA * np.power(vz[None, :M, None, :] / np.sqrt(d2[:, :M]), powm)
+        hB = np.where(pd_ok & (vz2[None, M:, None, :] >= lim * d2[:, M:]), h[:, M:], 0.0)
+        H = np.matmul(hA.transpose(0, 2, 1, 3), hB.transpose(0, 2, 3, 1))  # (b, C, M, N)
+        H *= (dot[:, :M] * wA).transpose(0, 2, 1)[..., :, None]
+        H *= (dot[:, M:] * tg).transpose(0, 2, 1)[..., None, :]
+        out[b0:b0 + len(xb)] = H.sum(axis=1)
+    if rest.n:  # the top face: no side patches, so patch_sum_gain takes the patch-by-patch path
+        out += patch_sum_gain(xy, rest, led, pd, m, rho, pd_area_m2, fov_rad, g, filter_gain)
+    return out
 
 
 def _face_dot(normal, vx, vy, vz):
@@ -237,6 +330,21 @@ def _lattice_ratio(side, pitch):
     return None
 
 
+def _cumsum0(X, out):
+    """``np.cumsum(X, axis=0, out=out)`` as a loop of whole-slice additions: ``out[0] = X[0]``,
+    ``out[t] = out[t - 1] + X[t]``, the same additions in the same order (identical to the last
+    bit; ``out`` may be ``X``). NumPy's accumulate walks the leading axis innermost, with a
+    stride of the whole slice: on the (108, 104, 8, 8) top-face sums it took 9.9 ms against
+    0.3 ms for this loop (issue 13). For another axis pass ``np.moveaxis`` views."""
+    if len(X) == 0:
+        return out
+    if out is not X:
+        out[0] = X[0]
+    for t in range(1, len(X)):
+        np.add(out[t - 1], X[t], out=out[t])
+    return out
+
+
 def _strided_prefix(F, k, axis):
     """Prefix sums of ``F`` along ``axis`` within each residue class modulo ``k``, with ``k``
     leading zeros: ``C[t + k] = F[t] + C[t]``, so the sum of ``F[t0], F[t0 + k], ..., F[t1]`` is
@@ -247,7 +355,7 @@ def _strided_prefix(F, k, axis):
     C = np.zeros((n_pad + k,) + F.shape[1:])
     C[k:k + n] = F
     body = C[k:].reshape((n_pad // k, k) + F.shape[1:])
-    np.cumsum(body, axis=0, out=body)
+    _cumsum0(body, body)
     return np.moveaxis(C, 0, axis)
 
 
@@ -314,8 +422,8 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
         On a side face the normal is horizontal, so ``n . (S - q)`` and the horizontal distance
         are the same for every patch of a column; only ``z_S - z`` changes:
         ``a = (z_S - z)^m n.(S - q) / d^(m+3)``, ``b = (z_S - z) n.(S - q) T_s g / d^4`` inside the FOV.
-        Slabs of 512 columns keep the (C, M + N, npz) temporaries (1.1 MB) in cache (larger
-        slabs are several times slower: fresh pages for every temporary); the patch
+        Slabs of ``_COLUMN_SLAB`` (128) columns keep the (C, M + N, npz) temporaries (0.56 MB) in
+        cache (larger slabs are several times slower: fresh pages for every temporary); the patch
         rows (z, the axis summed over) are innermost, so the batched product contracts
         contiguous rows. ``n . (S - q)`` is the same for the whole column and is applied to the
         (M, N) sums, not to every patch.
@@ -324,8 +432,8 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
         vz = S[:, 2:3] - cz[None, :]  # (S, Z)
         vz2 = vz * vz
         lim = (cos2 - 1e-12)
-        for c0 in range(0, len(cols_xy), 512):
-            q = cols_xy[c0:c0 + 512]
+        for c0 in range(0, len(cols_xy), _COLUMN_SLAB):
+            q = cols_xy[c0:c0 + _COLUMN_SLAB]
             rx_ = S[None, :, 0] - q[:, 0:1]  # (C, S)
             ry_ = S[None, :, 1] - q[:, 1:2]
             rho2 = rx_ * rx_ + ry_ * ry_
@@ -358,8 +466,9 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
         P = np.zeros((a.shape[0] + 1, a.shape[1] + 1, M, N))
         F = P[1:, 1:]
         np.multiply(a[..., :, None], b[..., None, :], out=F)  # (nXl, nYl, M, N), in place
-        np.cumsum(F, axis=0, out=F)
-        np.cumsum(F, axis=1, out=F)
+        _cumsum0(F, F)
+        Ft = np.moveaxis(F, 1, 0)
+        _cumsum0(Ft, Ft)
     else:  # strided windows: prefix sums per residue class (a 0.025 m element with 0.05 m patches)
         P = _strided_prefix(_strided_prefix(a[..., :, None] * b[..., None, :], kx, 0), ky, 1)
     top = P[X0 + xe, Y0 + ye] - P[X0, Y0 + ye] - P[X0 + xe, Y0] + P[X0, Y0]
@@ -370,7 +479,7 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
         G = column_sums(np.column_stack([gx.ravel(), gy.ravel()]), (sign, 0.0)).reshape(nx, len(Yl), M, N)
         if ky == 1:
             cs = np.zeros((len(Yl) + 1, nx, M, N))
-            np.cumsum(G.transpose(1, 0, 2, 3), axis=0, out=cs[1:])
+            _cumsum0(G.transpose(1, 0, 2, 3), cs[1:])
         else:
             cs = _strided_prefix(G.transpose(1, 0, 2, 3), ky, 0)
         out += (cs[y0i + ye] - cs[y0i]) * (py * pz)  # (ny, nx, M, N)
@@ -380,7 +489,7 @@ def lattice_body_gain(grid, patches: BodyPatches, led_xyz, pd_xyz, m, rho, pd_ar
         G = column_sums(np.column_stack([gx.ravel(), gy.ravel()]), (0.0, sign)).reshape(len(Xl), ny, M, N)
         if kx == 1:
             cs = np.zeros((len(Xl) + 1, ny, M, N))
-            np.cumsum(G, axis=0, out=cs[1:])
+            _cumsum0(G, cs[1:])
         else:
             cs = _strided_prefix(G, kx, 0)
         win = cs[x0i + xe] - cs[x0i]  # (nx, ny, M, N)

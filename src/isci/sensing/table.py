@@ -33,6 +33,7 @@ float64 = 23 MB factor arrays; a removal block of 256 positions holds ragged row
 from __future__ import annotations
 
 import math
+import os
 from collections import OrderedDict
 
 import numpy as np
@@ -49,7 +50,66 @@ from .reflections import BodyReflections
 __all__ = ["SensingModel", "SubsetSensingModel"]
 
 _BLOCK = 64
+#: build the lattice body sums (and a prefetched change tensor) in a worker thread (issue 13);
+#: ``ISCI_TABLE_THREADS=0`` in the environment keeps everything in the calling thread
+_TABLE_THREADS = os.environ.get("ISCI_TABLE_THREADS", "1") != "0"
 _CT_CACHE_MAX = 100_000  #: change_tensor keeps its last result for up to this many positions (51 MB at M = N = 8)
+
+
+class _Worker:
+    """Run ``jobs`` (callables, more with :meth:`add`) one after the other in a daemon thread;
+    :meth:`result` waits for job i and returns its value or raises its exception; :meth:`stop`
+    ends the thread. (``threading`` and ``queue`` only: concurrent.futures would import
+    logging, ~5 ms of every run.)"""
+
+    def __init__(self, jobs):
+        import queue
+        import threading
+
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._out: list = []
+        self._done: list = []
+        self._stop = False
+        for job in jobs:
+            self.add(job)
+        self._thread = threading.Thread(target=self._run, name="isci-table", daemon=True)
+        self._thread.start()
+
+    def add(self, job) -> int:
+        """Queue one more job; returns its index for :meth:`result`."""
+        import threading
+
+        self._out.append(None)
+        self._done.append(threading.Event())
+        self._queue.put((len(self._out) - 1, job))
+        return len(self._out) - 1
+
+    def _run(self):
+        while True:
+            i, job = self._queue.get()
+            if job is None:
+                return
+            if self._stop:
+                self._out[i] = (False, RuntimeError("cancelled"))
+            else:
+                try:
+                    self._out[i] = (True, job())
+                except BaseException as err:  # handed to the waiting thread
+                    self._out[i] = (False, err)
+            self._done[i].set()
+
+    def result(self, i: int):
+        self._done[i].wait()
+        ok, value = self._out[i]
+        if not ok:
+            raise value
+        return value
+
+    def stop(self) -> None:
+        """Skip the jobs not started and wait for the running one (nothing is left running)."""
+        self._stop = True
+        self._queue.put((-1, None))
+        self._thread.join()
 
 
 class SensingModel:
@@ -62,6 +122,10 @@ class SensingModel:
         facing down, all higher than the body).
     block : int, optional
         Candidate positions per block while building D (memory above).
+    prefetch_xy : array_like (B, 2), optional
+        Positions whose change tensor is computed alongside the table (in the table's worker
+        thread, see :meth:`_build_table`) and kept as :meth:`change_tensor`'s last result: a
+        closed-loop run over a known trajectory (``isci reproduce``) then finds it there.
 
     Attributes
     ----------
@@ -80,7 +144,8 @@ class SensingModel:
         candidate, W per W.
     """
 
-    def __init__(self, system, block: int = _BLOCK):
+    def __init__(self, system, block: int = _BLOCK, prefetch_xy=None):
+        self._prefetch = None if prefetch_xy is None else np.asarray(prefetch_xy, float).reshape(-1, 2)
         sc = system.scenario
         self.system = system
         self.scenario = sc
@@ -245,9 +310,13 @@ class SensingModel:
         return t1 + t2 - t3
 
     def _pairs_looped(self, B, r0L, nL, sL, ulL, urL, r0P, nP, sP, ulP, urP):
-        """Intersection term ``sum_k w_ij s_ik t_jk`` (B, M, N), pair (i, j) by pair: each pair's
-        prefix sums (2 (nx+1) ny values) stay in cache; ragged over (b, row) on the rows
-        common to both y-extents. For large blocks."""
+        """Intersection term ``sum_k w_ij s_ik t_jk`` (B, M, N), LED by LED: for LED i one
+        ragged list over (position b, PD j, row) on the rows common to both y-extents (the
+        LED's prefix sums, 2 N (nx+1) ny values, stay in cache). For large blocks.
+
+        Each (b, i, j) segment holds the same values in the same row order as a pair-by-pair
+        loop (and as :meth:`_pairs_flat`), so its sum is the same to the last bit; M loop
+        iterations instead of M N (issue 13: 1.5x on the paper table)."""
         g = self.grid
         ny, nx = g.shape
         M, N = self.M, self.N
@@ -255,29 +324,30 @@ class SensingModel:
         t3 = np.zeros((B, M, N))
         Wp = self._W_pair
         endL, endP = r0L + nL, r0P + nP
-        offL, offP = sL - r0L, sP - r0P  # entry index = off + row
-        bidx = np.arange(B)
+        offL, offP = sL - r0L, (sP - r0P).ravel()  # entry index = off + row
         stride = ny * (nx + 1)
         take = np.take
+        seg_all = np.arange(B * N)
         for i in range(M):
-            oL, eLi, rLi = offL[:, i], endL[:, i], r0L[:, i]
-            for j in range(N):
-                a0 = np.maximum(rLi, r0P[:, j])
-                n3 = np.maximum(np.minimum(eLi, endP[:, j]) - a0, 0)
-                E3 = int(n3.sum())
-                if not E3:
-                    continue
-                st3 = np.cumsum(n3) - n3
-                seg = np.repeat(bidx, n3)
-                row = take(a0, seg) + (np.arange(E3) - take(st3, seg))
-                eL = take(oL, seg) + row
-                eP = take(offP[:, j], seg) + row
-                ul3 = np.maximum(take(ulL, eL), take(ulP, eP))
-                ur3 = np.maximum(np.minimum(take(urL, eL), take(urP, eP)), ul3)
-                base = (i * N + j) * stride + row * (nx + 1)
-                vals = F(Wp, base, ur3) - F(Wp, base, ul3)
-                nz = n3 > 0
-                t3[nz, i, j] = np.add.reduceat(vals, st3[nz])
+            a0 = np.maximum(r0L[:, i:i + 1], r0P)  # (B, N)
+            n3 = np.maximum(np.minimum(endL[:, i:i + 1], endP) - a0, 0).ravel()  # segments in (b, j) order
+            E3 = int(n3.sum())
+            if not E3:
+                continue
+            st3 = np.cumsum(n3) - n3
+            seg = np.repeat(seg_all, n3)
+            row = take(a0.ravel(), seg) + (np.arange(E3) - take(st3, seg))
+            sb, sj = np.divmod(seg, N)
+            eL = take(offL[:, i], sb) + row
+            eP = take(offP, seg) + row
+            ul3 = np.maximum(take(ulL, eL), take(ulP, eP))
+            ur3 = np.maximum(np.minimum(take(urL, eL), take(urP, eP)), ul3)
+            base = (i * N + sj) * stride + row * (nx + 1)
+            vals = F(Wp, base, ur3) - F(Wp, base, ul3)
+            nz = n3 > 0
+            acc = np.zeros(B * N)
+            acc[nz] = np.add.reduceat(vals, st3[nz])
+            t3[:, i, :] = acc.reshape(B, N)
         return t3
 
     def _pairs_flat(self, B, r0L, nL, sL, ulL, urL, r0P, nP, sP, ulP, urP):
@@ -355,11 +425,13 @@ class SensingModel:
             self._ct_last = (key, out.copy())
         return out
 
-    def _change_tensor(self, xy) -> np.ndarray:
+    def _change_tensor(self, xy, show: bool | None = None) -> np.ndarray:
         out = np.empty((len(xy), self.M, self.N))
-        bar = progress.start(len(xy), "change tensor", "position", show=None if len(xy) > 4 * self.block else False)
-        for k0 in range(0, len(xy), self.block):
-            blk = xy[k0:k0 + self.block]
+        bar = progress.start(len(xy), "change tensor", "position",
+                             show=False if show is False or len(xy) <= 4 * self.block else None)
+        step = 4 * self.block  # the removed gain's ragged lists amortise their NumPy calls over more positions
+        for k0 in range(0, len(xy), step):  # (every position's D is independent of its block: same values)
+            blk = xy[k0:k0 + step]
             out[k0:k0 + len(blk)] = self.body_gain(blk) - self.removed_gain(blk)
             bar.update(len(blk))
         bar.close()
@@ -370,24 +442,51 @@ class SensingModel:
     def _build_table(self) -> np.ndarray:
         """D at every candidate: lattice sums for the body patches when the element side is a
         multiple of the patch pitch (:func:`lattice_body_gain`), else the direct sum; the
-        removed floor gain in blocks of ``4 * block`` candidates."""
+        removed floor gain in blocks of ``4 * block`` candidates.
+
+        With more than one CPU the lattice sums (and then the change tensor at ``prefetch_xy``)
+        run in a worker thread while this thread sums the removed floor gain: both are NumPy
+        loops over arrays of 10^4-10^5 elements, which run without the GIL (issue 13: on the
+        paper table ~60 ms of lattice and ~60 ms of the walk's D beside ~100 ms of removed
+        gain). The arithmetic is the same as in sequence: D is bit-identical.
+        """
         s, u = self.scenario.sensing, self.scenario.user
         xy = self.candidates_xy
-        body = lattice_body_gain(self.grid, self.patches, self.led_xyz, self.pd_xyz, self.m, u.reflectivity,
-                                 s.area_m2, self.fov_rad, s.refractive_index, s.filter_gain,
-                                 luminaire=self.luminaire)
-        self.table_method = "lattice" if body is not None else "direct"
-        out = np.empty((len(xy), self.M, self.N))
-        step = 4 * self.block
-        bar = progress.start(len(xy), "fingerprint table", "candidate", show=None if len(xy) > step else False)
-        for k0 in range(0, len(xy), step):
-            blk = xy[k0:k0 + step]
-            rem = self.removed_gain(blk)
-            out[k0:k0 + len(blk)] = (body[k0:k0 + len(blk)] if body is not None else self.body_gain(blk)) - rem
-            bar.update(len(blk))
-        bar.close()
-        if self.reflections is not None:
-            out += self.reflections.change(xy)
+
+        def lattice():
+            return lattice_body_gain(self.grid, self.patches, self.led_xyz, self.pd_xyz, self.m, u.reflectivity,
+                                     s.area_m2, self.fov_rad, s.refractive_index, s.filter_gain,
+                                     luminaire=self.luminaire)
+
+        pre = self._prefetch if self._prefetch is not None and len(self._prefetch) <= _CT_CACHE_MAX else None
+        worker = _Worker([lattice]) if _TABLE_THREADS and (os.cpu_count() or 1) > 1 else None
+        # the prefetched change tensor in the worker too, unless room reflections are modelled
+        # (their lazily built lattice is shared state; then it is computed here, after the table)
+        pre_job = worker.add(lambda: self._change_tensor(pre, False)) if worker is not None and pre is not None \
+            and self.reflections is None else None
+        try:
+            out = np.empty((len(xy), self.M, self.N))
+            step = 4 * self.block
+            bar = progress.start(len(xy), "fingerprint table", "candidate", show=None if len(xy) > step else False)
+            for k0 in range(0, len(xy), step):  # out = removed gain first, body - out once the body is known
+                out[k0:k0 + step] = self.removed_gain(xy[k0:k0 + step])
+                bar.update(len(out[k0:k0 + step]))
+            bar.close()
+            body = worker.result(0) if worker is not None else lattice()
+            self.table_method = "lattice" if body is not None else "direct"
+            if body is not None:
+                np.subtract(body, out, out=out)
+            else:
+                for k0 in range(0, len(xy), step):
+                    out[k0:k0 + step] = self.body_gain(xy[k0:k0 + step]) - out[k0:k0 + step]
+            if self.reflections is not None:
+                out += self.reflections.change(xy)
+            if pre is not None:
+                ct = worker.result(pre_job) if pre_job is not None else self._change_tensor(pre, False)
+                self._ct_last = (pre.tobytes(), ct)
+        finally:
+            if worker is not None:
+                worker.stop()
         return out
 
     # ------------------------------------------------------------------ tables at a power vector
