@@ -634,9 +634,8 @@ class Control(_Strict):
     reference_tau_s: float = _f(1.0, "s", "time constant of the empty-room reference re-learned while vacant",
                                 gt=0, le=1e6)
     led_gain_tracking: bool = _f(
-        False, "-", "track the LEDs' output factors while a moving person is detected (slow LED depreciation or "
-        "thermal drift while occupied, which the common-mode projection hides); off by default: it fails a "
-        "healthy short walk (docs/robustness.md)")
+        True, "-", "track the LEDs' output factors while a moving person is detected (slow LED depreciation or "
+        "thermal drift while occupied, which the common-mode projection hides; docs/robustness.md)")
     common_mode: Literal["none", "uniform", "planar"] = _f(
         "planar", "-", "common-mode light changes rejected per step: none, uniform (1), planar (3 patterns)")
     health: bool = _f(True, "-", "per-PD health monitoring and exclusion of faulty PDs")

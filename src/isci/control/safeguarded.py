@@ -49,7 +49,8 @@ VACANT_CONFIRM_S = 1.0   #: nobody detected this long before the reference is re
 TAU_OCCUPIED_S = 60.0    #: decay time of the reference trend while occupied (nothing is learned then), s
 GAIN_MIN_SPEED_M_S = 0.3  #: LED output factors are tracked only while the track moves at least this fast, m/s
 GAIN_RATE = 0.01          #: random-walk rate of an LED's output factor, per sqrt(s) (0.3 % per 60 s ramp: 0.005 /s)
-GAIN_MISMATCH_VAR = 1e4   #: variance of the table's mismatch per whitened dimension for a moving person
+GAIN_MISMATCH_VAR = 1e4   #: variance floor of the table's mismatch per whitened dimension for a moving person
+GAIN_MISMATCH_REL = 3e-3  #: ... plus this fraction of the detection statistic per degree of freedom (signature energy)
 GAIN_P0 = 0.02            #: prior std of the occupied output factors at the start of an occupancy
 GAIN_APPLY_STEPS = 10     #: the tracked factors are applied every this many samples (fingerprint cache)
 
@@ -255,20 +256,38 @@ class SafeController:
         The whitened, common-mode-free post-match residual ``e = P (y - F_k*) / sigma`` is
         explained by each LED's change per unit fractional output ``P (p_i (G_i + D_k*i)) /
         sigma`` in a Kalman filter (:meth:`ReferenceTracker.gain_update`; random walk
-        ``GAIN_RATE``, table mismatch ``GAIN_MISMATCH_VAR``, prior ``GAIN_P0``): over a walking
-        person's many fixes the table's mismatch averages out while a drifting LED's pattern
-        persists; a still person's mismatch would not average out, hence
-        ``GAIN_MIN_SPEED_M_S``. The factors are applied every ``GAIN_APPLY_STEPS`` samples, so
-        the fingerprints ``D a`` are recomputed at most that often."""
+        ``GAIN_RATE``, prior ``GAIN_P0``). The match is on a candidate lattice, so the person
+        is up to half a pitch off ``k*`` and the residual carries that offset's first-order
+        signature ``dF/dx delta``, correlated with the walk and far above the noise near a PD
+        (measured: it had moved healthy LEDs' factors by 5-14 % in a short walk). Both ``e``
+        and the LED patterns are therefore also projected off the fingerprint's position
+        derivatives at ``k*`` (:meth:`RobustMatcher.position_jacobian`, whitened: 2 of the 5
+        dimensions left by the planar projection): the sub-grid offset is a nuisance
+        marginalised out, not explained by LED gains. What remains of the mismatch
+        (second order) grows with the signature's energy, so the measurement variance per
+        dimension is ``GAIN_MISMATCH_VAR + GAIN_MISMATCH_REL stat / dof``. Over a walking
+        person's fixes the mismatch left averages out while a drifting LED's pattern persists;
+        a still person's mismatch would not, hence ``GAIN_MIN_SPEED_M_S``. The factors are
+        applied every ``GAIN_APPLY_STEPS`` samples, so the fingerprints ``D a`` are recomputed
+        at most that often."""
         ref = self.ref
         # every PD is kept here (the caller's condition): no masks, no NaN in the residual
-        _, w, P, *_ = self.matcher._prepared(ref.actual(p), self.health.keep)
-        e = P @ (m.residual * w)
-        U = ((ref.G + self.sensing.D[m.index]) * np.multiply.outer(p, w)) @ P
+        F, w, P, *_ = self.matcher._prepared(ref.actual(p), self.health.keep)
+        # projector off the common mode (P) and the whitened position derivatives: Q (n, 2)
+        # orthonormal in range(P) (J P lies there), so P - Q Q^T is the combined projector
+        J = (self.matcher.position_jacobian(F, m.index) * w) @ P  # (2, n)
+        P2 = P.copy()
+        for j in J:  # Gram-Schmidt of the two derivatives (an edge candidate may have one)
+            j = P2 @ j
+            nj = float(j @ j)
+            if nj > 0.0:
+                P2 -= np.multiply.outer(j, j) / nj
+        e = P2 @ (m.residual * w)
+        U = ((ref.G + self.sensing.D[m.index]) * np.multiply.outer(p, w)) @ P2
         if not ref._nominal and np.isfinite(ref.led_fixed).any():
             U[np.isfinite(ref.led_fixed)] = 0.0
-        self._gain_acc = self._gain_acc + ref.gain_update(U, e, self._gain_acc, dt, GAIN_RATE, GAIN_MISMATCH_VAR,
-                                                          GAIN_P0)
+        rvar = GAIN_MISMATCH_VAR + GAIN_MISMATCH_REL * m.stat / max(m.dof, 1)
+        self._gain_acc = self._gain_acc + ref.gain_update(U, e, self._gain_acc, dt, GAIN_RATE, rvar, GAIN_P0)
         self._gain_n += 1
         if self._gain_n >= GAIN_APPLY_STEPS:
             before = ref.reference(p)
@@ -288,14 +307,12 @@ class SafeController:
         if mode == self.mode and not force:
             return
         self.mode = mode
-        # a command change is the LED monitor's test: it judges the response against the
-        # untracked model, so the occupied LED factors (weakly attributed per LED: their error
-        # would scale with the change and shift the blame between nearly collinear LED
-        # patterns; measured: a stuck LED6 went unflagged) are folded into b at the powers in
-        # force (the reference there is unchanged) and re-learned from the prior after it
-        self.ref.fold_factors(self.p)
-        self._gain_acc[:] = 0.0
-        self._gain_n = 0
+        # the occupied LED output factors are kept across a command change: they are gains, so
+        # the reference stays right at the new powers (folding them into the additive b here,
+        # as before, left the whole drift's change of pattern at the new powers unexplained:
+        # 10x the reference error after a mode change under a depreciating LED0, and a healthy
+        # short walk's lights dropped on the occupant). The LED monitor still judges the
+        # response to the change against the untracked model (``dy_led_w`` in :meth:`step`).
         target = self.mode_powers_w[mode]
         up = float(target.sum()) > float(self.p.sum())
         dur = self.cfg.fade_up_s if up else self.cfg.fade_down_s
@@ -346,15 +363,25 @@ class SafeController:
                 a_p = ref.actual(self._prev_p)
                 dy = (y - self._prev_y) if body is None else (y - self._prev_y) - (a - a_p) @ body
                 dy_w = dy / sig  # whitened by one sample's std: an LED's delta comes out in W
+                # the LED monitor judges a command change against the untracked model
+                # (ReferenceTracker.actual_untracked: without the occupied output factors, whose
+                # weak per-LED attribution would scale with the change and shift the blame
+                # between nearly collinear LED patterns; measured: a stuck LED6 went unflagged):
+                # dy_u = dy + (da - da_u) (G + D_k), exactly the change a fold of the factors
+                # into b at the previous powers would show
+                dy_led_w = dy_w
+                if not ref._nominal and np.any(p != self._prev_p) and np.any(ref.occ_factor != 1.0):
+                    a_u, a_pu = ref.actual_untracked(p), ref.actual_untracked(self._prev_p)
+                    dy_led_w = dy_w + (((a - a_p) - (a_u - a_pu)) @ (ref.G if body is None else ref.G + body)) / sig
             if self.cfg.led_monitor and dr_w is not None and keep.sum() >= 3 and not led_done:
-                dr_k = np.where(np.isfinite(dy_w[keep]), dy_w[keep], 0.0)
+                dr_k = np.where(np.isfinite(dy_led_w[keep]), dy_led_w[keep], 0.0)
                 # during a command change (fade) the per-sample changes are summed, so an LED
                 # that follows its command only partly shows its whole error
                 changing = self._acc_p0 is not None or np.any(p != self._prev_p)
                 if changing:
                     if self._acc_p0 is None:
                         self._acc_p0, self._acc_dr = self._prev_p.copy(), np.zeros(self.sensing.N)
-                    self._acc_dr = self._acc_dr + np.where(np.isfinite(dy_w), dy_w, 0.0)
+                    self._acc_dr = self._acc_dr + np.where(np.isfinite(dy_led_w), dy_led_w, 0.0)
                     dr_k = self._acc_dr[keep]
                     p_from = self._acc_p0
                 else:
@@ -365,7 +392,8 @@ class SafeController:
                     w = 1.0 / sig[keep]
                     H_w = (ref.G if body is None else ref.G + body)[:, keep] * w[None, :]
                     C_w = self.matcher.C[keep, :1] * w[:, None]  # uniform light change only
-                    ev = led.update(t_s, dr_k, H_w, C_w, p, a, a - a_prev, p - p_from)
+                    a_u = ref.actual_untracked(p)
+                    ev = led.update(t_s, dr_k, H_w, C_w, p, a_u, a_u - ref.actual_untracked(p_from), p - p_from)
                 if not changing or ev is not None or self._fade is None:
                     self._acc_p0 = None
                 if ev is not None:

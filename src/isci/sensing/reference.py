@@ -14,7 +14,7 @@ Tracking (an alpha-beta filter on b, so a linear ramp is followed without lag):
 * **vacant** (nobody detected for ``vacant_confirm_s``): ``e = r - ref``; ``b += alpha e``,
   ``v += beta e / dt`` with ``alpha = min(1, dt / tau)``, ``beta = alpha^2 / (2 - alpha)``;
   the prediction ``b += v dt`` runs every step;
-* **occupied**: nothing is learned; the trend v decays with ``tau_occ_s`` (60 s). Fast
+* **occupied**: ``b`` is not learned; the trend v decays with ``tau_occ_s`` (60 s). Fast
   common-mode changes (ambient light, LED output drift seen alike by every PD) are
   rejected per step by the matcher's projection (:mod:`isci.sensing.robust`); the rest is
   re-learned at the next vacancy. A detection that no fingerprint explains (the ghost of a
@@ -22,6 +22,12 @@ Tracking (an alpha-beta filter on b, so a linear ramp is followed without lag):
   Because nothing a person causes is ever fed to the tracker, a person standing still is
   never absorbed, however long ("long" has no limit here; the test holds a person still
   for one hour of samples).
+* **occupied output factors** (``occ_factor``, :meth:`ReferenceTracker.gain_update`): the
+  only thing learned while occupied - a gain per LED, from the part of the post-match
+  residual that neither the common mode nor the person's sub-grid offset explains, and only
+  while the person moves (the safeguarded controller's ``led_gain_tracking``, on by
+  default). They are kept across command changes (gains stay right at new powers) and
+  folded into ``b`` at vacancy.
 * PDs flagged by the health monitor are frozen (their b is not updated); while any fault
   is only suspected, nothing is updated.
 """
@@ -83,6 +89,11 @@ class ReferenceTracker:
         if self._nominal:  # no LED modelled off its command (the common case): a = p
             return np.asarray(p, float)
         a = np.asarray(p, float) * self.led_factor * self.occ_factor
+        return np.where(np.isfinite(self.led_fixed), self.led_fixed, a)
+
+    def actual_untracked(self, p) -> np.ndarray:
+        """:meth:`actual` without the occupied output factors (the LED monitor's model)."""
+        a = np.asarray(p, float) * self.led_factor
         return np.where(np.isfinite(self.led_fixed), self.led_fixed, a)
 
     def reference(self, p) -> np.ndarray:

@@ -82,6 +82,44 @@ class RobustMatcher:
         self.alpha = sensing.scenario.sensing.false_alarm_rate
         self.candidates_xy = sensing.candidates_xy
         self._cache: OrderedDict = OrderedDict()
+        self._nb = None  # (K, 2, 2) lattice neighbours of each candidate, built on first use
+
+    def neighbours(self) -> np.ndarray:
+        """Lattice neighbours of every candidate (K, 2, 2) int: ``[k, d, s]`` is the candidate
+        next to k along axis d (0 = x, 1 = y) on side s (0 = +, 1 = -), -1 if none (a room
+        edge or a hole of the candidate set). Built once, vectorised (K = 2,500: ~1 ms)."""
+        if self._nb is None:
+            xy = np.asarray(self.candidates_xy, float)
+            K = len(xy)
+            nb = np.full((K, 2, 2), -1, np.intp)
+            idx = []
+            for d in range(2):
+                u, inv = np.unique(np.round(xy[:, d], 9), return_inverse=True)
+                idx.append((inv.reshape(-1), len(u)))
+            (ix, nx), (iy, ny) = idx
+            lattice = np.full((nx + 2, ny + 2), -1, np.intp)  # padded: neighbours off the lattice are -1
+            lattice[ix + 1, iy + 1] = np.arange(K)
+            nb[:, 0, 0] = lattice[ix + 2, iy + 1]
+            nb[:, 0, 1] = lattice[ix, iy + 1]
+            nb[:, 1, 0] = lattice[ix + 1, iy + 2]
+            nb[:, 1, 1] = lattice[ix + 1, iy]
+            self._nb = nb
+        return self._nb
+
+    def position_jacobian(self, F, k: int) -> np.ndarray:
+        """Finite-difference change of the fingerprint of candidate k per metre along x and y
+        (2, N) W/m, from the table ``F`` (K, N) at the outputs in force: the central difference
+        of the lattice neighbours (one-sided at an edge; zero along an axis with none)."""
+        nb = self.neighbours()[k]
+        xy = self.candidates_xy
+        J = np.zeros((2, F.shape[1]))
+        for d in range(2):
+            hi, lo = int(nb[d, 0]), int(nb[d, 1])
+            hi = k if hi < 0 else hi
+            lo = k if lo < 0 else lo
+            if hi != lo:
+                J[d] = (F[hi] - F[lo]) / (xy[hi, d] - xy[lo, d])
+        return J
 
     def sigma0(self, a) -> np.ndarray:
         """Empty-room std (N,) W of ``y`` at actual outputs a: one sample + the tracked reference."""
