@@ -370,13 +370,14 @@ def test_pd_offset_beside_still_person_flagged_error_bounded(stack):
 def test_led_depreciation_while_occupied_tracked(paper_stack, paper_healthy):
     """LED1 (the LED that carries the enhanced mode, 80 W) loses 30 % of its output over 60 s
     while a person walks (the matrix case, 98.5 % common mode at the PDs, so the projection
-    hides it and the LED monitor does not see it): with the opt-in LED output tracking
-    (`[control] led_gain_tracking`, off by default) the factors tracked from the
+    hides it and the LED monitor does not see it): with the LED output tracking
+    (`[control] led_gain_tracking`, on by default) the factors tracked from the
     post-match residual of the moving person keep the common-mode-free part of the reference
     within half of the untracked drift, nobody loses light, and the walk's mean error stays
     <= 2x healthy (it was 0.33 m, 5.7x, without the tracking)."""
     system, sensing, modes = paper_stack
-    on = system.scenario.control.model_copy(update={"led_gain_tracking": True})  # off by default
+    on = system.scenario.control
+    assert on.led_gain_tracking  # the default
     healthy = _sim(paper_stack, [], control=on)
     # the tracking itself flags nothing in the healthy walk (a wandering factor once made the
     # LED monitor flag a healthy LED1 'stuck' at a command change)
@@ -400,3 +401,103 @@ def test_led_depreciation_while_occupied_tracked(paper_stack, paper_healthy):
     untracked = cm_free((p - a_true) @ G)
     assert untracked > 100.0  # the drift is far above the noise (noise std = 1 here)
     assert tracked < 0.5 * untracked
+
+
+# ---------------------------------------------------------------- LED output tracking (on by default)
+def _loop_with_factors(stack, traj, rng_seed, faults=(), control=None):
+    """The raw-reading loop of ``simulate`` (same draws) driven step by step, recording the
+    largest excursion of the tracked LED output factors and, per step, the factors."""
+    from isci.control.raw_loop import RawRoom
+    from isci.control.safeguarded import SafeController
+    from isci.faults import FaultSet
+
+    system, sensing, modes = stack
+    room = RawRoom(sensing, traj, FaultSet(list(faults), sensing, traj.t_s), np.random.default_rng(rng_seed))
+    ctl = SafeController(system, sensing, modes, control=control, dt_s=traj.dt_s)
+    factors, decisions = [], []
+    for k in range(len(traj)):
+        r, _ = room.reading(k, ctl.powers_w)
+        decisions.append(ctl.step(r, float(traj.t_s[k])))
+        factors.append(ctl.ref.occ_factor.copy())
+    return ctl, np.asarray(factors), decisions
+
+
+def test_led_gain_tracking_keeps_healthy_short_walk(stack):
+    """The suite's short walk (seed 1), which the first version of the LED output tracking
+    failed (31 occupied steps at no_user, 0.39 m mean error: the lattice match leaves the
+    person's sub-grid offset signature in the residual, which moved healthy LEDs' factors by
+    5-14 %, and folding the factors into the additive reference at a command change left the
+    drift's pattern at the new powers unexplained): with the tracking on (the default) no
+    flag, nobody loses light, no factor leaves 1 by more than 5 % (measured: 2.2 %) and the
+    mean error stays within 1.5x the untracked run's (measured: 0.066 against 0.052 m; over
+    six other seeds of the walk the ratio is 0.5-1.2)."""
+    from isci.control.trajectory import generate_trajectory
+
+    system, sensing, modes = stack
+    assert system.scenario.control.led_gain_tracking  # the default
+    on = _sim(stack, [])
+    off = _sim(stack, [], control=system.scenario.control.model_copy(update={"led_gain_tracking": False}))
+    s = on.summary
+    assert s["false_vacancy_steps"] == 0 and s["events"] == [] and s["false_alarms"] == 0
+    assert s["error_m"]["mean"] <= 1.5 * off.summary["error_m"]["mean"]
+    _, f, _ = _loop_with_factors(stack, generate_trajectory(system), 1)
+    assert np.abs(f - 1.0).max() <= 0.05
+    assert np.abs(f - 1.0).max() > 0.0  # the tracking did run (the person walks)
+
+
+def test_led_gain_tracking_does_not_absorb_still_person(stack):
+    """A person walks in (the factors are tracked and leave 1), then stands still off the
+    candidate grid beside the MIC for 5 minutes (3,000 samples; the table's mismatch there
+    is far above the noise and, unlike a walker's, does not average out) while LED1 loses
+    10 % of its output: nothing is learned from the still person (the factors do not move
+    at all after the track has slowed below the 0.3 m/s gate), and on the last sample the
+    person is still detected, lit in the enhanced mode and located within 0.15 m. "Long"
+    has no limit here: the gate, not a time constant, keeps the still person out."""
+    from isci.control.trajectory import TrajectoryData
+
+    system, sensing, modes = stack
+    dt = 0.1
+    x = system.regions.mic.center + np.array([0.03, -0.02])
+    start = np.array([0.6, 0.6])
+    n_walk = int(round(np.hypot(*(x - start)) / (0.5 * dt)))  # 0.5 m/s
+    walk = start + (x - start) * (np.arange(n_walk) / n_walk)[:, None]
+    xy = np.vstack([walk, np.tile(x, (3000, 1))])
+    T = len(xy)
+    tr = TrajectoryData(np.arange(T) * dt, xy, np.array(["walk"] * n_walk + ["pause"] * 3000), "still", dt)
+    dep = Fault(kind="led_depreciation", target=1, start_s=float(n_walk * dt + 5.0), output_pct=90.0, ramp_s=60.0)
+    ctl, f, dec = _loop_with_factors(stack, tr, 2, [dep])
+    assert np.abs(f[n_walk - 1] - 1.0).max() > 0.0  # tracked during the walk
+    still = n_walk + 30  # 3 s after stopping: the track is below the speed gate
+    assert np.array_equal(f[still:], np.broadcast_to(f[still], f[still:].shape))  # nothing learned after
+    last = dec[-1]
+    assert last.detected and last.mode == "enhanced" and not last.events
+    assert np.hypot(*(last.tracked_xy - x)) < 0.15
+    assert not any(d.events for d in dec)
+
+
+def test_state_dict_round_trip_while_tracking(stack):
+    """A restart in the middle of a batch of tracked samples (a person walking at 0.5 m/s)
+    resumes the LED output tracking exactly: same decisions and same factors."""
+    from isci.control.raw_loop import _noise_consts
+    from isci.control.safeguarded import SafeController
+
+    system, sensing, modes = stack
+    a, b = SafeController(system, sensing, modes), SafeController(system, sensing, modes)
+    G = sensing.empty_gain
+    c0, c1, R = _noise_consts(sensing)
+    rng = np.random.default_rng(4)
+
+    def reading(ctl, k):
+        xy = np.array([0.8 + 0.05 * k, 1.0 + 0.02 * k])
+        rx = ctl.powers_w @ (G + sensing.change_at(xy))
+        return rx + np.sqrt(c0 + c1 * rx) / R * rng.standard_normal(len(rx))
+
+    for k in range(45):
+        a.step(reading(a, k), 0.1 * k)
+    assert a._gain_batch and np.any(a.ref.occ_factor != 1.0)  # mid-batch, factors applied before
+    b.load_state_dict(json.loads(json.dumps(a.state_dict())))
+    for k in range(45, 75):
+        r = reading(a, k)
+        da, db = a.step(r, 0.1 * k), b.step(r, 0.1 * k)
+        assert da.mode == db.mode and np.array_equal(da.powers_w, db.powers_w)
+    np.testing.assert_allclose(b.ref.occ_factor, a.ref.occ_factor, rtol=0, atol=1e-12)

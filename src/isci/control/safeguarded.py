@@ -52,7 +52,8 @@ GAIN_RATE = 0.01          #: random-walk rate of an LED's output factor, per sqr
 GAIN_MISMATCH_VAR = 1e4   #: variance floor of the table's mismatch per whitened dimension for a moving person
 GAIN_MISMATCH_REL = 3e-3  #: ... plus this fraction of the detection statistic per degree of freedom (signature energy)
 GAIN_P0 = 0.02            #: prior std of the occupied output factors at the start of an occupancy
-GAIN_APPLY_STEPS = 10     #: the tracked factors are applied every this many samples (fingerprint cache)
+GAIN_APPLY_STEPS = 10     #: the factors are estimated every this many tracked samples (a batch) ...
+GAIN_APPLY_MIN = 2e-3     #: ... and applied once an LED's estimate has moved this much (new fingerprints)
 
 
 @dataclass(frozen=True)
@@ -126,8 +127,8 @@ class SafeController:
         self._prev_k = -1
         self._jump_hold = None
         self.last_match = None
-        self._gain_acc = np.zeros(self.sensing.M)
-        self._gain_n = 0
+        self._gain_batch: list = []  # occupied samples not yet applied to the LED output factors
+        self._gain_pending = np.zeros(self.sensing.M)  # factor updates estimated, not yet applied
 
     @property
     def powers_w(self) -> np.ndarray:
@@ -161,7 +162,10 @@ class SafeController:
                 # resumes the same test)
                 "led_test_from_w": None if self._acc_p0 is None else self._acc_p0.tolist(),
                 "led_test_sum": None if self._acc_dr is None else [float(v) for v in self._acc_dr],
-                "led_gain_pending": [float(v) for v in self._gain_acc], "led_gain_samples": int(self._gain_n),
+                "led_gain_pending": self._gain_pending.tolist(),
+                "led_gain_batch": [{"index": k, "powers_w": pp.tolist(),
+                                    "residual_w": [None if not np.isfinite(v) else float(v) for v in res],
+                                    "stat_per_dof": sd, "dt_s": dt} for k, pp, res, sd, dt, _ in self._gain_batch],
             },
         }
 
@@ -188,8 +192,10 @@ class SafeController:
         a0, ad = c.get("led_test_from_w"), c.get("led_test_sum")
         self._acc_p0 = None if a0 is None else np.asarray(a0, float)
         self._acc_dr = None if ad is None else np.asarray(ad, float)
-        self._gain_acc = np.asarray(c.get("led_gain_pending", np.zeros(self.sensing.M)), float)
-        self._gain_n = int(c.get("led_gain_samples", 0))
+        self._gain_batch = [(int(b["index"]), np.asarray(b["powers_w"], float),
+                             np.array([np.nan if v is None else v for v in b["residual_w"]], float),
+                             float(b["stat_per_dof"]), float(b["dt_s"]), None) for b in c.get("led_gain_batch", [])]
+        self._gain_pending = np.asarray(c.get("led_gain_pending", np.zeros(self.sensing.M)), float)
         pr = c["prev_residual_w"]
         self._prev_res = None if pr is None else np.array([np.nan if v is None else v for v in pr], float)
         self.mode_powers_w = {m: np.asarray(p, float) for m, p in c["mode_powers_w"].items()}
@@ -255,7 +261,7 @@ class SafeController:
 
         The whitened, common-mode-free post-match residual ``e = P (y - F_k*) / sigma`` is
         explained by each LED's change per unit fractional output ``P (p_i (G_i + D_k*i)) /
-        sigma`` in a Kalman filter (:meth:`ReferenceTracker.gain_update`; random walk
+        sigma`` in a Kalman filter (:meth:`ReferenceTracker.gain_solve`; random walk
         ``GAIN_RATE``, prior ``GAIN_P0``). The match is on a candidate lattice, so the person
         is up to half a pitch off ``k*`` and the residual carries that offset's first-order
         signature ``dF/dx delta``, correlated with the walk and far above the noise near a PD
@@ -269,38 +275,70 @@ class SafeController:
         person's fixes the mismatch left averages out while a drifting LED's pattern persists;
         a still person's mismatch would not, hence ``GAIN_MIN_SPEED_M_S``. The factors are
         applied every ``GAIN_APPLY_STEPS`` samples, so the fingerprints ``D a`` are recomputed
-        at most that often."""
+        at most that often; the samples of such a batch are only stored here and their
+        information is computed at once, vectorised (:meth:`_gain_information`): a tracked
+        sample costs a few microseconds, the batch one (S, M, n) computation."""
+        self._gain_batch.append((int(m.index), p.copy(), m.residual, float(m.stat / max(m.dof, 1)), float(dt),
+                                 m.prepared))
+        if len(self._gain_batch) < GAIN_APPLY_STEPS:
+            return
         ref = self.ref
-        # every PD is kept here (the caller's condition): no masks, no NaN in the residual
-        F, w, P, *_ = self.matcher._prepared(ref.actual(p), self.health.keep)
-        # projector off the common mode (P) and the whitened position derivatives: Q (n, 2)
-        # orthonormal in range(P) (J P lies there), so P - Q Q^T is the combined projector
-        J = (self.matcher.position_jacobian(F, m.index) * w) @ P  # (2, n)
-        P2 = P.copy()
-        for j in J:  # Gram-Schmidt of the two derivatives (an edge candidate may have one)
-            j = P2 @ j
-            nj = float(j @ j)
-            if nj > 0.0:
-                P2 -= np.multiply.outer(j, j) / nj
-        e = P2 @ (m.residual * w)
-        U = ((ref.G + self.sensing.D[m.index]) * np.multiply.outer(p, w)) @ P2
-        if not ref._nominal and np.isfinite(ref.led_fixed).any():
-            U[np.isfinite(ref.led_fixed)] = 0.0
-        rvar = GAIN_MISMATCH_VAR + GAIN_MISMATCH_REL * m.stat / max(m.dof, 1)
-        self._gain_acc = self._gain_acc + ref.gain_update(U, e, self._gain_acc, dt, GAIN_RATE, rvar, GAIN_P0)
-        self._gain_n += 1
-        if self._gain_n >= GAIN_APPLY_STEPS:
-            before = ref.reference(p)
-            ref.add_factors(self._gain_acc)
-            # the sample-to-sample tests (LED monitor, PD step test) compare with the previous
-            # sample: express it in the new model, so a model update is not a change of the room
-            jump = ref.reference(p) - before
-            if self._prev_y is not None:
-                self._prev_y = self._prev_y - jump
-            if self._prev_res is not None:
-                self._prev_res = self._prev_res - jump
-            self._gain_acc = np.zeros(self.sensing.M)
-            self._gain_n = 0
+        info, vec, dur = self._gain_information(self._gain_batch)
+        self._gain_batch = []
+        # the estimate not applied yet is in none of the batch's residuals: innovation e - U^T x
+        self._gain_pending = self._gain_pending + ref.gain_solve(info, vec - info @ self._gain_pending, dur,
+                                                                 GAIN_RATE, GAIN_P0)
+        if float(np.abs(self._gain_pending).max()) < GAIN_APPLY_MIN:
+            return  # not worth new fingerprints (and the leave-one-out tables at the new outputs)
+        before = ref.reference(p)
+        ref.add_factors(self._gain_pending)
+        self._gain_pending = np.zeros(self.sensing.M)
+        # the sample-to-sample tests (LED monitor, PD step test) compare with the previous
+        # sample: express it in the new model, so a model update is not a change of the room
+        jump = ref.reference(p) - before
+        if self._prev_y is not None:
+            self._prev_y = self._prev_y - jump
+        if self._prev_res is not None:
+            self._prev_res = self._prev_res - jump
+
+    def _gain_information(self, batch) -> tuple:
+        """Information of a batch of occupied samples on the LED output factors: ``(info (M, M),
+        vec (M,), duration_s)`` for :meth:`ReferenceTracker.gain_solve`, vectorised over the
+        batch's S samples (one group per power vector in force: one, or a few during a fade).
+
+        Per sample: ``U0 = (G + D_k*) p w`` (M, N) (whitened change per unit fractional output
+        of each LED; zero rows for LEDs at a fixed output), ``r = (y - F_k*) w`` (N,), ``J``
+        (2, n) the whitened, common-mode-free position derivatives of the fingerprint at k*,
+        ``P2 = P - J^T (J J^T)^-1 J`` (n, n) the projector off the common mode and J (J = J0 P
+        lies in range(P); a small ridge on ``J J^T`` covers an edge candidate with one
+        derivative), and, since ``P2 P2 = P2``: ``U U^T = U0 P2 U0^T``, ``U e = U0 P2 r``."""
+        ref, mt = self.ref, self.matcher
+        M = self.sensing.M
+        info = np.zeros((M, M))
+        vec = np.zeros(M)
+        groups: dict = {}
+        for s_, smp in enumerate(batch):  # the match's table (None after a restart: recomputed)
+            groups.setdefault(id(smp[5]) if smp[5] is not None else smp[1].tobytes(), []).append(s_)
+        eye2 = np.eye(2)
+        for idx in groups.values():
+            pp, prep = batch[idx[0]][1], batch[idx[0]][5]
+            # every PD is kept while tracking (the caller's condition): no masks, no NaN
+            F, w, P, *_ = prep if prep is not None else mt._prepared(ref.actual(pp), self.health.keep)
+            ks = np.fromiter((batch[i][0] for i in idx), np.intp, len(idx))
+            R = np.stack([batch[i][2] for i in idx]) * w  # (S, n)
+            rv = GAIN_MISMATCH_VAR + GAIN_MISMATCH_REL * np.fromiter((batch[i][3] for i in idx), float, len(idx))
+            J = (mt.position_jacobian(F, ks) * w) @ P  # (S, 2, n)
+            Jt = J.transpose(0, 2, 1)
+            g = J @ Jt  # (S, 2, 2)
+            g = g + ((g[:, 0, 0] + g[:, 1, 1]) * 1e-9 + 1e-300)[:, None, None] * eye2
+            P2 = P - Jt @ np.linalg.solve(g, J)  # (S, n, n)
+            U0 = (ref.G + self.sensing.D[ks]) * np.multiply.outer(pp, w)  # (S, M, N)
+            if ref._any_fixed:
+                U0[:, ref._fixed] = 0.0
+            T = (U0 @ P2) / rv[:, None, None]  # (S, M, n)
+            info += T.transpose(1, 0, 2).reshape(M, -1) @ U0.transpose(1, 0, 2).reshape(M, -1).T  # sum_s T U0^T
+            vec += (T @ R[:, :, None]).sum(0)[:, 0]
+        return info, vec, float(sum(smp[4] for smp in batch))
 
     # ------------------------------------------------------------------ fades
     def _set_target(self, mode: str, t_s: float, force: bool = False) -> None:
@@ -398,7 +436,8 @@ class SafeController:
                     self._acc_p0 = None
                 if ev is not None:
                     i = ev["led"]
-                    self._gain_acc[i] = 0.0  # the LED monitor's estimate of LED i is absolute
+                    self._gain_batch = []  # the LED monitor's model is authoritative now (no more tracking)
+                    self._gain_pending = np.zeros(self.sensing.M)
                     if ev["class"] == "depreciated":
                         ref.set_led(i, factor=ev["factor"])  # output / command
                     else:
@@ -439,8 +478,8 @@ class SafeController:
                 # (their weakly attributed part would be wrong under the new projection)
                 jump = -ref.reference(p)
                 ref.discard_factors()
-                self._gain_acc[:] = 0.0
-                self._gain_n = 0
+                self._gain_batch = []
+                self._gain_pending = np.zeros(self.sensing.M)
                 jump += ref.reference(p)
                 if self._prev_y is not None:
                     self._prev_y = self._prev_y - jump
@@ -465,8 +504,8 @@ class SafeController:
         if not suspected:
             if not detected and (t_s - self.last_detect_s) >= VACANT_CONFIRM_S:
                 ref.fold_factors(p)  # the occupied LED factors end with the occupancy
-                self._gain_acc[:] = 0.0
-                self._gain_n = 0
+                self._gain_batch = []
+                self._gain_pending = np.zeros(self.sensing.M)
                 ref.update_vacant(r - ref.reference(p), dt)
             elif detected:
                 ref.update_occupied(dt)

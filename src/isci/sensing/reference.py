@@ -22,7 +22,7 @@ Tracking (an alpha-beta filter on b, so a linear ramp is followed without lag):
   Because nothing a person causes is ever fed to the tracker, a person standing still is
   never absorbed, however long ("long" has no limit here; the test holds a person still
   for one hour of samples).
-* **occupied output factors** (``occ_factor``, :meth:`ReferenceTracker.gain_update`): the
+* **occupied output factors** (``occ_factor``, :meth:`ReferenceTracker.gain_solve`): the
   only thing learned while occupied - a gain per LED, from the part of the post-match
   residual that neither the common mode nor the person's sub-grid offset explains, and only
   while the person moves (the safeguarded controller's ``led_gain_tracking``, on by
@@ -68,14 +68,16 @@ class ReferenceTracker:
         self.v = np.zeros(self.N)
         self.led_factor = np.ones(self.M)
         self.led_fixed = np.full(self.M, np.nan)  # stuck / dead LEDs: constant output, W
-        self.occ_factor = np.ones(self.M)         # output factors tracked while occupied (gain_update)
+        self.occ_factor = np.ones(self.M)         # output factors tracked while occupied (gain_solve)
         self.gain_cov = None                      # their Kalman covariance (M, M); None = the prior
         self.frozen = np.zeros(self.N, bool)
-        self._nominal = True
+        self._renominal()
 
     def _renominal(self) -> None:
-        self._nominal = bool(np.all(self.led_factor == 1.0) and np.all(self.occ_factor == 1.0)
-                             and not np.isfinite(self.led_fixed).any())
+        self._fixed = np.isfinite(self.led_fixed)
+        self._any_fixed = bool(self._fixed.any())
+        self._eff = self.led_factor * self.occ_factor  # (M,) output per command of the free LEDs
+        self._nominal = bool(np.all(self._eff == 1.0) and not self._any_fixed)
 
     @property
     def extra_var(self) -> float:
@@ -88,8 +90,8 @@ class ReferenceTracker:
         """Modelled actual LED output (M,) W for commanded powers p (M,) W."""
         if self._nominal:  # no LED modelled off its command (the common case): a = p
             return np.asarray(p, float)
-        a = np.asarray(p, float) * self.led_factor * self.occ_factor
-        return np.where(np.isfinite(self.led_fixed), self.led_fixed, a)
+        a = np.asarray(p, float) * self._eff
+        return np.where(self._fixed, self.led_fixed, a) if self._any_fixed else a
 
     def actual_untracked(self, p) -> np.ndarray:
         """:meth:`actual` without the occupied output factors (the LED monitor's model)."""
@@ -116,36 +118,34 @@ class ReferenceTracker:
         """Occupied step: nothing is learned (the trend v decays with ``tau_occ_s``)."""
         self.v = self.v * math.exp(-dt / self.tau_occ_s)
 
-    def gain_update(self, U, e, pending, dt: float, rate: float, mismatch_var: float, p0: float) -> np.ndarray:
-        """One Kalman step on the occupied output factors ``x = occ_factor - 1`` (M,), from the
-        common-mode-free post-match residual of an occupied sample; returns the update (M,).
+    def gain_solve(self, info, vec, duration_s: float, rate: float, p0: float) -> np.ndarray:
+        """Kalman update of the occupied output factors ``x = occ_factor - 1`` (M,) from a
+        batch of occupied samples; returns the update ``dx`` (M,) (not applied: see
+        :meth:`add_factors`).
 
-        State model: a random walk, ``x_k = x_(k-1) + w``, ``w ~ N(0, rate^2 dt I)`` (``rate``
-        per sqrt(s): how fast an LED's output may drift). Measurement: ``e = U^T x + v`` with
-        ``U`` (M, n) the whitened, projected change of the readings per unit fractional output
-        change of each LED at the powers in force, ``P (p_i (G_i + D_k*i)) / sigma`` (zero rows
-        for LEDs modelled at a fixed output), ``e`` (n,) the whitened projected residual
-        ``P (y - F_k*) / sigma`` and ``v ~ N(0, mismatch_var I)`` the table's quantisation
-        mismatch of a moving person (far above the unit noise). ``pending`` (M,): updates
-        estimated but not yet applied to the model (so ``e`` does not contain them yet). The
-        projected LED patterns are nearly collinear (8 patterns in 5 dimensions): the filter
-        learns only the directions the residual observes; the others keep their prior
-        (``p0``, reset at every fold), so the estimate does not wander there.
-        """
+        Measurements (one per sample s of the batch, all against the same model: the factors
+        are applied only after the batch): ``e_s = U_s^T x + v_s``, ``U_s`` (M, n) the whitened,
+        projected change of the readings per unit fractional output change of each LED,
+        ``v_s ~ N(0, r_s I)``; the batch's information is ``info = sum U_s U_s^T / r_s``
+        (M, M) and ``vec = sum U_s e_s / r_s`` (M,) (built by the safeguarded controller).
+        State model: a random walk, ``w ~ N(0, rate^2 dt I)`` (``rate`` per sqrt(s): how fast
+        an LED's output may drift; the batch's ``duration_s`` is added once), prior ``N(0,
+        p0^2 I)`` at the start of an occupancy (``gain_cov`` None). Information form:
+        ``C+ = (I + C info)^-1 C``, ``dx = (I + C info)^-1 C vec``. The projected LED patterns
+        are nearly collinear (8 patterns in 3 dimensions per sample, other directions as the
+        person moves): the filter learns only the directions observed; the others keep their
+        prior (reset at every fold), so the estimate does not wander there."""
         M = self.M
         if self.gain_cov is None:
             self.gain_cov = np.eye(M) * p0 ** 2
-        Pc = self.gain_cov
-        Pc.flat[:: M + 1] += rate ** 2 * dt  # + Q (in place: gain_cov is this filter's own array)
-        H = U.T  # (n, M)
-        innov = e - H @ pending
-        HP = H @ Pc
-        S = HP @ U
-        S.flat[:: S.shape[0] + 1] += mismatch_var
-        _, X, info = lapack.dposv(S, HP)  # S is symmetric positive definite (r I + H P H^T)
-        K = (X if info == 0 else np.linalg.solve(S, HP)).T  # (M, n); dposv: ~4 us, solve ~20 us
-        Pc -= K @ HP
-        return K @ innov
+        C = self.gain_cov
+        C.flat[:: M + 1] += rate ** 2 * float(duration_s)
+        S = C @ info
+        S.flat[:: M + 1] += 1.0
+        X = np.linalg.solve(S, np.column_stack([C, C @ vec]))  # (M, M + 1)
+        C = X[:, :M]
+        self.gain_cov = 0.5 * (C + C.T)
+        return X[:, M].copy()
 
     def add_factors(self, df, lo: float = 0.2, hi: float = 1.5) -> None:
         """Add ``df`` (M,) to the occupied output factors of the LEDs not modelled at a fixed

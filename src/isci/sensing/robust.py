@@ -51,12 +51,13 @@ class MatchResult:
     ``loss`` (whitened, dimensionless), ``stat`` (detection statistic), ``residual`` (N,) W
     (``y - F_k*`` on every PD, NaN on excluded PDs; ``y`` itself when nobody is detected)."""
 
-    __slots__ = ("detected", "index", "xy", "loss", "stat", "residual", "signature", "sigma", "dof")
+    __slots__ = ("detected", "index", "xy", "loss", "stat", "residual", "signature", "sigma", "dof", "prepared")
 
-    def __init__(self, detected, index, xy, loss, stat, residual, signature, sigma=None, dof=0):
+    def __init__(self, detected, index, xy, loss, stat, residual, signature, sigma=None, dof=0, prepared=None):
         self.detected, self.index, self.xy = detected, index, xy
         self.loss, self.stat, self.residual, self.signature = loss, stat, residual, signature
         self.sigma, self.dof = sigma, dof
+        self.prepared = prepared  # the matcher's table at these outputs and mask (RobustMatcher._prepared)
 
 
 class RobustMatcher:
@@ -82,44 +83,41 @@ class RobustMatcher:
         self.alpha = sensing.scenario.sensing.false_alarm_rate
         self.candidates_xy = sensing.candidates_xy
         self._cache: OrderedDict = OrderedDict()
-        self._nb = None  # (K, 2, 2) lattice neighbours of each candidate, built on first use
+        self._nb = None  # the lattice's difference stencil (stencil()), built on first use
+        self._per_a = None  # (a bytes, sigma0(a), signatures(a)) of the last power vector prepared
+        self._thr: dict = {}  # presence thresholds per degrees of freedom
 
-    def neighbours(self) -> np.ndarray:
-        """Lattice neighbours of every candidate (K, 2, 2) int: ``[k, d, s]`` is the candidate
-        next to k along axis d (0 = x, 1 = y) on side s (0 = +, 1 = -), -1 if none (a room
-        edge or a hole of the candidate set). Built once, vectorised (K = 2,500: ~1 ms)."""
+    def stencil(self) -> tuple:
+        """Finite-difference stencil of the candidate lattice: ``(hi, lo, inv)``, ``hi``/``lo``
+        (K, 2) int the candidates on either side of k along x and y (k itself at an edge or a
+        hole of the candidate set: a one-sided difference; both k: no difference along that
+        axis) and ``inv`` (K, 2) 1/m their spacing (0 where there is none). Built once on first
+        use, vectorised (K = 2,500: < 1 ms)."""
         if self._nb is None:
             xy = np.asarray(self.candidates_xy, float)
             K = len(xy)
-            nb = np.full((K, 2, 2), -1, np.intp)
-            idx = []
-            for d in range(2):
-                u, inv = np.unique(np.round(xy[:, d], 9), return_inverse=True)
-                idx.append((inv.reshape(-1), len(u)))
-            (ix, nx), (iy, ny) = idx
+            ar = np.arange(K)
+            (ix, nx), (iy, ny) = [(inv.reshape(-1), len(u)) for u, inv in
+                                  (np.unique(np.round(xy[:, d], 9), return_inverse=True) for d in range(2))]
             lattice = np.full((nx + 2, ny + 2), -1, np.intp)  # padded: neighbours off the lattice are -1
-            lattice[ix + 1, iy + 1] = np.arange(K)
-            nb[:, 0, 0] = lattice[ix + 2, iy + 1]
-            nb[:, 0, 1] = lattice[ix, iy + 1]
-            nb[:, 1, 0] = lattice[ix + 1, iy + 2]
-            nb[:, 1, 1] = lattice[ix + 1, iy]
-            self._nb = nb
+            lattice[ix + 1, iy + 1] = ar
+            hi = np.column_stack([lattice[ix + 2, iy + 1], lattice[ix + 1, iy + 2]])
+            lo = np.column_stack([lattice[ix, iy + 1], lattice[ix + 1, iy]])
+            hi = np.where(hi < 0, ar[:, None], hi)
+            lo = np.where(lo < 0, ar[:, None], lo)
+            span = xy[hi, np.arange(2)] - xy[lo, np.arange(2)]  # (K, 2) m
+            with np.errstate(divide="ignore"):
+                inv = np.where(span > 0, 1.0 / np.where(span > 0, span, 1.0), 0.0)
+            self._nb = (hi, lo, inv)
         return self._nb
 
-    def position_jacobian(self, F, k: int) -> np.ndarray:
-        """Finite-difference change of the fingerprint of candidate k per metre along x and y
-        (2, N) W/m, from the table ``F`` (K, N) at the outputs in force: the central difference
-        of the lattice neighbours (one-sided at an edge; zero along an axis with none)."""
-        nb = self.neighbours()[k]
-        xy = self.candidates_xy
-        J = np.zeros((2, F.shape[1]))
-        for d in range(2):
-            hi, lo = int(nb[d, 0]), int(nb[d, 1])
-            hi = k if hi < 0 else hi
-            lo = k if lo < 0 else lo
-            if hi != lo:
-                J[d] = (F[hi] - F[lo]) / (xy[hi, d] - xy[lo, d])
-        return J
+    def position_jacobian(self, F, k) -> np.ndarray:
+        """Finite-difference change of the fingerprints of candidates k (int or (S,) ints) per
+        metre along x and y, (2, N) or (S, 2, N) W/m, from the table ``F`` (K, N) at the
+        outputs in force: the central difference of the lattice neighbours (one-sided at an
+        edge; zero along an axis with none)."""
+        hi, lo, inv = self.stencil()
+        return (F[hi[k]] - F[lo[k]]) * inv[k][..., None]
 
     def sigma0(self, a) -> np.ndarray:
         """Empty-room std (N,) W of ``y`` at actual outputs a: one sample + the tracked reference."""
@@ -151,10 +149,14 @@ class RobustMatcher:
         if hit is not None:
             self._cache.move_to_end(key)
             return hit
-        sig_all = self.sigma0(a)
+        ab = key[0]
+        if self._per_a is not None and self._per_a[0] == ab:  # the masks of one power vector share these
+            sig_all, F = self._per_a[1], self._per_a[2]
+        else:
+            sig_all, F = self.sigma0(a), self.signatures(a)
+            self._per_a = (ab, sig_all, F)
         sig = sig_all[keep]
         w = 1.0 / sig
-        F = self.signatures(a)
         n = int(keep.sum())
         Cw = self.C[keep] * w[:, None]
         r = self.patterns_for(n, r_force)
@@ -165,7 +167,10 @@ class RobustMatcher:
             P = np.eye(n)
         Tw = (F[:, keep] * w[None, :]) @ P  # (K, n) whitened, projected
         t2 = np.einsum("kn,kn->k", Tw, Tw)
-        thr = float(chdtri(max(n - r, 1), self.alpha))
+        dof = max(n - r, 1)
+        thr = self._thr.get(dof)
+        if thr is None:
+            thr = self._thr[dof] = float(chdtri(dof, self.alpha))
         hit = (F, w, P, Tw, t2, thr, n - r, sig_all, r)
         self._cache[key] = hit
         if len(self._cache) > 12:
@@ -176,7 +181,8 @@ class RobustMatcher:
         """Presence and position from signed changes ``y`` (N,) W at actual outputs ``a`` (M,) W,
         using the PDs where ``keep`` (N,) bool is True."""
         keep = np.asarray(keep, bool)
-        F, w, P, Tw, t2, thr, dof, sig, _ = self._prepared(a, keep)
+        prep = self._prepared(a, keep)
+        F, w, P, Tw, t2, thr, dof, sig, _ = prep
         yw = (np.asarray(y, float)[keep] * w) @ P
         stat = float(yw @ yw)
         det = stat > thr
@@ -187,7 +193,7 @@ class RobustMatcher:
         L = t2 - 2.0 * (Tw @ yw)
         k = int(np.argmin(L))
         res[keep] = np.asarray(y, float)[keep] - F[k, keep]
-        return MatchResult(True, k, self.candidates_xy[k], float(L[k] + stat), stat, res, F[k], sig, dof)
+        return MatchResult(True, k, self.candidates_xy[k], float(L[k] + stat), stat, res, F[k], sig, dof, prep)
 
     def loo_losses(self, y, a, keep) -> np.ndarray:
         """Best loss with each kept PD left out in turn (N,) (inf for PDs already excluded);
