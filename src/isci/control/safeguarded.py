@@ -18,8 +18,10 @@ Per step (docs/robustness.md):
    and LED monitor (an LED not following its command); a new LED flag re-solves the modes
    with that LED's actual output fixed (:func:`isci.optimize.solve_problem` on the mode's
    :class:`GridProblem` with changed power bounds);
-3. the reference is re-learned while vacant; nothing is learned while occupied (a person is
-   never absorbed), and a detection no fingerprint explains is not a person;
+3. the reference is re-learned while vacant; while occupied only the LEDs' output factors
+   are learned, from the residual the match leaves once the common mode and the person's
+   sub-grid offset are projected out, and only while the person moves (a person is never
+   absorbed; ``led_gain_tracking``); a detection no fingerprint explains is not a person;
 4. alpha-beta tracker with gating (:class:`isci.control.tracker.AlphaBetaTracker`);
 5. region with distance hysteresis ``hysteresis_m`` at the MEC and MIC, vacancy hold
    ``hold_s``, time hysteresis ``hysteresis_s`` on changes to a lower-power mode; a track

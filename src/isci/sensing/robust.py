@@ -165,7 +165,7 @@ class RobustMatcher:
             P = np.eye(n) - Q @ Q.T
         else:
             P = np.eye(n)
-        Tw = (F[:, keep] * w[None, :]) @ P  # (K, n) whitened, projected
+        Tw = ((F if n == self.N else F[:, keep]) * w[None, :]) @ P  # (K, n) whitened, projected
         t2 = np.einsum("kn,kn->k", Tw, Tw)
         dof = max(n - r, 1)
         thr = self._thr.get(dof)
