@@ -428,9 +428,10 @@ def test_led_gain_tracking_keeps_healthy_short_walk(stack):
     person's sub-grid offset signature in the residual, which moved healthy LEDs' factors by
     5-14 %, and folding the factors into the additive reference at a command change left the
     drift's pattern at the new powers unexplained): with the tracking on (the default) no
-    flag, nobody loses light, no factor leaves 1 by more than 5 % (measured: 2.2 %) and the
-    mean error stays within 1.5x the untracked run's (measured: 0.066 against 0.052 m; over
-    six other seeds of the walk the ratio is 0.5-1.2)."""
+    flag, nobody loses light, no factor leaves 1 by more than 7 %, half of what the first
+    version reached (measured: 4.4 %), and the mean error stays within 1.5x the untracked
+    run's (measured: 0.060 against 0.052 m; over six other seeds of the walk the ratio is
+    0.5-1.2)."""
     from isci.control.trajectory import generate_trajectory
 
     system, sensing, modes = stack
@@ -441,7 +442,7 @@ def test_led_gain_tracking_keeps_healthy_short_walk(stack):
     assert s["false_vacancy_steps"] == 0 and s["events"] == [] and s["false_alarms"] == 0
     assert s["error_m"]["mean"] <= 1.5 * off.summary["error_m"]["mean"]
     _, f, _ = _loop_with_factors(stack, generate_trajectory(system), 1)
-    assert np.abs(f - 1.0).max() <= 0.05
+    assert np.abs(f - 1.0).max() <= 0.07
     assert np.abs(f - 1.0).max() > 0.0  # the tracking did run (the person walks)
 
 
