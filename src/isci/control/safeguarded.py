@@ -18,8 +18,10 @@ Per step (docs/robustness.md):
    and LED monitor (an LED not following its command); a new LED flag re-solves the modes
    with that LED's actual output fixed (:func:`isci.optimize.solve_problem` on the mode's
    :class:`GridProblem` with changed power bounds);
-3. the reference is re-learned while vacant; nothing is learned while occupied (a person is
-   never absorbed), and a detection no fingerprint explains is not a person;
+3. the reference is re-learned while vacant; while occupied only the LEDs' output factors
+   are learned, from the residual the match leaves once the common mode and the person's
+   sub-grid offset are projected out, and only while the person moves (a person is never
+   absorbed; ``led_gain_tracking``); a detection no fingerprint explains is not a person;
 4. alpha-beta tracker with gating (:class:`isci.control.tracker.AlphaBetaTracker`);
 5. region with distance hysteresis ``hysteresis_m`` at the MEC and MIC, vacancy hold
    ``hold_s``, time hysteresis ``hysteresis_s`` on changes to a lower-power mode; a track
@@ -49,9 +51,11 @@ VACANT_CONFIRM_S = 1.0   #: nobody detected this long before the reference is re
 TAU_OCCUPIED_S = 60.0    #: decay time of the reference trend while occupied (nothing is learned then), s
 GAIN_MIN_SPEED_M_S = 0.3  #: LED output factors are tracked only while the track moves at least this fast, m/s
 GAIN_RATE = 0.01          #: random-walk rate of an LED's output factor, per sqrt(s) (0.3 % per 60 s ramp: 0.005 /s)
-GAIN_MISMATCH_VAR = 1e4   #: variance of the table's mismatch per whitened dimension for a moving person
+GAIN_MISMATCH_VAR = 1e4   #: variance floor of the table's mismatch per whitened dimension for a moving person
+GAIN_MISMATCH_REL = 3e-3  #: ... plus this fraction of the detection statistic per degree of freedom (signature energy)
 GAIN_P0 = 0.02            #: prior std of the occupied output factors at the start of an occupancy
-GAIN_APPLY_STEPS = 10     #: the tracked factors are applied every this many samples (fingerprint cache)
+GAIN_APPLY_STEPS = 10     #: the factors are estimated every this many tracked samples (a batch) ...
+GAIN_APPLY_MIN = 2e-3     #: ... and applied once an LED's estimate has moved this much (new fingerprints)
 
 
 @dataclass(frozen=True)
@@ -125,8 +129,8 @@ class SafeController:
         self._prev_k = -1
         self._jump_hold = None
         self.last_match = None
-        self._gain_acc = np.zeros(self.sensing.M)
-        self._gain_n = 0
+        self._gain_batch: list = []  # occupied samples not yet applied to the LED output factors
+        self._gain_pending = np.zeros(self.sensing.M)  # factor updates estimated, not yet applied
 
     @property
     def powers_w(self) -> np.ndarray:
@@ -160,7 +164,10 @@ class SafeController:
                 # resumes the same test)
                 "led_test_from_w": None if self._acc_p0 is None else self._acc_p0.tolist(),
                 "led_test_sum": None if self._acc_dr is None else [float(v) for v in self._acc_dr],
-                "led_gain_pending": [float(v) for v in self._gain_acc], "led_gain_samples": int(self._gain_n),
+                "led_gain_pending": self._gain_pending.tolist(),
+                "led_gain_batch": [{"index": k, "powers_w": pp.tolist(),
+                                    "residual_w": [None if not np.isfinite(v) else float(v) for v in res],
+                                    "stat_per_dof": sd, "dt_s": dt} for k, pp, res, sd, dt, _ in self._gain_batch],
             },
         }
 
@@ -187,8 +194,10 @@ class SafeController:
         a0, ad = c.get("led_test_from_w"), c.get("led_test_sum")
         self._acc_p0 = None if a0 is None else np.asarray(a0, float)
         self._acc_dr = None if ad is None else np.asarray(ad, float)
-        self._gain_acc = np.asarray(c.get("led_gain_pending", np.zeros(self.sensing.M)), float)
-        self._gain_n = int(c.get("led_gain_samples", 0))
+        self._gain_batch = [(int(b["index"]), np.asarray(b["powers_w"], float),
+                             np.array([np.nan if v is None else v for v in b["residual_w"]], float),
+                             float(b["stat_per_dof"]), float(b["dt_s"]), None) for b in c.get("led_gain_batch", [])]
+        self._gain_pending = np.asarray(c.get("led_gain_pending", np.zeros(self.sensing.M)), float)
         pr = c["prev_residual_w"]
         self._prev_res = None if pr is None else np.array([np.nan if v is None else v for v in pr], float)
         self.mode_powers_w = {m: np.asarray(p, float) for m, p in c["mode_powers_w"].items()}
@@ -254,48 +263,96 @@ class SafeController:
 
         The whitened, common-mode-free post-match residual ``e = P (y - F_k*) / sigma`` is
         explained by each LED's change per unit fractional output ``P (p_i (G_i + D_k*i)) /
-        sigma`` in a Kalman filter (:meth:`ReferenceTracker.gain_update`; random walk
-        ``GAIN_RATE``, table mismatch ``GAIN_MISMATCH_VAR``, prior ``GAIN_P0``): over a walking
-        person's many fixes the table's mismatch averages out while a drifting LED's pattern
-        persists; a still person's mismatch would not average out, hence
-        ``GAIN_MIN_SPEED_M_S``. The factors are applied every ``GAIN_APPLY_STEPS`` samples, so
-        the fingerprints ``D a`` are recomputed at most that often."""
+        sigma`` in a Kalman filter (:meth:`ReferenceTracker.gain_solve`; random walk
+        ``GAIN_RATE``, prior ``GAIN_P0``). The match is on a candidate lattice, so the person
+        is up to half a pitch off ``k*`` and the residual carries that offset's first-order
+        signature ``dF/dx delta``, correlated with the walk and far above the noise near a PD
+        (measured: it had moved healthy LEDs' factors by 5-14 % in a short walk). Both ``e``
+        and the LED patterns are therefore also projected off the fingerprint's position
+        derivatives at ``k*`` (:meth:`RobustMatcher.position_jacobian`, whitened: 2 of the 5
+        dimensions left by the planar projection): the sub-grid offset is a nuisance
+        marginalised out, not explained by LED gains. What remains of the mismatch
+        (second order) grows with the signature's energy, so the measurement variance per
+        dimension is ``GAIN_MISMATCH_VAR + GAIN_MISMATCH_REL stat / dof``. Over a walking
+        person's fixes the mismatch left averages out while a drifting LED's pattern persists;
+        a still person's mismatch would not, hence ``GAIN_MIN_SPEED_M_S``. The factors are
+        applied every ``GAIN_APPLY_STEPS`` samples, so the fingerprints ``D a`` are recomputed
+        at most that often; the samples of such a batch are only stored here and their
+        information is computed at once, vectorised (:meth:`_gain_information`): a tracked
+        sample costs a few microseconds, the batch one (S, M, n) computation."""
+        self._gain_batch.append((int(m.index), p.copy(), m.residual, float(m.stat / max(m.dof, 1)), float(dt),
+                                 m.prepared))
+        if len(self._gain_batch) < GAIN_APPLY_STEPS:
+            return
         ref = self.ref
-        # every PD is kept here (the caller's condition): no masks, no NaN in the residual
-        _, w, P, *_ = self.matcher._prepared(ref.actual(p), self.health.keep)
-        e = P @ (m.residual * w)
-        U = ((ref.G + self.sensing.D[m.index]) * np.multiply.outer(p, w)) @ P
-        if not ref._nominal and np.isfinite(ref.led_fixed).any():
-            U[np.isfinite(ref.led_fixed)] = 0.0
-        self._gain_acc = self._gain_acc + ref.gain_update(U, e, self._gain_acc, dt, GAIN_RATE, GAIN_MISMATCH_VAR,
-                                                          GAIN_P0)
-        self._gain_n += 1
-        if self._gain_n >= GAIN_APPLY_STEPS:
-            before = ref.reference(p)
-            ref.add_factors(self._gain_acc)
-            # the sample-to-sample tests (LED monitor, PD step test) compare with the previous
-            # sample: express it in the new model, so a model update is not a change of the room
-            jump = ref.reference(p) - before
-            if self._prev_y is not None:
-                self._prev_y = self._prev_y - jump
-            if self._prev_res is not None:
-                self._prev_res = self._prev_res - jump
-            self._gain_acc = np.zeros(self.sensing.M)
-            self._gain_n = 0
+        info, vec, dur = self._gain_information(self._gain_batch)
+        self._gain_batch = []
+        # the estimate not applied yet is in none of the batch's residuals: innovation e - U^T x
+        self._gain_pending = self._gain_pending + ref.gain_solve(info, vec - info @ self._gain_pending, dur,
+                                                                 GAIN_RATE, GAIN_P0)
+        if float(np.abs(self._gain_pending).max()) < GAIN_APPLY_MIN:
+            return  # not worth new fingerprints (and the leave-one-out tables at the new outputs)
+        before = ref.reference(p)
+        ref.add_factors(self._gain_pending)
+        self._gain_pending = np.zeros(self.sensing.M)
+        # the sample-to-sample tests (LED monitor, PD step test) compare with the previous
+        # sample: express it in the new model, so a model update is not a change of the room
+        jump = ref.reference(p) - before
+        if self._prev_y is not None:
+            self._prev_y = self._prev_y - jump
+        if self._prev_res is not None:
+            self._prev_res = self._prev_res - jump
+
+    def _gain_information(self, batch) -> tuple:
+        """Information of a batch of occupied samples on the LED output factors: ``(info (M, M),
+        vec (M,), duration_s)`` for :meth:`ReferenceTracker.gain_solve`, vectorised over the
+        batch's S samples (one group per power vector in force: one, or a few during a fade).
+
+        Per sample: ``U0 = (G + D_k*) p w`` (M, N) (whitened change per unit fractional output
+        of each LED; zero rows for LEDs at a fixed output), ``r = (y - F_k*) w`` (N,), ``J``
+        (2, n) the whitened, common-mode-free position derivatives of the fingerprint at k*,
+        ``P2 = P - J^T (J J^T)^-1 J`` (n, n) the projector off the common mode and J (J = J0 P
+        lies in range(P); a small ridge on ``J J^T`` covers an edge candidate with one
+        derivative), and, since ``P2 P2 = P2``: ``U U^T = U0 P2 U0^T``, ``U e = U0 P2 r``."""
+        ref, mt = self.ref, self.matcher
+        M = self.sensing.M
+        info = np.zeros((M, M))
+        vec = np.zeros(M)
+        groups: dict = {}
+        for s_, smp in enumerate(batch):  # the match's table (None after a restart: recomputed)
+            groups.setdefault(id(smp[5]) if smp[5] is not None else smp[1].tobytes(), []).append(s_)
+        eye2 = np.eye(2)
+        for idx in groups.values():
+            pp, prep = batch[idx[0]][1], batch[idx[0]][5]
+            # every PD is kept while tracking (the caller's condition): no masks, no NaN
+            F, w, P, *_ = prep if prep is not None else mt._prepared(ref.actual(pp), self.health.keep)
+            ks = np.fromiter((batch[i][0] for i in idx), np.intp, len(idx))
+            R = np.stack([batch[i][2] for i in idx]) * w  # (S, n)
+            rv = GAIN_MISMATCH_VAR + GAIN_MISMATCH_REL * np.fromiter((batch[i][3] for i in idx), float, len(idx))
+            J = (mt.position_jacobian(F, ks) * w) @ P  # (S, 2, n)
+            Jt = J.transpose(0, 2, 1)
+            g = J @ Jt  # (S, 2, 2)
+            g = g + ((g[:, 0, 0] + g[:, 1, 1]) * 1e-9 + 1e-300)[:, None, None] * eye2
+            P2 = P - Jt @ np.linalg.solve(g, J)  # (S, n, n)
+            U0 = (ref.G + self.sensing.D[ks]) * np.multiply.outer(pp, w)  # (S, M, N)
+            if ref._any_fixed:
+                U0[:, ref._fixed] = 0.0
+            T = (U0 @ P2) / rv[:, None, None]  # (S, M, n)
+            info += T.transpose(1, 0, 2).reshape(M, -1) @ U0.transpose(1, 0, 2).reshape(M, -1).T  # sum_s T U0^T
+            vec += (T @ R[:, :, None]).sum(0)[:, 0]
+        return info, vec, float(sum(smp[4] for smp in batch))
 
     # ------------------------------------------------------------------ fades
     def _set_target(self, mode: str, t_s: float, force: bool = False) -> None:
         if mode == self.mode and not force:
             return
         self.mode = mode
-        # a command change is the LED monitor's test: it judges the response against the
-        # untracked model, so the occupied LED factors (weakly attributed per LED: their error
-        # would scale with the change and shift the blame between nearly collinear LED
-        # patterns; measured: a stuck LED6 went unflagged) are folded into b at the powers in
-        # force (the reference there is unchanged) and re-learned from the prior after it
-        self.ref.fold_factors(self.p)
-        self._gain_acc[:] = 0.0
-        self._gain_n = 0
+        # the occupied LED output factors are kept across a command change: they are gains, so
+        # the reference stays right at the new powers (folding them into the additive b here,
+        # as before, left the whole drift's change of pattern at the new powers unexplained:
+        # 10x the reference error after a mode change under a depreciating LED0, and a healthy
+        # short walk's lights dropped on the occupant). The LED monitor still judges the
+        # response to the change against the untracked model (``dy_led_w`` in :meth:`step`).
         target = self.mode_powers_w[mode]
         up = float(target.sum()) > float(self.p.sum())
         dur = self.cfg.fade_up_s if up else self.cfg.fade_down_s
@@ -346,15 +403,25 @@ class SafeController:
                 a_p = ref.actual(self._prev_p)
                 dy = (y - self._prev_y) if body is None else (y - self._prev_y) - (a - a_p) @ body
                 dy_w = dy / sig  # whitened by one sample's std: an LED's delta comes out in W
+                # the LED monitor judges a command change against the untracked model
+                # (ReferenceTracker.actual_untracked: without the occupied output factors, whose
+                # weak per-LED attribution would scale with the change and shift the blame
+                # between nearly collinear LED patterns; measured: a stuck LED6 went unflagged):
+                # dy_u = dy + (da - da_u) (G + D_k), exactly the change a fold of the factors
+                # into b at the previous powers would show
+                dy_led_w = dy_w
+                if not ref._nominal and np.any(p != self._prev_p) and np.any(ref.occ_factor != 1.0):
+                    a_u, a_pu = ref.actual_untracked(p), ref.actual_untracked(self._prev_p)
+                    dy_led_w = dy_w + (((a - a_p) - (a_u - a_pu)) @ (ref.G if body is None else ref.G + body)) / sig
             if self.cfg.led_monitor and dr_w is not None and keep.sum() >= 3 and not led_done:
-                dr_k = np.where(np.isfinite(dy_w[keep]), dy_w[keep], 0.0)
+                dr_k = np.where(np.isfinite(dy_led_w[keep]), dy_led_w[keep], 0.0)
                 # during a command change (fade) the per-sample changes are summed, so an LED
                 # that follows its command only partly shows its whole error
                 changing = self._acc_p0 is not None or np.any(p != self._prev_p)
                 if changing:
                     if self._acc_p0 is None:
                         self._acc_p0, self._acc_dr = self._prev_p.copy(), np.zeros(self.sensing.N)
-                    self._acc_dr = self._acc_dr + np.where(np.isfinite(dy_w), dy_w, 0.0)
+                    self._acc_dr = self._acc_dr + np.where(np.isfinite(dy_led_w), dy_led_w, 0.0)
                     dr_k = self._acc_dr[keep]
                     p_from = self._acc_p0
                 else:
@@ -365,12 +432,14 @@ class SafeController:
                     w = 1.0 / sig[keep]
                     H_w = (ref.G if body is None else ref.G + body)[:, keep] * w[None, :]
                     C_w = self.matcher.C[keep, :1] * w[:, None]  # uniform light change only
-                    ev = led.update(t_s, dr_k, H_w, C_w, p, a, a - a_prev, p - p_from)
+                    a_u = ref.actual_untracked(p)
+                    ev = led.update(t_s, dr_k, H_w, C_w, p, a_u, a_u - ref.actual_untracked(p_from), p - p_from)
                 if not changing or ev is not None or self._fade is None:
                     self._acc_p0 = None
                 if ev is not None:
                     i = ev["led"]
-                    self._gain_acc[i] = 0.0  # the LED monitor's estimate of LED i is absolute
+                    self._gain_batch = []  # the LED monitor's model is authoritative now (no more tracking)
+                    self._gain_pending = np.zeros(self.sensing.M)
                     if ev["class"] == "depreciated":
                         ref.set_led(i, factor=ev["factor"])  # output / command
                     else:
@@ -411,8 +480,8 @@ class SafeController:
                 # (their weakly attributed part would be wrong under the new projection)
                 jump = -ref.reference(p)
                 ref.discard_factors()
-                self._gain_acc[:] = 0.0
-                self._gain_n = 0
+                self._gain_batch = []
+                self._gain_pending = np.zeros(self.sensing.M)
                 jump += ref.reference(p)
                 if self._prev_y is not None:
                     self._prev_y = self._prev_y - jump
@@ -437,8 +506,8 @@ class SafeController:
         if not suspected:
             if not detected and (t_s - self.last_detect_s) >= VACANT_CONFIRM_S:
                 ref.fold_factors(p)  # the occupied LED factors end with the occupancy
-                self._gain_acc[:] = 0.0
-                self._gain_n = 0
+                self._gain_batch = []
+                self._gain_pending = np.zeros(self.sensing.M)
                 ref.update_vacant(r - ref.reference(p), dt)
             elif detected:
                 ref.update_occupied(dt)
