@@ -23,7 +23,7 @@ import numpy as np
 
 from . import geometry, resources
 from .errors import GeometryError
-from .physics.channel import lambertian_factor, lambertian_factor_grid, los_constant, los_gain
+from .physics.channel import lambertian_factor, lambertian_factor_grid, los_constant, los_gain, matvec_cached
 from .physics.luminaire import efficacy_lm_per_w, luminaire_from_scenario
 from .metrics import region_metrics
 from .physics.noise import NoiseParams, db_to_linear, required_received_power, snr, snr_db
@@ -268,12 +268,13 @@ class System:
         """Received optical power at every grid point ``P_r = H p``, W, shape (L,)."""
         p = self._p(powers_w)
         if self._gain is None:  # H = kappa E: one product with the stored matrix
-            return self.received_w_per_lx * (self.illum_per_w @ p)
-        return self._gain @ p
+            return self.received_w_per_lx * matvec_cached(self.illum_per_w, p)
+        return matvec_cached(self._gain, p).copy()
 
     def illuminance(self, powers_w) -> np.ndarray:
-        """Illuminance at every grid point, lx, shape (L,)."""
-        return self.illum_per_w @ self._p(powers_w)
+        """Illuminance at every grid point, lx, shape (L,) (the products with the (L, M) matrix
+        are memoised for the last few power vectors: :func:`isci.physics.channel.matvec_cached`)."""
+        return matvec_cached(self.illum_per_w, self._p(powers_w)).copy()
 
     def snr(self, powers_w, model=None) -> np.ndarray:
         """Linear SNR at every grid point under the scenario's noise model (or ``model``)."""
@@ -283,7 +284,7 @@ class System:
         """REGION statistics (see :func:`isci.metrics.region_stats`) for the three regions."""
         p = self._p(powers_w)
         if self._gain is None:  # H = kappa E: one product serves both maps (the same values as below)
-            e = self.illum_per_w @ p
+            e = matvec_cached(self.illum_per_w, p)
             return region_metrics(snr(self.received_w_per_lx * e, self.noise), e, self.masks)
         return region_metrics(self.snr(p), self.illuminance(p), self.masks)
 

@@ -221,6 +221,7 @@ def solve_grid(
     max_iter: int = 100,
     per_side: int | None = None,
     soft: set[str] | frozenset[str] | None = None,
+    work: dict | None = None,
 ) -> GridResult:
     """Solve a :class:`GridProblem` exactly on its full grid by constraint generation.
 
@@ -242,6 +243,10 @@ def solve_grid(
         each LED cluster (rows grouped by dominant LED), the most violated clusters first.
     max_iter : int
         Iteration cap; reaching it raises :class:`isci.errors.SolverError`.
+    work : dict, optional
+        Starting working set ``{(block, side): row indices}`` (e.g. the final working set of a
+        related problem over the same blocks; issue 13); default :func:`initial_rows`. Any start
+        gives the same optimum: the loop only stops when no row of the full grid is violated.
 
     Returns
     -------
@@ -252,7 +257,10 @@ def solve_grid(
     t0 = time.perf_counter()
     M = problem.M
     batch = batch if batch is not None else max(M, 8)
-    work = initial_rows(problem, per_side)
+    if work is None:
+        work = initial_rows(problem, per_side)
+    else:
+        work = {k: np.unique(np.asarray(v, dtype=int)) for k, v in work.items()}
     s_max = _slack_cap(problem) if slack else 0.0
     inc: HighsIncremental | None = None
     x_prev = None

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import SolverError
-from .constraint_generation import max_violation, solve_grid
+from .constraint_generation import GridResult, max_violation, solve_grid
 from .diagnosis import diagnose, violation_report
 from .problems import (GridProblem, RowBlock, enhanced_problem, snr_per_watt, uniformity_problem, variance_matrix,
                        variance_matrix_rows)
@@ -138,13 +138,14 @@ def _check(problem: GridProblem, p: np.ndarray, allowed: float, tol: float, what
     return v
 
 
-def _solve_chain(problem: GridProblem, backend: str, tol: float, what: str):
-    """Constraint generation with ``backend`` ("auto": DAQP, then HiGHS if DAQP fails), verified."""
+def _solve_chain(problem: GridProblem, backend: str, tol: float, what: str, work: dict | None = None):
+    """Constraint generation with ``backend`` ("auto": DAQP, then HiGHS if DAQP fails), verified
+    (``work``: the starting working set, see :func:`solve_grid`)."""
     chain = AUTO_CHAIN if backend == "auto" else (backend,)
     err: Exception | None = None
     for k, b in enumerate(chain):
         try:
-            r = solve_grid(problem, b)
+            r = solve_grid(problem, b, work=work)
             if r.status == "optimal":
                 _check(problem, r.p, 0.0, tol, what, b)
             elif k + 1 < len(chain):
@@ -155,8 +156,28 @@ def _solve_chain(problem: GridProblem, backend: str, tol: float, what: str):
     raise err  # type: ignore[misc]
 
 
+def infeasible_alone(problem: GridProblem, tol: float = DEFAULT_TOL) -> bool:
+    """True when some row misses its bound by more than ``tol`` (relative) at *every* admissible p.
+
+    Every per-watt matrix is element-wise non-negative (Eqs. 1-3), so ``A_l p`` is
+    non-decreasing in each power: a lower row is best at ``p = p_hi``, an upper row at
+    ``p = p_lo`` (:mod:`isci.optimize.diagnosis`). One product per side decides it (two with
+    the shared, memoised products of :func:`isci.physics.channel.matvec_cached`), instead of a
+    restricted solve whose infeasibility a second back-end then confirms. A row missed by more
+    than ``tol`` can never pass the full-grid check of a solver's answer either, so the status
+    is the one the solvers would give."""
+    for b in problem.blocks:
+        if b.n == 0 or b.factor < 0 or (b.rows is None and b.A.size and float(np.min(b.A)) < 0):
+            continue
+        if b.lo is not None and float(np.min(b.matvec(problem.p_hi))) < b.lo - tol * b.scale("lo"):
+            return True
+        if b.hi is not None and float(np.max(b.matvec(problem.p_lo))) > b.hi + tol * b.scale("hi"):
+            return True
+    return False
+
+
 def solve_problem(problem: GridProblem, mode: str, backend: str = "auto", tol: float = DEFAULT_TOL, noise=None,
-                  region: str = "", lp_backend: str = DIAGNOSIS_LP_BACKEND) -> ModeResult:
+                  region: str = "", lp_backend: str = DIAGNOSIS_LP_BACKEND, warm: bool = True) -> ModeResult:
     """Solve one mode's :class:`GridProblem`, verify it, and diagnose / fall back if infeasible.
 
     Parameters
@@ -175,9 +196,19 @@ def solve_problem(problem: GridProblem, mode: str, backend: str = "auto", tol: f
         Region name for messages.
     lp_backend : str
         Back-end of the diagnosis and minimum-violation LPs.
+    warm : bool
+        Issue 13 (less work, the same answer): a problem that :func:`infeasible_alone` proves
+        infeasible is not handed to the solvers, and the fallback's relaxed problem starts from
+        the minimum-violation LP's final working set (the rows that bind there) instead of
+        :func:`isci.optimize.constraint_generation.initial_rows`. ``False``: the former path
+        (every solve from the initial rows), the reference of ``tests/test_core_speed.py``.
     """
     t0 = time.perf_counter()
-    r, used = _solve_chain(problem, backend, tol, f"{mode} solution")  # verified on the full grid
+    if warm and infeasible_alone(problem, tol):
+        r, used = GridResult("infeasible", None, 0.0, None, 0, 0, 0.0, backend, None,
+                             "a row misses its bound at the extreme powers"), backend
+    else:
+        r, used = _solve_chain(problem, backend, tol, f"{mode} solution")  # verified on the full grid
     if r.status == "optimal":
         v = max_violation(problem, r.p)
         return ModeResult(mode, "optimal", r.p, float(r.p.sum()), v, time.perf_counter() - t0, None, False,
@@ -191,7 +222,7 @@ def solve_problem(problem: GridProblem, mode: str, backend: str = "auto", tol: f
         raise SolverError(f"{used} reported the {mode} problem infeasible, but the minimum-violation LP "
                           f"found powers meeting every row (largest relative violation {s_star:.2g})")
     relaxed = problem.relaxed(s_star * (1.0 + 1e-6) + 1e-9)
-    r2, used = _solve_chain(relaxed, backend, tol, f"{mode} fallback")
+    r2, used = _solve_chain(relaxed, backend, tol, f"{mode} fallback", s_res.working_set if warm else None)
     p = r2.p if r2.status == "optimal" else s_res.p
     v = _check(problem, p, s_star, 10 * tol + 2e-6 * s_star, f"{mode} fallback", used)
     diag["fallback"] = {
@@ -246,6 +277,20 @@ def _gain_rows(system, mask) -> np.ndarray:
     """``system.gain[mask]`` without materialising the System's full gain when it can (issue 13)."""
     f = getattr(system, "gain_rows", None)
     return f(mask) if f is not None else system.gain[mask]
+
+
+def _gain_block(system, mask):
+    """The gain rows of ``mask``: a copy when small (``COPY_LIMIT_BYTES``), else a
+    :class:`RowBlock` referencing the System's matrix by row indices (``kappa E`` when the gain
+    is proportional to the illuminance), so no (L_I, M) gain copy is formed (issue 13)."""
+    if not _large(system, mask):
+        return _gain_rows(system, mask)
+    rows = np.flatnonzero(mask)
+    z = np.zeros((0, 2))
+    kappa = getattr(system, "received_w_per_lx", None)
+    if kappa is not None:
+        return RowBlock("snr", system.illum_per_w, None, None, z, "W", rows=rows, factor=float(kappa))
+    return RowBlock("snr", system.gain, None, None, z, "W", rows=rows)
 
 
 def _large(system, mask) -> bool:
@@ -402,8 +447,8 @@ def uniformity_snr_db(system, qp: ModeResult, problem: GridProblem | None = None
     problem = system_problems(system)["uniformity"] if problem is None else problem
     I = system.masks["receiving"]
     base = system.baseline_powers()
-    ref = minimise_snr_db_variance(problem, _gain_rows(system, I), system.noise, {"qp": qp.powers_w, "baseline": base},
-                                   backend)
+    ref = minimise_snr_db_variance(problem, _gain_block(system, I), system.noise,
+                                   {"qp": qp.powers_w, "baseline": base}, backend)
     # final choice on the reported metric itself (guards against round-off in the comparison)
     cands = {"qp": qp.powers_w, "scp": ref.p}
     if ref.starts.get("baseline", {}).get("feasible"):
@@ -439,7 +484,8 @@ def uniformity_snr_db(system, qp: ModeResult, problem: GridProblem | None = None
 
 
 def solve_modes(system, qp_backend: str = DEFAULT_QP_BACKEND, lp_backend: str = DEFAULT_LP_BACKEND,
-                tol: float = DEFAULT_TOL, uniformity_objective: str | None = None) -> dict[str, ModeResult]:
+                tol: float = DEFAULT_TOL, uniformity_objective: str | None = None,
+                warm: bool = True) -> dict[str, ModeResult]:
     """Solve the three modes of a :class:`isci.system.System`.
 
     Parameters
@@ -448,6 +494,8 @@ def solve_modes(system, qp_backend: str = DEFAULT_QP_BACKEND, lp_backend: str = 
         ``"snr_db_variance"`` (:func:`uniformity_snr_db`, the default of the scenario field
         ``modes.uniformity_objective``) or ``"linear_snr_variance"`` (the paper's QP alone);
         default: the scenario's field.
+    warm : bool
+        See :func:`solve_problem` (False: the former path, for reference tests).
 
     Returns
     -------
@@ -460,14 +508,15 @@ def solve_modes(system, qp_backend: str = DEFAULT_QP_BACKEND, lp_backend: str = 
     if obj not in UNIFORMITY_OBJECTIVES:
         raise ValueError(f"uniformity_objective must be one of {UNIFORMITY_OBJECTIVES}, got {obj!r}")
     probs = system_problems(system)
-    uni = solve_problem(probs["uniformity"], "uniformity", qp_backend, tol, system.noise, "the receiving plane")
+    uni = solve_problem(probs["uniformity"], "uniformity", qp_backend, tol, system.noise, "the receiving plane",
+                        warm=warm)
     if obj == "snr_db_variance":
         uni = uniformity_snr_db(system, uni, probs["uniformity"], qp_backend, tol)
     return {
         "no_user": solve_no_user(system.n_leds, system.scenario.leds.p_min_w),
         "uniformity": uni,
         "enhanced": solve_problem(probs["enhanced"], "enhanced", lp_backend, tol, system.noise,
-                                  "the activity area"),
+                                  "the activity area", warm=warm),
     }
 
 

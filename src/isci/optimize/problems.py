@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..physics.channel import matvec_cached
 from ..physics.noise import Q_E, NoiseParams
 
 __all__ = [
@@ -44,17 +45,12 @@ FAMILY_POWER = "power"
 _CHUNK = 8192  # rows per chunk in variance_matrix: 8192 x M doubles at a time
 
 
-_MATVEC: list = []  # [(weakref to A, p bytes, A @ p)]: the last full product
-_DOMINANT: list = []  # [(weakref to A, weakref to rows, dominant column per row)]
+_DOMINANT: list = []  # [(weakref to A, dominant column of every row of A)]
 
 
 def _full_matvec(A: np.ndarray, p: np.ndarray) -> np.ndarray:
-    pb = np.asarray(p, dtype=float).tobytes()
-    if _MATVEC and _MATVEC[0][0]() is A and _MATVEC[0][1] == pb:
-        return _MATVEC[0][2]
-    v = A @ p
-    _MATVEC[:] = [(weakref.ref(A), pb, v)]
-    return v
+    """``A @ p`` over all of A's rows, memoised for the last few ``p`` (:func:`matvec_cached`)."""
+    return matvec_cached(A, p)
 
 
 @dataclass
@@ -100,10 +96,9 @@ class RowBlock:
         by the matrix's identity and p), so blocks sharing a matrix (the enhanced mode's
         illuminance and ``kappa E`` SNR rows) cost one product per power vector.
         """
-        if self.rows is None:
-            v = self.A @ p
-        else:
-            v = _full_matvec(self.A, p)[self.rows]
+        v = _full_matvec(self.A, p)
+        if self.rows is not None:
+            v = v[self.rows]
         if self.factor != 1.0:
             v = v * self.factor
         return v
@@ -114,16 +109,20 @@ class RowBlock:
         return R * self.factor if self.factor != 1.0 else R
 
     def dominant(self, chunk: int = 1 << 14) -> np.ndarray:
-        """Index of the column (LED) contributing most to each row, (n,) (``factor > 0``)."""
+        """Index of the column (LED) contributing most to each row, (n,) (``factor > 0``).
+
+        With ``rows``, the dominant column of every row of A is computed once per matrix (in
+        contiguous row chunks, no gathered copies) and kept, so blocks over different regions of
+        the same System matrix (I and W) share one pass over it."""
         if self.rows is None:
             return np.argmax(self.A, axis=1) if self.A.shape[0] else np.zeros(0, dtype=int)
-        if _DOMINANT and _DOMINANT[0][0]() is self.A and _DOMINANT[0][1]() is self.rows:
-            return _DOMINANT[0][2]
-        out = np.empty(len(self.rows), dtype=np.intp)
-        for a in range(0, len(self.rows), chunk):
-            out[a:a + chunk] = np.argmax(self.A[self.rows[a:a + chunk]], axis=1)
-        _DOMINANT[:] = [(weakref.ref(self.A), weakref.ref(self.rows), out)]
-        return out
+        if not (_DOMINANT and _DOMINANT[0][0]() is self.A):
+            A = self.A
+            out = np.empty(A.shape[0], dtype=np.intp)
+            for a in range(0, A.shape[0], chunk):
+                out[a:a + chunk] = np.argmax(A[a:a + chunk], axis=1)
+            _DOMINANT[:] = [(weakref.ref(A), out)]
+        return _DOMINANT[0][1][self.rows]
 
     def family(self, side: str) -> str:
         if self.name == "snr":
@@ -208,15 +207,16 @@ def variance_matrix(A: np.ndarray, chunk: int = _CHUNK) -> np.ndarray:
 def variance_matrix_rows(A: np.ndarray, rows: np.ndarray, factor: float = 1.0, chunk: int = _CHUNK) -> np.ndarray:
     """:func:`variance_matrix` of ``factor * A[rows]`` without copying the (len(rows), M) slice.
 
-    Same chunks and arithmetic as ``variance_matrix(factor * A[rows])`` (the row chunks are
-    gathered one at a time: ``chunk x M`` doubles of extra memory).
+    Same chunks as ``variance_matrix(factor * A[rows])`` (the row chunks are gathered one at a
+    time: ``chunk x M`` doubles of extra memory); the column means by one transposed product
+    ``factor A^T 1_rows / L`` with the whole matrix (no gathered pass; the same sums in another
+    order, issue 13).
     """
     rows = np.asarray(rows)
     L, M = len(rows), A.shape[1]
-    mu = np.zeros(M)
-    for s in range(0, L, chunk):
-        mu += (A[rows[s:s + chunk]] * factor).sum(axis=0)
-    mu /= L
+    ones = np.zeros(A.shape[0])
+    np.add.at(ones, rows, 1.0)
+    mu = factor * (A.T @ ones) / L
     Q = np.zeros((M, M))
     for s in range(0, L, chunk):
         D = A[rows[s:s + chunk]] * factor

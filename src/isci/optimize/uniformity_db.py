@@ -42,8 +42,10 @@ reported improvement over the baseline is then >= 0). Every iterate meets every 
 of the full grid (constraint generation adds every row violated by more than 1e-9 relative),
 and the end point is re-checked on the full grid by the caller.
 
-Sizes: per iteration one (L_I, M) Jacobian and an M x M ``Q_J`` (``L_I M^2`` flops: 0.34 MFlop for
-the paper's 5,275 x 8, 1.3 GFlop for the 59,124 x 150 office benchmark).
+Sizes: per iteration an M x M ``Q_J`` (``L_I M^2`` flops: 0.34 MFlop for the paper's 5,275 x 8,
+1.3 GFlop for the 59,124 x 150 office benchmark, 40 GFlop for the 247,000 x 400 floor of
+issue 13), accumulated over row chunks of the Jacobian ``J = diag(w) H`` (8,192 x M doubles at a
+time; the (L_I, M) Jacobian is never formed), and one product ``H p`` per trial point.
 """
 
 from __future__ import annotations
@@ -56,7 +58,7 @@ import numpy as np
 from ..errors import SolverError
 from ..physics.noise import NoiseParams, Q_E, constant_variance, snr
 from .constraint_generation import max_violation, solve_grid
-from .problems import GridProblem, variance_matrix
+from .problems import _CHUNK, GridProblem, RowBlock
 from .solvers import AUTO_CHAIN
 
 __all__ = ["UNIFORMITY_OBJECTIVES", "DEFAULT_UNIFORMITY_OBJECTIVE", "snr_db_and_jacobian", "snr_db_variance",
@@ -102,10 +104,62 @@ def snr_db_and_jacobian(H: np.ndarray, p: np.ndarray, noise: NoiseParams) -> tup
     return g, (_DB * dlog)[:, None] * H
 
 
-def snr_db_variance(H: np.ndarray, p: np.ndarray, noise: NoiseParams) -> float:
+def _db_weights(pr: np.ndarray, noise: NoiseParams) -> tuple[np.ndarray, np.ndarray]:
+    """``g = 10 log10 Lambda(P_r)`` (dB) and ``w = (10 / ln 10) dln Lambda / dP_r`` (dB/W) at
+    received powers ``pr`` (L,): the Jacobian of :func:`snr_db_and_jacobian` is ``w[:, None] H``."""
+    with np.errstate(divide="ignore"):
+        g = 10.0 * np.log10(snr(pr, noise))
+        if noise.model == "shot-limited":
+            dlog = 1.0 / pr
+        else:
+            a = 2.0 * Q_E * noise.responsivity_a_per_w * noise.bandwidth_hz
+            dlog = 2.0 / pr - a / (a * pr + constant_variance(noise, "full"))
+    return g, _DB * dlog
+
+
+def _as_block(H) -> RowBlock:
+    """An (L, M) gain matrix, or a :class:`RowBlock` (rows of a System matrix times a factor:
+    ``kappa E[I]`` without the (L_I, M) copy, issue 13), as a block."""
+    if isinstance(H, RowBlock):
+        return H
+    H = np.asarray(H, dtype=float)
+    return RowBlock("snr", H, None, None, np.zeros((0, 2)), "W")
+
+
+def _block_rows_transpose_matvec(hb: RowBlock, w: np.ndarray) -> np.ndarray:
+    """``(factor A[rows])^T w``, (M,), by one transposed product with the whole matrix (zeros
+    outside ``rows``: no gathered copy)."""
+    if hb.rows is None:
+        return hb.factor * (hb.A.T @ w)
+    wf = np.zeros(hb.A.shape[0])
+    wf[hb.rows] = w
+    return hb.factor * (hb.A.T @ wf)
+
+
+def _gauss_newton_model(hb: RowBlock, w: np.ndarray, gc: np.ndarray, chunk: int = _CHUNK):
+    """``Q_J = variance_matrix(J)`` and ``b = J_c^T gc / L`` of ``J = w[:, None] H`` (H the
+    block's rows), accumulated over row chunks: ``chunk x M`` doubles of extra memory instead of
+    the (L, M) Jacobian and its centred copy (issue 13; the same sums in another order)."""
+    L, M = hb.n, hb.A.shape[1]
+    mu = _block_rows_transpose_matvec(hb, w) / L  # column means of J
+    QJ = np.zeros((M, M))
+    bsum = np.zeros(M)
+    for a in range(0, L, chunk):
+        idx = np.arange(a, min(a + chunk, L))
+        D = hb.take(idx)
+        D *= w[idx, None]
+        D -= mu
+        QJ += D.T @ D
+        bsum += D.T @ gc[idx]
+    QJ /= L
+    return 0.5 * (QJ + QJ.T), bsum / L
+
+
+def snr_db_variance(H, p: np.ndarray, noise: NoiseParams) -> float:
     """Population variance over the rows of ``H`` of the SNR in dB at powers ``p``, dB^2
-    (``inf`` when some point receives no light)."""
-    pr = np.asarray(H, dtype=float) @ np.asarray(p, dtype=float)
+    (``inf`` when some point receives no light). ``H``: an (L, M) gain matrix or a
+    :class:`RowBlock` of one."""
+    pr = _as_block(H).matvec(np.asarray(p, dtype=float))
     if not np.all(pr > 0):
         return float("inf")
     return float(np.var(10.0 * np.log10(snr(pr, noise))))
@@ -164,7 +218,7 @@ def _solve_sub(sub: GridProblem, backend: str):
     return None, chain[-1]
 
 
-def _scp(problem: GridProblem, H: np.ndarray, noise: NoiseParams, p0: np.ndarray, backend: str, ftol: float,
+def _scp(problem: GridProblem, H: RowBlock, noise: NoiseParams, p0: np.ndarray, backend: str, ftol: float,
          xtol: float, max_iter: int) -> dict:
     span = float(np.max(problem.p_hi - problem.p_lo))
     p = np.clip(np.asarray(p0, dtype=float), problem.p_lo, problem.p_hi)
@@ -179,11 +233,9 @@ def _scp(problem: GridProblem, H: np.ndarray, noise: NoiseParams, p0: np.ndarray
     M = problem.M
     for it in range(1, max_iter + 1):
         out["iterations"] = it
-        g, J = snr_db_and_jacobian(H, p, noise)
-        L = g.shape[0]
+        g, w = _db_weights(H.matvec(p), noise)  # J = w[:, None] H (snr_db_and_jacobian), never formed
         gc = g - g.mean()
-        QJ = variance_matrix(J)
-        b = (J - J.mean(axis=0)).T @ gc / L
+        QJ, b = _gauss_newton_model(H, w, gc)
         mu = 1e-9 * float(np.trace(QJ)) / M
         Q = QJ + mu * np.eye(M)
         c = 2.0 * b - 2.0 * (Q @ p)
@@ -233,8 +285,9 @@ def minimise_snr_db_variance(problem: GridProblem, H: np.ndarray, noise: NoisePa
     problem : GridProblem
         The uniformity problem (its illuminance rows over I and power bounds are the constraints;
         its objective is ignored).
-    H : ndarray, shape (L_I, M)
-        LOS gain at the points of I (the same points, in any order, as the rows of ``problem``).
+    H : ndarray, shape (L_I, M), or RowBlock
+        LOS gain at the points of I (the same points, in any order, as the rows of ``problem``);
+        a :class:`RowBlock` ``factor A[rows]`` references a System matrix without a copy.
     noise : NoiseParams
         The SNR model of the reported metric.
     starts : dict
@@ -251,6 +304,7 @@ def minimise_snr_db_variance(problem: GridProblem, H: np.ndarray, noise: NoisePa
         The best end point over the feasible starts (``value_db2`` <= the value of every feasible start).
     """
     runs, info = {}, {}
+    H = _as_block(H)
     for label, p0 in starts.items():
         p0 = np.asarray(p0, dtype=float)
         if max_violation(problem, p0) > feas_tol:

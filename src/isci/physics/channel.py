@@ -11,14 +11,21 @@ power is ``P_r = H @ P_t`` (W).
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from .lambertian import concentrator_gain
 
-__all__ = ["geometry_cosines", "los_gain", "lambertian_factor", "lambertian_factor_grid", "los_constant"]
+__all__ = ["geometry_cosines", "los_gain", "lambertian_factor", "lambertian_factor_grid", "los_constant",
+           "matvec_cached"]
 
 #: elements per block of :func:`lambertian_factor` (rows x emitters): ~1 MB float64 temporaries
 _BLOCK_ELEMS = 1 << 17
+
+#: entries of :func:`matvec_cached` (each one (L,) float64 vector: 2 MB at 250,000 points)
+_MATVEC_ENTRIES = 8
+_MATVEC: list = []  # [(weakref to A, p bytes, A @ p)], most recent first
 
 _DOWN = (0.0, 0.0, -1.0)
 _UP = (0.0, 0.0, 1.0)
@@ -218,3 +225,29 @@ def los_gain(tx_xyz, rx_xyz, m, area_m2, fov_rad, n, filter_gain=1.0, tx_normal=
 def los_constant(m, area_m2, fov_rad, n, filter_gain=1.0) -> float:
     """``(m+1) A T_s g / (2 pi)`` of Eq. 1 (g of Eq. 2): ``H = los_constant * lambertian_factor``, m^2."""
     return float((m + 1.0) * area_m2 * filter_gain * concentrator_gain(n, fov_rad) / (2.0 * np.pi))
+
+
+def matvec_cached(A: np.ndarray, p) -> np.ndarray:
+    """``A @ p`` for a per-watt matrix ``A`` (L, M) and powers ``p`` (M,) W, memoised (issue 13).
+
+    A full product with an (L, M) channel or illuminance matrix reads all of it (800 MB on the
+    50 x 50 m floor at 0.1 m, memory-bound); the optimisation and the report ask for the same
+    few power vectors again and again (``p_min``, ``p_max``, the optimum: the checks, the
+    diagnosis, the region statistics). The last ``_MATVEC_ENTRIES`` products are kept, keyed
+    by the matrix's identity (a weak reference: a dead or different matrix never matches) and
+    the exact bytes of ``p``, so a hit returns the very same values. The matrices are never
+    modified after they are built (``System`` is immutable after construction). The result is
+    shared: callers must not modify it in place.
+    """
+    p = np.ascontiguousarray(p, dtype=float)
+    pb = p.tobytes()
+    for k, (ref, key, v) in enumerate(_MATVEC):
+        if ref() is A and key == pb:
+            if k:
+                _MATVEC.insert(0, _MATVEC.pop(k))
+            return v
+    v = A @ p
+    v.flags.writeable = False
+    _MATVEC.insert(0, (weakref.ref(A), pb, v))
+    del _MATVEC[_MATVEC_ENTRIES:]
+    return v
