@@ -266,3 +266,72 @@ def test_lattice_sums_for_elements_finer_than_the_patches(element_m):
     ref = patch_sum_gain(grid.xy, P, s.led_xyz, s.pd_xyz, sc.leds.m, u.reflectivity, se.area_m2, fov,
                          se.refractive_index**2 / math.sin(fov) ** 2, se.filter_gain)
     np.testing.assert_allclose(lat, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
+# ---------------------------------------------------------------------------- issue 13 must-hold 2: less work
+def _numbers_close(a, b, rtol, path=""):
+    """Every number of two report dicts equal to ``rtol`` relative (bookkeeping fields skipped)."""
+    skip = {"solve_s", "iterations", "rows", "backend", "scp_iterations", "scp_accepted_steps", "starts", "chosen"}
+    if isinstance(a, dict):
+        assert set(a) == set(b), path
+        for k in a:
+            if k not in skip:
+                _numbers_close(a[k], b[k], rtol, f"{path}.{k}")
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _numbers_close(x, y, rtol, f"{path}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float) and math.isfinite(a):
+        assert b == pytest.approx(a, rel=rtol, abs=1e-12), path
+    else:
+        assert a == b, path
+
+
+def _grid_leds(n, length_m):
+    step = length_m / n
+    return [[step * (i + 0.5), step * (j + 0.5)] for j in range(n) for i in range(n)]
+
+
+@pytest.mark.parametrize("over", [
+    # 36 LEDs on a 1.5 m grid: feasible modes and the SNR-dB refinement (chunked Gauss-Newton model)
+    {"leds.layout": "explicit", "leds.positions_m": _grid_leds(6, 9.0), "modes.uniformity_objective": "snr_db_variance"},
+    # 36 random LEDs: the uniformity QP feasible, the enhanced LP jointly infeasible (the diagnosis LPs)
+    {"leds.layout": "random", "leds.count": 36, "leds.seed": 3},
+    # stricter bounds: both modes infeasible alone (no solver; the fallback warm-started)
+    {"leds.layout": "random", "leds.count": 36, "leds.seed": 3, "modes.e_min_u": 1400.0, "modes.e_min_e": 3000.0,
+     "modes.e_max_e": 5000.0},
+])
+def test_large_floor_path_equals_the_former_path_on_float64_reference(monkeypatch, over):
+    """Must-hold 2: the path of the 50 x 50 m floor (row-index blocks, ``warm`` solve_problem,
+    16 coarse rows per side, memoised products, no (L, M) Jacobian) gives the whole
+    ``isci evaluate`` report of the former path -- dense first-principles float64 matrices,
+    copied region slices, every solve from ``max(2 M, 16)`` coarse rows, infeasibility proven by
+    the solvers -- to 1e-9 relative, on a 9 x 9 m floor with 36 LEDs (8,100 points) so that the
+    row counts differ (16 against 72 coarse rows)."""
+    import isci.optimize.modes as modes_mod
+    from isci.reporting.report import evaluate_report
+
+    sc = default_scenario().with_overrides({"room.length_m": 9.0, "room.width_m": 9.0,
+                                            "receiver.grid_spacing_m": 0.1, **over})
+    fast = System(sc)
+    monkeypatch.setattr(modes_mod, "COPY_LIMIT_BYTES", 0)  # force the large-floor path
+    rep_fast, res_fast = evaluate_report(fast)
+    assert fast._gain is None
+    monkeypatch.setattr(modes_mod, "COPY_LIMIT_BYTES", 1 << 60)  # reference: the former path on copies
+    ref = System(sc)
+    H, E = _reference_matrices(sc)
+    ref.gain, ref.illum_per_w, ref.received_w_per_lx = H, E, None
+    rep_ref, res_ref = evaluate_report(ref)
+    assert modes_mod.system_problems(fast)["uniformity"].meta["large"]
+    assert "large" not in modes_mod.system_problems(ref)["uniformity"].meta
+    _numbers_close(rep_ref, rep_fast, 1e-9)
+    if "modes.e_min_e" in over:
+        for name in ("uniformity", "enhanced"):
+            assert res_fast[name].status == "infeasible"
+            assert res_fast[name].diagnosis["conflict"] == "alone"
+            assert res_fast[name].iterations < res_ref[name].iterations  # the shortcuts ran
+    elif over["leds.layout"] == "random":
+        assert res_fast["enhanced"].diagnosis["conflict"] == "joint"
+    else:
+        assert rep_fast["modes"]["uniformity"]["status"] == "optimal"
+        assert rep_fast["modes"]["uniformity"]["refinement"]["scp_accepted_steps"] >= 1

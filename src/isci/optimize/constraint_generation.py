@@ -109,9 +109,14 @@ def initial_rows(problem: GridProblem, per_side: int | None = None) -> dict[tupl
 
     Per LED cluster (rows grouped by their dominant LED, :func:`dominant_led`) the row most
     binding at mid power ``(p_lo + p_hi) / 2`` (darkest for a lower bound, brightest for an
-    upper bound), plus a coarse sample of about ``per_side`` rows (default ``max(2 M, 16)``).
+    upper bound), plus a coarse sample of about ``per_side`` rows (default
+    ``problem.meta["per_side"]`` when set -- 16 for the row-index blocks of a large System,
+    issue 13: with 400 LEDs the former 800 coarse rows per side tripled every subproblem for a
+    few saved iterations -- else ``max(2 M, 16)``).
     """
     M = problem.M
+    if per_side is None:
+        per_side = problem.meta.get("per_side")
     k = per_side if per_side is not None else max(2 * M, 16)
     p_mid = 0.5 * (problem.p_lo + problem.p_hi)
     rows: dict[tuple[int, str], np.ndarray] = {}

@@ -177,7 +177,7 @@ def infeasible_alone(problem: GridProblem, tol: float = DEFAULT_TOL) -> bool:
 
 
 def solve_problem(problem: GridProblem, mode: str, backend: str = "auto", tol: float = DEFAULT_TOL, noise=None,
-                  region: str = "", lp_backend: str = DIAGNOSIS_LP_BACKEND, warm: bool = True) -> ModeResult:
+                  region: str = "", lp_backend: str = DIAGNOSIS_LP_BACKEND, warm: bool | None = None) -> ModeResult:
     """Solve one mode's :class:`GridProblem`, verify it, and diagnose / fall back if infeasible.
 
     Parameters
@@ -196,14 +196,18 @@ def solve_problem(problem: GridProblem, mode: str, backend: str = "auto", tol: f
         Region name for messages.
     lp_backend : str
         Back-end of the diagnosis and minimum-violation LPs.
-    warm : bool
+    warm : bool, optional
         Issue 13 (less work, the same answer): a problem that :func:`infeasible_alone` proves
         infeasible is not handed to the solvers, and the fallback's relaxed problem starts from
         the minimum-violation LP's final working set (the rows that bind there) instead of
         :func:`isci.optimize.constraint_generation.initial_rows`. ``False``: the former path
         (every solve from the initial rows), the reference of ``tests/test_core_speed.py``.
+        Default: ``problem.meta["large"]`` (the row-index blocks of a System above
+        ``COPY_LIMIT_BYTES``), so that every smaller problem keeps the former path exactly.
     """
     t0 = time.perf_counter()
+    if warm is None:
+        warm = bool(problem.meta.get("large", False))
     if warm and infeasible_alone(problem, tol):
         r, used = GridResult("infeasible", None, 0.0, None, 0, 0, 0.0, backend, None,
                              "a row misses its bound at the extreme powers"), backend
@@ -271,6 +275,10 @@ _PROBLEM_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 #: issue 13: a region slice larger than this is not copied; its block references the System's
 #: matrix by row indices (and the SNR rows ``H = kappa E`` reuse the illuminance matrix)
 COPY_LIMIT_BYTES = 64 * 2**20
+#: issue 13: the meta of such a large problem -- :func:`solve_problem` takes its ``warm`` path, and
+#: constraint generation starts from the per-cluster rows plus a 16-row coarse sample per side
+#: (:func:`isci.optimize.constraint_generation.initial_rows`) instead of ``2 M`` rows
+LARGE_META = {"large": True, "per_side": 16}
 
 
 def _gain_rows(system, mask) -> np.ndarray:
@@ -322,6 +330,7 @@ def uniformity_from_system(system) -> GridProblem:
     prob = uniformity_problem(np.zeros((0, E.shape[1])), np.zeros((0, E.shape[1])), md.e_min_u, md.e_max_u,
                               led.p_min_w, led.p_max_w)
     prob.blocks = [RowBlock("illuminance", E, float(md.e_min_u), float(md.e_max_u), system.xy[I], "lx", rows=rows)]
+    prob.meta.update(LARGE_META)
     kappa = getattr(system, "received_w_per_lx", None)
     prob.Q = (variance_matrix_rows(E, rows, c * kappa) if kappa is not None
               else c * c * variance_matrix_rows(system.gain, rows))
@@ -353,6 +362,7 @@ def enhanced_from_system(system) -> GridProblem:
            if kappa is not None else
            RowBlock("snr", system.gain, float(system.required_received_power_w), None, xy, "W", rows=rows))
     prob.blocks = [RowBlock("illuminance", E, float(md.e_min_e), float(md.e_max_e), xy, "lx", rows=rows), snr]
+    prob.meta.update(LARGE_META)
     return prob
 
 
@@ -485,7 +495,7 @@ def uniformity_snr_db(system, qp: ModeResult, problem: GridProblem | None = None
 
 def solve_modes(system, qp_backend: str = DEFAULT_QP_BACKEND, lp_backend: str = DEFAULT_LP_BACKEND,
                 tol: float = DEFAULT_TOL, uniformity_objective: str | None = None,
-                warm: bool = True) -> dict[str, ModeResult]:
+                warm: bool | None = None) -> dict[str, ModeResult]:
     """Solve the three modes of a :class:`isci.system.System`.
 
     Parameters
@@ -494,8 +504,8 @@ def solve_modes(system, qp_backend: str = DEFAULT_QP_BACKEND, lp_backend: str = 
         ``"snr_db_variance"`` (:func:`uniformity_snr_db`, the default of the scenario field
         ``modes.uniformity_objective``) or ``"linear_snr_variance"`` (the paper's QP alone);
         default: the scenario's field.
-    warm : bool
-        See :func:`solve_problem` (False: the former path, for reference tests).
+    warm : bool, optional
+        See :func:`solve_problem` (default: on for large problems only; False: the former path).
 
     Returns
     -------

@@ -23,8 +23,8 @@ __all__ = ["geometry_cosines", "los_gain", "lambertian_factor", "lambertian_fact
 #: elements per block of :func:`lambertian_factor` (rows x emitters): ~1 MB float64 temporaries
 _BLOCK_ELEMS = 1 << 17
 
-#: entries of :func:`matvec_cached` (each one (L,) float64 vector: 2 MB at 250,000 points)
-_MATVEC_ENTRIES = 8
+#: entries of :func:`matvec_cached` (each one (L,) float64 vector: 2 MB at 250,000 points, 32 MB in all)
+_MATVEC_ENTRIES = 16
 _MATVEC: list = []  # [(weakref to A, p bytes, A @ p)], most recent first
 
 _DOWN = (0.0, 0.0, -1.0)
