@@ -103,10 +103,19 @@ class RowBlock:
             v = v * self.factor
         return v
 
-    def take(self, idx) -> np.ndarray:
-        """Rows ``idx`` of the block (``factor A[rows[idx]]``), shape (len(idx), M)."""
-        R = self.A[idx if self.rows is None else self.rows[idx]]
-        return R * self.factor if self.factor != 1.0 else R
+    def take(self, idx, out: np.ndarray | None = None) -> np.ndarray:
+        """Rows ``idx`` of the block (``factor A[rows[idx]]``), shape (len(idx), M); written into
+        ``out`` (shape (len(idx), M)) when given (a reused chunk buffer)."""
+        ii = np.asarray(idx if self.rows is None else self.rows[idx])
+        if out is None:
+            R = self.A[ii]
+            return R * self.factor if self.factor != 1.0 else R
+        if ii.size and (int(ii.min()) < 0 or int(ii.max()) >= self.A.shape[0]):
+            raise IndexError(f"row indices must lie in [0, {self.A.shape[0]})")
+        R = np.take(self.A, ii, axis=0, out=out, mode="clip")  # valid indices; "clip" writes out unbuffered
+        if self.factor != 1.0:
+            R *= self.factor
+        return R
 
     def dominant(self, chunk: int = 1 << 14) -> np.ndarray:
         """Index of the column (LED) contributing most to each row, (n,) (``factor > 0``).
@@ -214,12 +223,17 @@ def variance_matrix_rows(A: np.ndarray, rows: np.ndarray, factor: float = 1.0, c
     """
     rows = np.asarray(rows)
     L, M = len(rows), A.shape[1]
+    if L and (int(rows.min()) < 0 or int(rows.max()) >= A.shape[0]):
+        raise IndexError(f"rows must index the {A.shape[0]} rows of A")
     ones = np.zeros(A.shape[0])
     np.add.at(ones, rows, 1.0)
     mu = factor * (A.T @ ones) / L
     Q = np.zeros((M, M))
+    buf = np.empty((min(chunk, L), M))  # one chunk buffer, reused (no fresh pages per chunk)
     for s in range(0, L, chunk):
-        D = A[rows[s:s + chunk]] * factor
+        D = np.take(A, rows[s:s + chunk], axis=0, out=buf[:min(chunk, L - s)], mode="clip")  # valid rows: no buffering
+        if factor != 1.0:
+            D *= factor
         D -= mu
         Q += D.T @ D
     Q /= L

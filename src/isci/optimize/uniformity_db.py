@@ -144,9 +144,10 @@ def _gauss_newton_model(hb: RowBlock, w: np.ndarray, gc: np.ndarray, chunk: int 
     mu = _block_rows_transpose_matvec(hb, w) / L  # column means of J
     QJ = np.zeros((M, M))
     bsum = np.zeros(M)
+    buf = np.empty((min(chunk, L), M))  # one chunk buffer, reused (no fresh pages per chunk)
     for a in range(0, L, chunk):
         idx = np.arange(a, min(a + chunk, L))
-        D = hb.take(idx)
+        D = hb.take(idx, out=buf[:idx.size])
         D *= w[idx, None]
         D -= mu
         QJ += D.T @ D
