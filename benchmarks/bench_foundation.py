@@ -8,7 +8,10 @@ Issue 13, must-hold 2: the whole ``isci evaluate`` (a fresh process: imports, Sy
 modes with diagnosis and fallback, JSON) on a 50 x 50 m floor with 400 random LEDs at a 0.1 m
 grid (``benchmarks/scenarios/floor_50m_random.toml``; such random layouts are infeasible, so the
 diagnosis path runs). Targets: <= 5 s wall and <= 1.5 GB peak resident memory (``ru_maxrss``
-of the child). The 1-minute load average is recorded beside it (the machine is shared).
+of the child). The child's CPU time (user + sys, ``ru_utime + ru_stime``) and the 1-minute load
+average are recorded beside it: on the shared machine the wall time mostly measures the other
+sessions, the CPU time the work (with ``OPENBLAS_NUM_THREADS=1`` it is also free of OpenBLAS
+threads spinning on a busy core, which under load made a 2-thread GEMM 5x slower than 1 thread).
 """
 
 from __future__ import annotations
@@ -37,16 +40,20 @@ def evaluate_floor_50m(path: Path = FLOOR_50M, key: str = "evaluate_50m_400led")
     children): run the random floor first.
     """
     with tempfile.TemporaryDirectory() as d:
-        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        load0 = float(os.getloadavg()[0])
         t0 = time.perf_counter()
         r = subprocess.run([sys.executable, "-m", "isci", "evaluate", str(path), "--json", f"{d}/r.json"],
                            capture_output=True, text=True)
         wall = time.perf_counter() - t0
-        peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    return {f"{key}_wall_s": wall, f"{key}_peak_mb": peak_kb / 1024.0,
-            f"{key}_peak_grew": peak_kb > before, f"{key}_exit": r.returncode,
+        ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    peak_kb = ru.ru_maxrss
+    cpu = (ru.ru_utime - ru0.ru_utime) + (ru.ru_stime - ru0.ru_stime)
+    return {f"{key}_wall_s": wall, f"{key}_cpu_s": cpu, f"{key}_peak_mb": peak_kb / 1024.0,
+            f"{key}_peak_grew": peak_kb > ru0.ru_maxrss, f"{key}_exit": r.returncode,
             f"{key}_target_s": 5.0, f"{key}_target_mb": 1536.0,
-            f"{key}_load_average_1min": float(os.getloadavg()[0])}
+            f"{key}_load_average_1min": max(load0, float(os.getloadavg()[0])),
+            f"{key}_openblas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "default")}
 
 
 def run() -> dict:
@@ -79,4 +86,9 @@ def run() -> dict:
 if __name__ == "__main__":  # pragma: no cover
     import json
 
-    print(json.dumps(evaluate_floor_50m() if "--floor" in sys.argv else run(), indent=2))
+    if "--floor" in sys.argv:  # the two 50 x 50 m floors only
+        out = evaluate_floor_50m()
+        out.update(evaluate_floor_50m(FLOOR_50M_GRID, "evaluate_50m_grid"))
+    else:
+        out = run()
+    print(json.dumps(out, indent=2))

@@ -39,15 +39,15 @@ _WORST = 5  # coordinates listed per failing family
 
 
 def _worst_xy(xy: np.ndarray, score: np.ndarray, idx: np.ndarray, k: int = _WORST) -> list:
-    """The ``k`` points of ``idx`` with the highest ``score``; scores within 1e-9 of the largest
-    one apart count as ties, listed in grid order (a fallback leaves many rows at the loosened
-    bound, whose order round-off would otherwise decide)."""
+    """The ``k`` points of ``idx`` with the highest ``score``; scores that agree to 1e-6 of the
+    largest one count as ties, listed in grid order (a fallback leaves many rows at the loosened
+    bound, whose order round-off and the solver's 1e-9 row tolerance would otherwise decide)."""
     if idx.size == 0:
         return []
     sc = score[idx]
     top = float(np.max(np.abs(sc)))
     if top > 0 and np.isfinite(top):
-        sc = np.round(sc / top, 9)
+        sc = np.round(sc / top, 6)
     order = idx[np.argsort(-sc, kind="stable")[:k]]
     return [[round(float(x), 4), round(float(y), 4)] for x, y in xy[order]]
 

@@ -204,12 +204,12 @@ class DbRefinement:
     backend: str = ""
 
 
-def _solve_sub(sub: GridProblem, backend: str):
+def _solve_sub(sub: GridProblem, backend: str, work: dict | None = None):
     chain = AUTO_CHAIN if backend == "auto" else (backend,)
     err: Exception | None = None
     for b in chain:
         try:
-            r = solve_grid(sub, b)
+            r = solve_grid(sub, b, work=work)
             if r.status == "optimal":
                 return r, b
         except SolverError as e:
@@ -230,6 +230,7 @@ def _scp(problem: GridProblem, H: RowBlock, noise: NoiseParams, p0: np.ndarray, 
         out["converged"] = span <= 0
         return out
     f = f0
+    work = None
     delta = 0.1 * span
     M = problem.M
     for it in range(1, max_iter + 1):
@@ -242,7 +243,9 @@ def _scp(problem: GridProblem, H: RowBlock, noise: NoiseParams, p0: np.ndarray, 
         c = 2.0 * b - 2.0 * (Q @ p)
         sub = replace(problem, p_lo=np.maximum(problem.p_lo, p - delta), p_hi=np.minimum(problem.p_hi, p + delta),
                       c=c, Q=Q)
-        r, used = _solve_sub(sub, backend)
+        # large problems (issue 13): start from the previous subproblem's rows (the same rows bind
+        # near p_k; the optimum of the strictly convex subproblem does not depend on the start)
+        r, used = _solve_sub(sub, backend, work if problem.meta.get("large") else None)
         out["backend"] = used
         if r is None:  # cannot happen (p is feasible for the subproblem); be conservative
             delta *= 0.25
@@ -251,6 +254,7 @@ def _scp(problem: GridProblem, H: RowBlock, noise: NoiseParams, p0: np.ndarray, 
                 break
             continue
         out["rows"] = max(out["rows"], r.rows)
+        work = r.working_set
         d = r.p - p
         pred = -(2.0 * float(b @ d) + float(d @ QJ @ d))
         if pred <= ftol * f:
