@@ -335,3 +335,27 @@ def test_large_floor_path_equals_the_former_path_on_float64_reference(monkeypatc
     else:
         assert rep_fast["modes"]["uniformity"]["status"] == "optimal"
         assert rep_fast["modes"]["uniformity"]["refinement"]["scp_accepted_steps"] >= 1
+
+
+def test_matvec_cache_never_confuses_matrices_or_powers():
+    """``matvec_cached`` returns ``A @ p`` exactly: a hit only for the same (live) matrix object
+    and the same bytes of p; results are read-only; a dead matrix never matches a new one."""
+    from isci.physics import channel
+
+    rng = np.random.default_rng(7)
+    A, B = rng.random((50, 4)), rng.random((50, 4))
+    p = rng.random(4)
+    v = channel.matvec_cached(A, p)
+    np.testing.assert_array_equal(v, A @ p)
+    assert channel.matvec_cached(A, p.copy()) is v  # same matrix, same powers: the kept product
+    assert not v.flags.writeable
+    np.testing.assert_array_equal(channel.matvec_cached(B, p), B @ p)  # another matrix
+    q = p.copy()
+    q[0] = np.nextafter(q[0], 2.0)  # one ulp apart: recomputed
+    np.testing.assert_array_equal(channel.matvec_cached(A, q), A @ q)
+    for k in range(channel._MATVEC_ENTRIES + 2):  # eviction keeps the newest entries only
+        channel.matvec_cached(A, p + k)
+    assert len(channel._MATVEC) == channel._MATVEC_ENTRIES
+    del A
+    C = rng.random((50, 4))
+    np.testing.assert_array_equal(channel.matvec_cached(C, p), C @ p)
