@@ -359,3 +359,22 @@ def test_matvec_cache_never_confuses_matrices_or_powers():
     del A
     C = rng.random((50, 4))
     np.testing.assert_array_equal(channel.matvec_cached(C, p), C @ p)
+
+
+def test_two_thread_grid_kernel_is_bit_identical(monkeypatch):
+    """The two-thread fill of large matrices (``_THREADED_BYTES``, the 50 x 50 m floor) computes
+    every entry by the same operations as the one-thread loop: equal bit for bit, and equal to
+    the dense pair-vector reference to 2e-15."""
+    from isci.physics import channel
+
+    rng = np.random.default_rng(5)
+    tx = np.column_stack([rng.uniform(0, 6, 9), rng.uniform(0, 5, 9), np.full(9, 3.0)])
+    xs, ys = np.arange(0.05, 6, 0.1), np.arange(0.05, 5, 0.1)
+    one = channel.lambertian_factor_grid(tx, xs, ys, 0.85, 1.0)
+    monkeypatch.setattr(channel, "_THREADED_BYTES", 0)
+    monkeypatch.setattr(channel, "_BLOCK_ELEMS", 9 * len(xs) * 3)  # several blocks per half
+    two = channel.lambertian_factor_grid(tx, xs, ys, 0.85, 1.0)
+    assert np.array_equal(one, two)
+    gx, gy = np.meshgrid(xs, ys)
+    rx = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.85)])
+    np.testing.assert_allclose(two, _dense_factor(tx, rx, 1.0), rtol=2e-15)  # the separable d^2 (docs: <= 2e-15)

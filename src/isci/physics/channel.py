@@ -11,6 +11,8 @@ power is ``P_r = H @ P_t`` (W).
 
 from __future__ import annotations
 
+import os
+import threading
 import weakref
 
 import numpy as np
@@ -22,6 +24,8 @@ __all__ = ["geometry_cosines", "los_gain", "lambertian_factor", "lambertian_fact
 
 #: elements per block of :func:`lambertian_factor` (rows x emitters): ~1 MB float64 temporaries
 _BLOCK_ELEMS = 1 << 17
+#: matrices of at least this size are filled by two threads in :func:`lambertian_factor_grid`
+_THREADED_BYTES = 256 * 2**20
 
 #: entries of :func:`matvec_cached` (each one (L,) float64 vector: 2 MB at 250,000 points, 32 MB in all)
 _MATVEC_ENTRIES = 16
@@ -163,14 +167,31 @@ def lambertian_factor_grid(tx_xyz, xs, ys, rx_z, m, dtype=np.float64):
     out = np.empty((ny * nx, M), dtype=dtype)
     step = max(1, _BLOCK_ELEMS // max(nx * M, 1))
     view = out.reshape(ny, nx, M)
-    for a in range(0, ny, step):
-        d2 = dy2[a:a + step, None, :] + dx2[None, :, :]  # (b, nx, M)
-        if m == 1.0:
-            d2 *= d2
-            np.divide(num, d2, out=view[a:a + step])
-        else:
-            np.power(d2, -0.5 * (m + 3.0), out=d2)
-            np.multiply(num, d2, out=view[a:a + step])
+
+    def rows(a0: int, a1: int) -> None:
+        for a in range(a0, a1, step):
+            b = min(a + step, a1)
+            d2 = dy2[a:b, None, :] + dx2[None, :, :]  # (b - a, nx, M)
+            if m == 1.0:
+                d2 *= d2
+                np.divide(num, d2, out=view[a:b])
+            else:
+                np.power(d2, -0.5 * (m + 3.0), out=d2)
+                np.multiply(num, d2, out=view[a:b])
+
+    if out.nbytes >= _THREADED_BYTES and ny >= 2 * step and (os.cpu_count() or 1) >= 2:
+        # issue 13: two threads over the two halves of the grid rows (NumPy releases the GIL in the
+        # ufunc loops; the first touch of the fresh pages is shared too); every entry is computed
+        # by the same operations, so the matrix is bit-identical to the one-thread loop
+        half = (ny // 2 // step) * step
+        t = threading.Thread(target=rows, args=(half, ny))
+        t.start()
+        try:
+            rows(0, half)
+        finally:
+            t.join()
+    else:
+        rows(0, ny)
     return out
 
 
