@@ -109,9 +109,14 @@ def initial_rows(problem: GridProblem, per_side: int | None = None) -> dict[tupl
 
     Per LED cluster (rows grouped by their dominant LED, :func:`dominant_led`) the row most
     binding at mid power ``(p_lo + p_hi) / 2`` (darkest for a lower bound, brightest for an
-    upper bound), plus a coarse sample of about ``per_side`` rows (default ``max(2 M, 16)``).
+    upper bound), plus a coarse sample of about ``per_side`` rows (default
+    ``problem.meta["per_side"]`` when set -- 16 for the row-index blocks of a large System,
+    issue 13: with 400 LEDs the former 800 coarse rows per side tripled every subproblem for a
+    few saved iterations -- else ``max(2 M, 16)``).
     """
     M = problem.M
+    if per_side is None:
+        per_side = problem.meta.get("per_side")
     k = per_side if per_side is not None else max(2 * M, 16)
     p_mid = 0.5 * (problem.p_lo + problem.p_hi)
     rows: dict[tuple[int, str], np.ndarray] = {}
@@ -221,6 +226,7 @@ def solve_grid(
     max_iter: int = 100,
     per_side: int | None = None,
     soft: set[str] | frozenset[str] | None = None,
+    work: dict | None = None,
 ) -> GridResult:
     """Solve a :class:`GridProblem` exactly on its full grid by constraint generation.
 
@@ -242,6 +248,10 @@ def solve_grid(
         each LED cluster (rows grouped by dominant LED), the most violated clusters first.
     max_iter : int
         Iteration cap; reaching it raises :class:`isci.errors.SolverError`.
+    work : dict, optional
+        Starting working set ``{(block, side): row indices}`` (e.g. the final working set of a
+        related problem over the same blocks; issue 13); default :func:`initial_rows`. Any start
+        gives the same optimum: the loop only stops when no row of the full grid is violated.
 
     Returns
     -------
@@ -252,7 +262,10 @@ def solve_grid(
     t0 = time.perf_counter()
     M = problem.M
     batch = batch if batch is not None else max(M, 8)
-    work = initial_rows(problem, per_side)
+    if work is None:
+        work = initial_rows(problem, per_side)
+    else:
+        work = {k: np.unique(np.asarray(v, dtype=int)) for k, v in work.items()}
     s_max = _slack_cap(problem) if slack else 0.0
     inc: HighsIncremental | None = None
     x_prev = None

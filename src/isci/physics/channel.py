@@ -11,14 +11,25 @@ power is ``P_r = H @ P_t`` (W).
 
 from __future__ import annotations
 
+import os
+import threading
+import weakref
+
 import numpy as np
 
 from .lambertian import concentrator_gain
 
-__all__ = ["geometry_cosines", "los_gain", "lambertian_factor", "lambertian_factor_grid", "los_constant"]
+__all__ = ["geometry_cosines", "los_gain", "lambertian_factor", "lambertian_factor_grid", "los_constant",
+           "matvec_cached"]
 
 #: elements per block of :func:`lambertian_factor` (rows x emitters): ~1 MB float64 temporaries
 _BLOCK_ELEMS = 1 << 17
+#: matrices of at least this size are filled by two threads in :func:`lambertian_factor_grid`
+_THREADED_BYTES = 256 * 2**20
+
+#: entries of :func:`matvec_cached` (each one (L,) float64 vector: 2 MB at 250,000 points, 32 MB in all)
+_MATVEC_ENTRIES = 16
+_MATVEC: list = []  # [(weakref to A, p bytes, A @ p)], most recent first
 
 _DOWN = (0.0, 0.0, -1.0)
 _UP = (0.0, 0.0, 1.0)
@@ -156,14 +167,31 @@ def lambertian_factor_grid(tx_xyz, xs, ys, rx_z, m, dtype=np.float64):
     out = np.empty((ny * nx, M), dtype=dtype)
     step = max(1, _BLOCK_ELEMS // max(nx * M, 1))
     view = out.reshape(ny, nx, M)
-    for a in range(0, ny, step):
-        d2 = dy2[a:a + step, None, :] + dx2[None, :, :]  # (b, nx, M)
-        if m == 1.0:
-            d2 *= d2
-            np.divide(num, d2, out=view[a:a + step])
-        else:
-            np.power(d2, -0.5 * (m + 3.0), out=d2)
-            np.multiply(num, d2, out=view[a:a + step])
+
+    def rows(a0: int, a1: int) -> None:
+        for a in range(a0, a1, step):
+            b = min(a + step, a1)
+            d2 = dy2[a:b, None, :] + dx2[None, :, :]  # (b - a, nx, M)
+            if m == 1.0:
+                d2 *= d2
+                np.divide(num, d2, out=view[a:b])
+            else:
+                np.power(d2, -0.5 * (m + 3.0), out=d2)
+                np.multiply(num, d2, out=view[a:b])
+
+    if out.nbytes >= _THREADED_BYTES and ny >= 2 * step and (os.cpu_count() or 1) >= 2:
+        # issue 13: two threads over the two halves of the grid rows (NumPy releases the GIL in the
+        # ufunc loops; the first touch of the fresh pages is shared too); every entry is computed
+        # by the same operations, so the matrix is bit-identical to the one-thread loop
+        half = (ny // 2 // step) * step
+        t = threading.Thread(target=rows, args=(half, ny))
+        t.start()
+        try:
+            rows(0, half)
+        finally:
+            t.join()
+    else:
+        rows(0, ny)
     return out
 
 
@@ -218,3 +246,29 @@ def los_gain(tx_xyz, rx_xyz, m, area_m2, fov_rad, n, filter_gain=1.0, tx_normal=
 def los_constant(m, area_m2, fov_rad, n, filter_gain=1.0) -> float:
     """``(m+1) A T_s g / (2 pi)`` of Eq. 1 (g of Eq. 2): ``H = los_constant * lambertian_factor``, m^2."""
     return float((m + 1.0) * area_m2 * filter_gain * concentrator_gain(n, fov_rad) / (2.0 * np.pi))
+
+
+def matvec_cached(A: np.ndarray, p) -> np.ndarray:
+    """``A @ p`` for a per-watt matrix ``A`` (L, M) and powers ``p`` (M,) W, memoised (issue 13).
+
+    A full product with an (L, M) channel or illuminance matrix reads all of it (800 MB on the
+    50 x 50 m floor at 0.1 m, memory-bound); the optimisation and the report ask for the same
+    few power vectors again and again (``p_min``, ``p_max``, the optimum: the checks, the
+    diagnosis, the region statistics). The last ``_MATVEC_ENTRIES`` products are kept, keyed
+    by the matrix's identity (a weak reference: a dead or different matrix never matches) and
+    the exact bytes of ``p``, so a hit returns the very same values. The matrices are never
+    modified after they are built (``System`` is immutable after construction). The result is
+    shared: callers must not modify it in place.
+    """
+    p = np.ascontiguousarray(p, dtype=float)
+    pb = p.tobytes()
+    for k, (ref, key, v) in enumerate(_MATVEC):
+        if ref() is A and key == pb:
+            if k:
+                _MATVEC.insert(0, _MATVEC.pop(k))
+            return v
+    v = A @ p
+    v.flags.writeable = False
+    _MATVEC.insert(0, (weakref.ref(A), pb, v))
+    del _MATVEC[_MATVEC_ENTRIES:]
+    return v
