@@ -143,6 +143,22 @@ def personal_zone_problem(system, occupants_xy, vlc: bool | None = None) -> Grid
                        {"mode": "personal"})
 
 
+class _Rows:
+    """The rows of one personal-zone configuration that some power vector of the box can violate.
+
+    ``RL`` (sorted global row indices) with their lower bounds ``lo`` (lx) and matrix ``E``
+    (lx/W); ``RH`` (sorted, task-disc rows) with ``EH`` for the upper bound ``zone_max_lx``;
+    ``clL``/``clH`` their LED clusters. Every other row holds for every ``p`` in the box (see
+    :meth:`PersonalZones._rows`).
+    """
+
+    __slots__ = ("RL", "lo", "E", "clL", "RH", "EH", "clH")
+
+    def __init__(self, RL, lo, E, clL, RH, EH, clH):
+        self.RL, self.lo, self.E, self.clL = RL, lo, E, clL
+        self.RH, self.EH, self.clH = RH, EH, clH
+
+
 class PersonalZones:
     """Personal-zone powers for occupant positions, solved on demand and cached.
 
@@ -152,8 +168,11 @@ class PersonalZones:
     A new configuration is solved by constraint generation *warm-started* from the previous
     solve (``warm=True``): the working set starts with the rows binding at the previous
     optimum plus the rows most violated by the previous powers under the new zones; each
-    DAQP solve of the working set is checked against every receiving-plane row (one (L, M)
-    product, L = 10,000 rows x M = 8 at 0.05 m) and the most violated row of each LED
+    DAQP solve of the working set is checked against every receiving-plane row that some
+    power vector of the box can violate (:meth:`_rows`: the illuminance per LED watt is
+    non-negative, so a row whose bound the box's corner ``p_min`` already meets with a 1e-6
+    margin, or whose upper bound ``p_max`` cannot reach, holds for every admissible ``p``;
+    at 0.05 m about a third of the 10,000 rows remain) and the most violated row of each LED
     cluster plus the 16 most violated rows are added, until no row is violated by more than
     ``1e-9`` (relative). Infeasible zones get the cold path's fallback computed the same way
     (:meth:`_warm`).
@@ -163,6 +182,9 @@ class PersonalZones:
     iterations hands the configuration to :func:`isci.optimize.modes.solve_problem` (cold
     constraint generation, verification, diagnosis and minimum-violation fallback).
     """
+
+    #: relative margin by which the box corner must meet a row's bound for the row to be dropped
+    REDUNDANT_MARGIN = 1e-6
 
     def __init__(self, system, snap_m: float = 0.1, cache: int = 512, warm: bool = True):
         self.system = system
@@ -185,8 +207,25 @@ class PersonalZones:
         self._lv = (float(o.zone_task_lx), float(o.zone_surround_lx), float(o.zone_background_lx))
         self._hi_lx = float(o.zone_max_lx)
         self._vlc = bool(o.zone_vlc)
+        # illuminance of every row at the box corners p_min / p_max (lx); E >= 0 makes them the
+        # row's smallest / largest value over the box
+        self._nonneg = bool(np.all(self._E >= 0))
+        self._vmin = self._E @ self._p_lo
+        self._vmax = self._E @ self._p_hi
+        self._hi_rel = self._vmax > self._hi_lx * (1.0 - self.REDUNDANT_MARGIN)  # upper bound reachable
+        # the receiving plane as its grid (xy row-major over ys x xs): zones are computed in windows
+        xs, ys = np.asarray(system.xs, float), np.asarray(system.ys, float)
+        self._grid = None
+        if len(xs) * len(ys) == len(self._xy):
+            gx, gy = np.meshgrid(xs, ys)
+            if np.array_equal(gx.ravel(), self._xy[:, 0]) and np.array_equal(gy.ravel(), self._xy[:, 1]):
+                self._grid = (xs, ys)
+                rb = self._r + self._band
+                hx_m = xs[1] - xs[0] if len(xs) > 1 else np.inf
+                hy_m = ys[1] - ys[0] if len(ys) > 1 else np.inf
+                self._win = (min(len(xs), int(np.ceil(2 * rb / hx_m)) + 3), min(len(ys), int(np.ceil(2 * rb / hy_m)) + 3))
         self._prev_p: np.ndarray | None = None
-        self._prev_lo = np.zeros(0, dtype=int)
+        self._prev_lo = np.zeros(0, dtype=int)  # global row indices binding at the previous optimum
         self._prev_hi = np.zeros(0, dtype=int)
         self._prev_infeasible = False
 
@@ -211,7 +250,7 @@ class PersonalZones:
                 prob = personal_zone_problem(self.system, Xs)
                 res = solve_problem(prob, "personal", "auto", noise=self.system.noise, region="the personal zones")
                 if res.status == "optimal" and self.warm:
-                    self._remember(Xs, res.powers_w)
+                    self._remember(self._rows(Xs), res.powers_w)
         self._cache[key] = res
         if len(self._cache) > self.size:
             self._cache.popitem(last=False)
@@ -230,15 +269,72 @@ class PersonalZones:
         lo[task] = self._lv[0]
         return lo, task
 
-    def _remember(self, X, p, v=None, lo=None, task=None):
-        """Keep the rows binding at the optimum p of X as the next warm start."""
-        if lo is None:
+    def _rows(self, X) -> _Rows:
+        """The rows of the zones around X that some admissible power vector can violate.
+
+        With ``E >= 0`` (illuminance per LED watt), ``E_l p >= E_l p_min`` for every ``p`` of
+        the box: a lower-bound row with ``E_l p_min >= lo_l (1 + 1e-6)`` holds for every
+        admissible ``p`` (about 95 % of the 100 lx background rows, half of the 300 lx
+        surround rows in the paper room), and so does a task row's upper bound with
+        ``E_l p_max <= zone_max (1 - 1e-6)``. Dropping such rows leaves the LP, its optimum
+        and every row the constraint generation could add unchanged; the margin (far above
+        rounding, and above the 1e-7 of the binding-row test) keeps them out of the warm start too.
+
+        The squared distances are those of :func:`_dist2` (the same float operations per
+        point), computed only in each occupant's window of the grid (points within the band's
+        outer radius plus one cell); every point outside all windows is background.
+        """
+        m = self.REDUNDANT_MARGIN
+        if self._grid is None or not self._nonneg:
             lo, task = self._bounds(X)
-        if v is None:
-            v = self._E @ p
+            if self._nonneg:
+                RL = np.flatnonzero(self._vmin < lo * (1.0 + m))
+                RH = np.flatnonzero(task & self._hi_rel)
+            else:  # not expected for illuminance: keep every row
+                RL = np.arange(len(lo))
+                RH = np.flatnonzero(task)
+            lo = lo[RL]
+        else:
+            xs, ys = self._grid
+            nx, ny = len(xs), len(ys)
+            rb = self._r + self._band
+            X = np.asarray(X, float).reshape(-1, 2)
+            kx, ky = self._win
+            # fixed-size windows (the band's outer radius plus a cell each side), shifted inside the grid
+            i0 = np.clip(np.searchsorted(xs, X[:, 0] - rb) - 1, 0, nx - kx)
+            j0 = np.clip(np.searchsorted(ys, X[:, 1] - rb) - 1, 0, ny - ky)
+            t = np.take(xs, i0[:, None] + np.arange(kx)) - X[:, :1]
+            t *= t
+            u = np.take(ys, j0[:, None] + np.arange(ky)) - X[:, 1:]
+            u *= u
+            w = u[:, :, None] + t[:, None, :]  # (n, ky, kx) m^2: the same float operations as _dist2
+            d2 = np.full((ny, nx), np.inf)
+            for b in range(len(X)):
+                view = d2[j0[b]:j0[b] + ky, i0[b]:i0[b] + kx]
+                np.minimum(view, w[b], out=view)
+            d2 = d2.ravel()
+            lo = np.full(len(d2), self._lv[2])
+            lo[d2 <= rb**2] = self._lv[1]
+            task = d2 <= self._r**2
+            lo[task] = self._lv[0]
+            RL = np.flatnonzero(self._vmin < lo * (1.0 + m))
+            RH = np.flatnonzero(task & self._hi_rel)
+            lo = lo[RL]
+        cl, E = self._cl, self._E  # np.take: a row gather several times faster than E[RL]
+        return _Rows(RL, lo, np.take(E, RL, axis=0), np.take(cl, RL), RH, np.take(E, RH, axis=0), np.take(cl, RH))
+
+    def _remember(self, rw: _Rows, p, vL=None, vH=None, loosen: float = 0.0):
+        """Keep the rows binding at the optimum p (global indices) as the next warm start.
+
+        ``loosen``: the bounds of the LP p solves (a fallback's loosened bounds); a row is
+        binding within 1e-7 of its bound, so the rows violated at an infeasible
+        configuration's fallback are not carried over (only the binding ones).
+        """
+        if vL is None:
+            vL, vH = rw.E @ p, rw.EH @ p
         self._prev_p = p
-        self._prev_lo = np.flatnonzero(v <= lo * (1 + 1e-7))
-        self._prev_hi = np.flatnonzero(task & (v >= self._hi_lx * (1 - 1e-7)))
+        self._prev_lo = rw.RL[vL <= rw.lo * ((1.0 - loosen) * (1 + 1e-7))]
+        self._prev_hi = rw.RH[vH >= self._hi_lx * ((1.0 + loosen) * (1 - 1e-7))]
 
     def _warm(self, X) -> ModeResult | None:
         """Warm-started solve of the zones around X; None hands the configuration to the cold path.
@@ -255,23 +351,23 @@ class PersonalZones:
         import time
 
         t0 = time.perf_counter()
-        lo, task = self._bounds(X)
-        hi_rows = np.flatnonzero(task)
+        rw = self._rows(X)
         if not self._prev_infeasible:
-            got = self._cg(lo, hi_rows, 0.0, False)
+            got = self._cg(rw, 0.0, False)
             if got is None:
                 return None
             if got[0] == "optimal":
-                return self._done(X, lo, task, got, t0)
-        slack = self._cg(lo, hi_rows, 0.0, True)
+                return self._done(rw, got, t0)
+        slack = self._cg(rw, 0.0, True)
         if slack is None or slack[0] != "optimal":
             return None
         s_star, it_s, rows_s = slack[5], slack[2], slack[3]
         if s_star <= 1e-9:  # feasible after all (the previous configuration was not)
-            got = self._cg(lo, hi_rows, 0.0, False)
-            return None if got is None or got[0] != "optimal" else self._done(X, lo, task, got, t0)
+            got = self._cg(rw, 0.0, False)
+            return None if got is None or got[0] != "optimal" else self._done(rw, got, t0)
         # the loosened minimum-power LP starts from the rows of the minimum-violation optimum
-        got2 = self._cg_run(lo, hi_rows, s_star * (1.0 + 1e-6) + 1e-9, False, "daqp", slack[6], 1e-9, 30)
+        t_loose = s_star * (1.0 + 1e-6) + 1e-9
+        got2 = self._cg_run(rw, t_loose, False, "daqp", slack[6], 1e-9, 30)
         if got2 is None or got2[0] != "optimal":
             return None
         p, it, rows, worst = got2[1:5]
@@ -279,7 +375,7 @@ class PersonalZones:
             return None
         self.warm_solves += 1
         self._prev_infeasible = True
-        self._remember(X, p, self._E @ p, lo, task)
+        self._remember(rw, p, *got2[8], loosen=t_loose)
         diag = {"fallback": {"kind": "minimum-violation", "max_relative_violation": float(s_star),
                              "description": "power bounds held; the largest relative violation of the illuminance "
                                             "bounds minimised, then the total power over the bounds loosened by "
@@ -287,13 +383,13 @@ class PersonalZones:
         return ModeResult("personal", "infeasible", p, float(p.sum()), worst, time.perf_counter() - t0, diag, True,
                           float(p.sum()), "daqp", it_s + it, max(rows_s, rows))
 
-    def _done(self, X, lo, task, got, t0) -> ModeResult:
+    def _done(self, rw, got, t0) -> ModeResult:
         import time
 
         p, it, rows, worst = got[1:5]
         self.warm_solves += 1
         self._prev_infeasible = False
-        self._remember(X, p, self._E @ p, lo, task)
+        self._remember(rw, p, *got[8])
         return ModeResult("personal", "optimal", p, float(p.sum()), worst, time.perf_counter() - t0, None,
                           False, float(p.sum()), "daqp", it, rows)
 
@@ -306,63 +402,78 @@ class PersonalZones:
         b = bad[np.argpartition(-score[bad], top)[:top]]
         return np.union1d(a, b)
 
-    def _cg(self, lo, hi_rows, loosen: float, slack: bool, add_tol: float = 1e-9, max_iter: int = 30):
+    def _cg(self, rw, loosen: float, slack: bool, add_tol: float = 1e-9, max_iter: int = 30):
         """:meth:`_cg_run`; the minimum-violation LP first on DAQP, then polished on HiGHS from its working set."""
         if not slack:
-            return self._cg_run(lo, hi_rows, loosen, False, "daqp", None, add_tol, max_iter)
-        first = self._cg_run(lo, hi_rows, loosen, True, "daqp", None, add_tol, max_iter)
+            return self._cg_run(rw, loosen, False, "daqp", None, add_tol, max_iter)
+        first = self._cg_run(rw, loosen, True, "daqp", None, add_tol, max_iter)
         if first is not None and first[0] == "optimal" and first[7] <= 1e-10:
             return first  # DAQP's s certified within 1e-10 of the working set's optimum by its multipliers
         start = None if first is None or first[0] != "optimal" else first[6]
-        out = self._cg_run(lo, hi_rows, loosen, True, "highs", start, add_tol, max_iter)
+        out = self._cg_run(rw, loosen, True, "highs", start, add_tol, max_iter)
         if out is not None and first is not None and first[0] == "optimal":
             out = out[:2] + (first[2] + out[2],) + out[3:]
         return out
 
-    def _cg_run(self, lo, hi_rows, loosen: float, slack: bool, backend: str, start, add_tol: float,
+    def _cg_run(self, rw: _Rows, loosen: float, slack: bool, backend: str, start, add_tol: float,
                 max_iter: int):
-        """Constraint generation over the rows ``E p >= lo (1 - loosen)`` and, on ``hi_rows``,
+        """Constraint generation over the rows ``E p >= lo (1 - loosen)`` and, on the task rows,
         ``E p <= zone_max (1 + loosen)``; with ``slack`` the minimum-violation LP over (p, s).
 
-        Starts from ``start = (p, rows_lo, rows_hi)`` or the previous optimum's binding rows;
-        returns ``("optimal", p, iterations, rows, largest relative violation of the unloosened
-        rows, s, (p, rows_lo, rows_hi))``, ``("infeasible",)``, or None (solver error / no
+        Only the rows of ``rw`` (:meth:`_rows`) are checked; indices in the working sets are
+        positions in ``rw.RL`` / ``rw.RH``. Starts from ``start = (p, rows_lo, rows_hi)`` or
+        the previous optimum's binding rows; returns ``("optimal", p, iterations, rows,
+        largest relative violation of the unloosened rows, s, (p, rows_lo, rows_hi), gap,
+        (E p on rw.RL, E p on rw.RH))``, ``("infeasible",)``, or None (solver error / no
         convergence). ``backend`` "daqp" (warm primal start) or "highs" (one model, rows added:
         dual simplex warm start). The minimum-violation LP ends on HiGHS (an exact vertex, as
         the cold path): DAQP's proximal LP iterations can stop ~1e-5 above s*, which moves
         the loosened optimum.
-        """
-        from .solvers import DenseProblem, HighsIncremental, solve_dense
 
-        E, cl = self._E, self._cl
-        M = E.shape[1]
+        The DAQP rounds call ``daqp.solve`` directly with the arrays
+        :func:`isci.optimize.solvers.solve_dense` would pass it (rows normalised to bound 1,
+        lower-bound rows before upper-bound rows, infinite bounds as +-1e30, the same
+        settings and primal start), so each round costs the solver plus a few small array
+        operations (this loop runs 2-5 times per walking step).
+        """
+        from .solvers import DenseProblem, HighsIncremental
+
+        EL, lo, EH = rw.E, rw.lo, rw.EH
+        M = EL.shape[1]
         hx = self._hi_lx
         if start is not None:
             p, w_lo, w_hi = start
         elif self._prev_p is None:
             p = 0.5 * (self._p_lo + self._p_hi)
             w_lo, w_hi = np.zeros(0, dtype=int), np.zeros(0, dtype=int)
-        else:
+        else:  # the previous binding rows that are rows of this configuration, as positions in RL / RH
             p = self._prev_p
-            w_lo = self._prev_lo
-            w_hi = np.intersect1d(self._prev_hi, hi_rows, assume_unique=True)
+            w_lo = _positions(rw.RL, self._prev_lo)
+            w_hi = _positions(rw.RH, self._prev_hi)
         n = M + 1 if slack else M
         c = np.zeros(n)
         c[-1 if slack else slice(None)] = 1.0
         x_lo = np.append(self._p_lo, 0.0) if slack else self._p_lo
         if slack:
-            cap = max(1.0, float(np.max((E[hi_rows] @ self._p_lo - hx) / hx)) if hi_rows.size else 1.0)
+            cap = max(1.0, float(np.max((EH @ self._p_lo - hx) / hx)) if len(EH) else 1.0)
             x_hi = np.append(self._p_hi, 2.0 * cap + 1.0)
         else:
             x_hi = self._p_hi
+        nL, nH = len(lo), len(EH)
+        # row bounds by side (normalised rows): lower rows [1 - loosen, inf], upper rows [-inf, 1 + loosen]
+        lo_L, hi_H = np.full(nL, 1.0 - loosen), np.full(nH, 1.0 + loosen)
+        inf_L, ninf_H = np.full(nL, np.inf), np.full(nH, -np.inf)
+        big_L, nbig_H = np.full(nL, _BIG), np.full(nH, -_BIG)
 
         def rows(il, ih):
-            A = np.vstack([E[il] / lo[il, None], E[ih] / hx])
+            kl, kh = il.size, ih.size
+            A = np.empty((kl + kh, n))
+            np.divide(np.take(EL, il, axis=0), np.take(lo, il)[:, None], out=A[:kl, :M])
+            np.divide(np.take(EH, ih, axis=0), hx, out=A[kl:, :M])
             if slack:
-                A = np.hstack([A, np.concatenate([np.ones(il.size), -np.ones(ih.size)])[:, None]])
-            rlo = np.concatenate([np.full(il.size, 1.0 - loosen), np.full(ih.size, -np.inf)])
-            rhi = np.concatenate([np.full(il.size, np.inf), np.full(ih.size, 1.0 + loosen)])
-            return A, rlo, rhi
+                A[:kl, M] = 1.0
+                A[kl:, M] = -1.0
+            return A, np.concatenate((lo_L[:kl], ninf_H[:kh])), np.concatenate((inf_L[:kl], hi_H[:kh]))
 
         s = 0.0
         gap = np.inf
@@ -370,45 +481,140 @@ class PersonalZones:
         inc = None
         new_lo, new_hi = w_lo, w_hi
         w_lo, w_hi = np.zeros(0, dtype=int), np.zeros(0, dtype=int)
-        relh = np.full(len(lo), -np.inf)
-        in_lo = np.zeros(len(lo), bool)  # working-set membership
-        in_hi = np.zeros(len(lo), bool)
+        in_lo = np.zeros(nL, bool)  # working-set membership
+        in_hi = np.zeros(nH, bool)
         in_lo[new_lo] = True
         in_hi[new_hi] = True
+        p_lo, p_hi = self._p_lo, self._p_hi
+        H = np.zeros((n, n))
+        last = None  # (A, row_lo, row_hi, x, lam) of the last DAQP solve: its duality gap on return
+        if new_lo.size or new_hi.size:  # warm start: add the rows the start point violates before solving
+            vL = EL @ p
+            vH = EH @ p
+            rel_lo = (lo - vL) / lo
+            rel_hi = (vH - hx) / hx
+            thr = add_tol + loosen
+            bad_lo = np.flatnonzero(rel_lo > thr)
+            bad_hi = np.flatnonzero(rel_hi > thr)
+            add_lo = _pick(rel_lo, bad_lo[~in_lo[bad_lo]], rw.clL, M)
+            add_hi = _pick(rel_hi, bad_hi[~in_hi[bad_hi]], rw.clH, M)
+            in_lo[add_lo] = True
+            in_hi[add_hi] = True
+            new_lo = np.concatenate((new_lo, add_lo))
+            new_hi = np.concatenate((new_hi, add_hi))
         for it in range(0, max_iter + 1):
             if it > 0 or new_lo.size or new_hi.size:
-                w_lo = np.concatenate([w_lo, new_lo])
-                w_hi = np.concatenate([w_hi, new_hi])
+                w_lo = np.concatenate((w_lo, new_lo))
+                w_hi = np.concatenate((w_hi, new_hi))
+                A, rlo, rhi = rows(w_lo, w_hi)
                 if backend == "highs":
                     if inc is None:
-                        inc = HighsIncremental(DenseProblem(c, *rows(w_lo, w_hi), x_lo, x_hi, None))
+                        inc = HighsIncremental(DenseProblem(c, A, rlo, rhi, x_lo, x_hi, None))
                     else:
                         inc.add_rows(*rows(new_lo, new_hi))
                     out = inc.solve()
+                    if out.status == "infeasible" and not slack:
+                        return ("infeasible",)
+                    if out.status != "optimal":
+                        return None
+                    x = out.x
+                    lam = None
                 else:
-                    out = solve_dense(DenseProblem(c, *rows(w_lo, w_hi), x_lo, x_hi, None), "daqp",
-                                      x0=x_prev if x_prev is not None else (np.append(p, 0.0) if slack else p))
-                if out.status == "infeasible" and not slack:
-                    return ("infeasible",)
-                if out.status != "optimal":
-                    return None
-                x_prev = out.x
-                p = np.clip(out.x[:M], self._p_lo, self._p_hi)
-                s = float(out.x[M]) if slack else 0.0
-                gap = _duality_gap(c, *rows(w_lo, w_hi), x_lo, x_hi, out) if slack and backend == "daqp" else 0.0
-            v = E @ p
-            rel_lo = (lo - v) / lo
-            rel_hi = (v[hi_rows] - hx) / hx
+                    kl, kh = w_lo.size, w_hi.size
+                    bu = np.concatenate((x_hi, big_L[:kl], hi_H[:kh]))
+                    bl = np.concatenate((x_lo, lo_L[:kl], nbig_H[:kh]))
+                    x0 = x_prev if x_prev is not None else (np.append(p, 0.0) if slack else p)
+                    x, _, flag, info = _daqp().solve(H, c, A, bu, bl, np.zeros(n + kl + kh, dtype=np.int32),
+                                                     primal_tol=1e-9, iter_limit=100000, eps_prox=1e-2,
+                                                     primal_start=np.asarray(x0, dtype=float))
+                    if flag == -1 and not slack:
+                        return ("infeasible",)
+                    if flag not in (1, 2):
+                        return None
+                    x = np.asarray(x, dtype=float)
+                    lam = info.get("lam") if isinstance(info, dict) else None
+                x_prev = x
+                p = np.minimum(np.maximum(x[:M], p_lo), p_hi)
+                s = float(x[M]) if slack else 0.0
+                last = (A, rlo, rhi, x, lam) if slack and backend == "daqp" else None
+            vL = EL @ p
+            vH = EH @ p
+            rel_lo = (lo - vL) / lo
+            rel_hi = (vH - hx) / hx
             thr = add_tol + (s if slack else loosen)
             bad_lo = np.flatnonzero(rel_lo > thr)
-            bad_hi = hi_rows[rel_hi > thr]
+            bad_hi = np.flatnonzero(rel_hi > thr)
             if it > 0 and bad_lo.size == 0 and bad_hi.size == 0:
-                worst = max(float(rel_lo.max()), float(rel_hi.max()) if rel_hi.size else 0.0, 0.0)
-                return ("optimal", p, it, int(w_lo.size + w_hi.size), worst, s, (p, w_lo, w_hi), gap)
-            relh[hi_rows] = rel_hi
-            new_lo = self._pick(rel_lo, bad_lo[~in_lo[bad_lo]], cl, M)
-            new_hi = self._pick(relh, bad_hi[~in_hi[bad_hi]], cl, M)
-            relh[hi_rows] = -np.inf
+                worst = max(float(rel_lo.max()) if nL else 0.0, float(rel_hi.max()) if nH else 0.0, 0.0)
+                if last is not None:
+                    A, rlo, rhi, x, lam = last
+                    gap = _gap(c, A, rlo, rhi, x_lo, x_hi, x, None if lam is None else np.asarray(lam, dtype=float))
+                else:
+                    gap = 0.0
+                return ("optimal", p, it, int(w_lo.size + w_hi.size), worst, s, (p, w_lo, w_hi), gap, (vL, vH))
+            new_lo = _pick(rel_lo, bad_lo[~in_lo[bad_lo]], rw.clL, M)
+            new_hi = _pick(rel_hi, bad_hi[~in_hi[bad_hi]], rw.clH, M)
             in_lo[new_lo] = True
             in_hi[new_hi] = True
         return None
+
+
+_BIG = 1e30  # the finite stand-in for an infinite row bound that solvers._solve_daqp passes DAQP
+_DAQP = []
+
+
+def _daqp():
+    """The ``daqp`` module (imported on first use, as :mod:`isci.optimize.solvers` does)."""
+    if not _DAQP:
+        import daqp
+
+        _DAQP.append(daqp)
+    return _DAQP[0]
+
+
+def _gap(c, A, rlo, rhi, x_lo, x_hi, x, lam) -> float:
+    """:func:`_duality_gap` from the solution ``x`` and DAQP's multipliers ``lam`` (inf without them)."""
+    if lam is None:
+        return np.inf
+    n = len(c)
+    lo = np.concatenate([x_lo, rlo])
+    hi = np.concatenate([x_hi, rhi])
+    neg, pos = lam < 0, lam > 0
+    if np.any(neg & ~np.isfinite(lo)) or np.any(pos & ~np.isfinite(hi)):
+        return np.inf
+    r = c + lam[:n] + A.T @ lam[n:]
+    bound = -float(np.sum(lam[neg] * lo[neg]) + np.sum(lam[pos] * hi[pos]))
+    bound += float(np.sum(np.minimum(r * x_lo, r * x_hi)))
+    return max(float(c @ x) - bound, 0.0)
+
+
+def _pick(score, bad, cl, M, top: int = 16):
+    """Rows to add, sorted: the most violated row of each LED cluster and the ``top`` most violated overall.
+
+    ``bad`` (sorted row positions), ``cl`` (cluster of every row, ``0..M-1``). The rows
+    :meth:`PersonalZones._pick` returns (the union of :func:`_per_cluster_extreme` over all
+    clusters -- at most M <= max(M, 8) of them, so none is cut -- and the ``top``
+    argpartition), computed with two ``ufunc.at`` reductions instead of a sort.
+    """
+    if bad.size <= top:
+        return bad
+    sc = score[bad]
+    c = cl[bad]
+    best = np.full(M, -np.inf)
+    np.maximum.at(best, c, sc)
+    hit = np.flatnonzero(sc == best[c])  # positions reaching their cluster's best
+    if hit.size == 0:  # every score nan (not expected)
+        return PersonalZones._pick(score, bad, cl, M, top)
+    first = np.full(M, bad.size)
+    np.minimum.at(first, c[hit], hit)  # the first such position of each cluster
+    a = first[first < bad.size]
+    b = np.argpartition(-sc, top)[:top]
+    return bad[np.union1d(a, b)]  # bad is sorted: positions map monotonically to rows
+
+
+def _positions(sorted_rows: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Positions in ``sorted_rows`` of those ``rows`` it contains (in the order of ``rows``)."""
+    if rows.size == 0 or sorted_rows.size == 0:
+        return np.zeros(0, dtype=int)
+    k = np.minimum(np.searchsorted(sorted_rows, rows), sorted_rows.size - 1)
+    return k[sorted_rows[k] == rows]

@@ -444,20 +444,23 @@ class MultiLocalizer:
             return idx
         rows = np.arange(B)
         c = len(self._du) // 2
-        tot = S[idx].sum(axis=1)  # (B, F) running sum of the n occupants
+        tot = np.take(S, idx, axis=0).sum(axis=1)  # (B, F) running sum of the n occupants
         for _ in range(sweeps):
             moved = False
             for q in range(n):
-                P_other = tot - S[idx[:, q]]  # (B, F)
-                win = self._nbr[idx[:, q]]  # (B, W2)
-                d = m[:, None, :] - np.abs(P_other[:, None, :] + S[win])  # (B, W2, F)
-                L = np.einsum("bwf,bwf->bw", d, d) + self._inf_invalid[win]
+                P_other = tot - np.take(S, idx[:, q], axis=0)  # (B, F)
+                win = np.take(self._nbr, idx[:, q], axis=0)  # (B, W2)
+                d = np.take(S, win, axis=0)  # (B, W2, F); np.take: the gather of S[win], faster
+                np.add(P_other[:, None, :], d, out=d)
+                np.abs(d, out=d)
+                d = m[:, None, :] - d  # in m's dtype (float64 from locate_from), as before
+                L = np.einsum("bwf,bwf->bw", d, d) + np.take(self._inf_invalid, win)
                 L[:, c] = np.einsum("bf,bf->b", d[:, c], d[:, c])  # staying is always allowed
                 best = win[rows, np.argmin(L, axis=1)]
                 chg = best != idx[:, q]
                 if chg.any():
                     moved = True
-                    tot = P_other + S[best]
+                    tot = P_other + np.take(S, best, axis=0)
                     idx[:, q] = best
             if not moved:
                 break
@@ -465,23 +468,37 @@ class MultiLocalizer:
 
     def _refine_one(self, m, idx, n, sweeps):
         """:meth:`_refine` of one fix: m (F,), idx (n,) -- a step of the closed loop refines one
-        fix about ten times, where NumPy's per-call cost on the (W2, F) windows dominates."""
+        fix about ten times, where NumPy's per-call cost on the (W2, F) windows dominates.
+
+        An occupant whose last evaluation kept it in place, with nobody moved since, would keep
+        its place again (same window, same other occupants, same losses): it is not
+        re-evaluated. The sweeps, moves and stopping rule are those of :meth:`_refine`.
+        """
         S, nbr, inf = self.S, self._nbr, self._inf_invalid
         c = len(self._du) // 2
-        tot = S[idx].sum(axis=0)  # (F,) running sum of the n occupants
+        tot = np.take(S, idx, axis=0).sum(axis=0)  # (F,) running sum of the n occupants
+        stable = [False] * n  # kept its place at its last evaluation, nobody moved since
         for _ in range(sweeps):
             moved = False
             for q in range(n):
+                if stable[q]:
+                    continue
                 P_other = tot - S[idx[q]]
                 win = nbr[idx[q]]  # (W2,)
-                d = m - np.abs(P_other + S[win])  # (W2, F)
-                L = np.einsum("wf,wf->w", d, d) + inf[win]
+                d = np.take(S, win, axis=0)  # (W2, F)
+                np.add(P_other, d, out=d)
+                np.abs(d, out=d)
+                d = m - d  # in m's dtype (float64 from locate_from), as before
+                L = np.einsum("wf,wf->w", d, d) + np.take(inf, win)
                 L[c] = np.einsum("f,f->", d[c], d[c])  # staying is always allowed
                 best = win[np.argmin(L)]
                 if best != idx[q]:
                     moved = True
                     tot = P_other + S[best]
                     idx[q] = best
+                    stable = [False] * n
+                else:
+                    stable[q] = True
             if not moved:
                 break
         return idx
