@@ -213,6 +213,13 @@ class PersonalZones:
         self._vmin = self._E @ self._p_lo
         self._vmax = self._E @ self._p_hi
         self._hi_rel = self._vmax > self._hi_lx * (1.0 - self.REDUNDANT_MARGIN)  # upper bound reachable
+        # lower-bound relevance per zone level (task, surround, background): E_l p_min < level (1 + margin)
+        self._rel = [self._vmin < np.full(len(self._vmin), lv) * (1.0 + self.REDUNDANT_MARGIN) for lv in self._lv]
+        r2, rb2 = self._r**2, (self._r + self._band) ** 2
+        self._d2_hi = np.where(self._hi_rel, r2, -np.inf)  # a task row (d2 <= r^2) whose upper bound is reachable
+        self._d2_rel = None
+        if self._lv[0] >= self._lv[1] >= self._lv[2]:  # nested: relevant at a level => at every higher one
+            self._d2_rel = np.where(self._rel[2], np.inf, np.where(self._rel[1], rb2, np.where(self._rel[0], r2, -np.inf)))
         # the receiving plane as its grid (xy row-major over ys x xs): zones are computed in windows
         xs, ys = np.asarray(system.xs, float), np.asarray(system.ys, float)
         self._grid = None
@@ -228,6 +235,9 @@ class PersonalZones:
         self._prev_lo = np.zeros(0, dtype=int)  # global row indices binding at the previous optimum
         self._prev_hi = np.zeros(0, dtype=int)
         self._prev_infeasible = False
+        self._c_lp = np.ones(M)
+        self._c_slack = np.append(np.zeros(M), 1.0)
+        self._x_lo_slack = np.append(self._p_lo, 0.0)
 
     def powers(self, occupants_xy) -> ModeResult:
         """Powers of the personal-zone LP for occupants at ``occupants_xy`` (n, 2), m."""
@@ -313,13 +323,16 @@ class PersonalZones:
                 view = d2[j0[b]:j0[b] + ky, i0[b]:i0[b] + kx]
                 np.minimum(view, w[b], out=view)
             d2 = d2.ravel()
-            lo = np.full(len(d2), self._lv[2])
-            lo[d2 <= rb**2] = self._lv[1]
-            task = d2 <= self._r**2
-            lo[task] = self._lv[0]
-            RL = np.flatnonzero(self._vmin < lo * (1.0 + m))
-            RH = np.flatnonzero(task & self._hi_rel)
-            lo = lo[RL]
+            if self._d2_rel is not None:  # one comparison with each row's largest relevant distance
+                RL = np.flatnonzero(d2 <= self._d2_rel)
+            else:
+                RL = np.flatnonzero(np.where(d2 <= self._r**2, self._rel[0],
+                                             np.where(d2 <= rb**2, self._rel[1], self._rel[2])))
+            RH = np.flatnonzero(d2 <= self._d2_hi)
+            dl = np.take(d2, RL)
+            lo = np.full(len(RL), self._lv[2])
+            lo[dl <= rb**2] = self._lv[1]
+            lo[dl <= self._r**2] = self._lv[0]
         cl, E = self._cl, self._E  # np.take: a row gather several times faster than E[RL]
         return _Rows(RL, lo, np.take(E, RL, axis=0), np.take(cl, RL), RH, np.take(E, RH, axis=0), np.take(cl, RH))
 
@@ -450,22 +463,21 @@ class PersonalZones:
             p = self._prev_p
             w_lo = _positions(rw.RL, self._prev_lo)
             w_hi = _positions(rw.RH, self._prev_hi)
-        n = M + 1 if slack else M
-        c = np.zeros(n)
-        c[-1 if slack else slice(None)] = 1.0
-        x_lo = np.append(self._p_lo, 0.0) if slack else self._p_lo
+        p_lo, p_hi = self._p_lo, self._p_hi
         if slack:
-            cap = max(1.0, float(np.max((EH @ self._p_lo - hx) / hx)) if len(EH) else 1.0)
-            x_hi = np.append(self._p_hi, 2.0 * cap + 1.0)
+            n = M + 1
+            c, x_lo = self._c_slack, self._x_lo_slack
+            # s <= 2 cap + 1 keeps the box finite; s* <= max(1, largest relative excess over zone_max at p_min)
+            cap = max(1.0, (float(np.take(self._vmin, rw.RH).max()) - hx) / hx) if rw.RH.size else 1.0
+            x_hi = np.append(p_hi, 2.0 * cap + 1.0)
         else:
-            x_hi = self._p_hi
+            n = M
+            c, x_lo, x_hi = self._c_lp, p_lo, p_hi
         nL, nH = len(lo), len(EH)
-        # row bounds by side (normalised rows): lower rows [1 - loosen, inf], upper rows [-inf, 1 + loosen]
-        lo_L, hi_H = np.full(nL, 1.0 - loosen), np.full(nH, 1.0 + loosen)
-        inf_L, ninf_H = np.full(nL, np.inf), np.full(nH, -np.inf)
-        big_L, nbig_H = np.full(nL, _BIG), np.full(nH, -_BIG)
+        r_lo, r_hi = 1.0 - loosen, 1.0 + loosen  # normalised row bounds: lower rows >= r_lo, upper rows <= r_hi
 
         def rows(il, ih):
+            """Working-set rows (lower rows first) normalised to bound 1, with their bounds (+-inf)."""
             kl, kh = il.size, ih.size
             A = np.empty((kl + kh, n))
             np.divide(np.take(EL, il, axis=0), np.take(lo, il)[:, None], out=A[:kl, :M])
@@ -473,7 +485,13 @@ class PersonalZones:
             if slack:
                 A[:kl, M] = 1.0
                 A[kl:, M] = -1.0
-            return A, np.concatenate((lo_L[:kl], ninf_H[:kh])), np.concatenate((inf_L[:kl], hi_H[:kh]))
+            rl = np.empty(kl + kh)
+            rl[:kl] = r_lo
+            rl[kl:] = -np.inf
+            rh = np.empty(kl + kh)
+            rh[:kl] = np.inf
+            rh[kl:] = r_hi
+            return A, rl, rh
 
         s = 0.0
         gap = np.inf
@@ -485,31 +503,15 @@ class PersonalZones:
         in_hi = np.zeros(nH, bool)
         in_lo[new_lo] = True
         in_hi[new_hi] = True
-        p_lo, p_hi = self._p_lo, self._p_hi
         H = np.zeros((n, n))
         last = None  # (A, row_lo, row_hi, x, lam) of the last DAQP solve: its duality gap on return
-        if new_lo.size or new_hi.size:  # warm start: add the rows the start point violates before solving
-            vL = EL @ p
-            vH = EH @ p
-            rel_lo = (lo - vL) / lo
-            rel_hi = (vH - hx) / hx
-            thr = add_tol + loosen
-            bad_lo = np.flatnonzero(rel_lo > thr)
-            bad_hi = np.flatnonzero(rel_hi > thr)
-            add_lo = _pick(rel_lo, bad_lo[~in_lo[bad_lo]], rw.clL, M)
-            add_hi = _pick(rel_hi, bad_hi[~in_hi[bad_hi]], rw.clH, M)
-            in_lo[add_lo] = True
-            in_hi[add_hi] = True
-            new_lo = np.concatenate((new_lo, add_lo))
-            new_hi = np.concatenate((new_hi, add_hi))
         for it in range(0, max_iter + 1):
             if it > 0 or new_lo.size or new_hi.size:
                 w_lo = np.concatenate((w_lo, new_lo))
                 w_hi = np.concatenate((w_hi, new_hi))
-                A, rlo, rhi = rows(w_lo, w_hi)
                 if backend == "highs":
                     if inc is None:
-                        inc = HighsIncremental(DenseProblem(c, A, rlo, rhi, x_lo, x_hi, None))
+                        inc = HighsIncremental(DenseProblem(c, *rows(w_lo, w_hi), x_lo, x_hi, None))
                     else:
                         inc.add_rows(*rows(new_lo, new_hi))
                     out = inc.solve()
@@ -518,25 +520,30 @@ class PersonalZones:
                     if out.status != "optimal":
                         return None
                     x = out.x
-                    lam = None
+                    last = None
                 else:
-                    kl, kh = w_lo.size, w_hi.size
-                    bu = np.concatenate((x_hi, big_L[:kl], hi_H[:kh]))
-                    bl = np.concatenate((x_lo, lo_L[:kl], nbig_H[:kh]))
+                    A, rl, rh = rows(w_lo, w_hi)
+                    kl = w_lo.size
+                    bu = np.empty(n + A.shape[0])  # [box; rows], infinite bounds as +-1e30 (as solvers._solve_daqp)
+                    bu[:n] = x_hi
+                    bu[n:n + kl] = _BIG
+                    bu[n + kl:] = r_hi
+                    bl = np.empty(n + A.shape[0])
+                    bl[:n] = x_lo
+                    bl[n:n + kl] = r_lo
+                    bl[n + kl:] = -_BIG
                     x0 = x_prev if x_prev is not None else (np.append(p, 0.0) if slack else p)
-                    x, _, flag, info = _daqp().solve(H, c, A, bu, bl, np.zeros(n + kl + kh, dtype=np.int32),
+                    x, _, flag, info = _daqp().solve(H, c, A, bu, bl, np.zeros(n + A.shape[0], dtype=np.int32),
                                                      primal_tol=1e-9, iter_limit=100000, eps_prox=1e-2,
-                                                     primal_start=np.asarray(x0, dtype=float))
+                                                     primal_start=x0)
                     if flag == -1 and not slack:
                         return ("infeasible",)
                     if flag not in (1, 2):
                         return None
-                    x = np.asarray(x, dtype=float)
-                    lam = info.get("lam") if isinstance(info, dict) else None
+                    last = (A, rl, rh, x, info.get("lam")) if slack else None
                 x_prev = x
                 p = np.minimum(np.maximum(x[:M], p_lo), p_hi)
                 s = float(x[M]) if slack else 0.0
-                last = (A, rlo, rhi, x, lam) if slack and backend == "daqp" else None
             vL = EL @ p
             vH = EH @ p
             rel_lo = (lo - vL) / lo
@@ -547,15 +554,21 @@ class PersonalZones:
             if it > 0 and bad_lo.size == 0 and bad_hi.size == 0:
                 worst = max(float(rel_lo.max()) if nL else 0.0, float(rel_hi.max()) if nH else 0.0, 0.0)
                 if last is not None:
-                    A, rlo, rhi, x, lam = last
-                    gap = _gap(c, A, rlo, rhi, x_lo, x_hi, x, None if lam is None else np.asarray(lam, dtype=float))
+                    A, rl, rh, x, lam = last
+                    gap = _gap(c, A, rl, rh, x_lo, x_hi, x, None if lam is None else np.asarray(lam, dtype=float))
                 else:
                     gap = 0.0
                 return ("optimal", p, it, int(w_lo.size + w_hi.size), worst, s, (p, w_lo, w_hi), gap, (vL, vH))
-            new_lo = _pick(rel_lo, bad_lo[~in_lo[bad_lo]], rw.clL, M)
-            new_hi = _pick(rel_hi, bad_hi[~in_hi[bad_hi]], rw.clH, M)
-            in_lo[new_lo] = True
-            in_hi[new_hi] = True
+            if bad_lo.size:
+                new_lo = _pick(rel_lo, bad_lo[~in_lo[bad_lo]], rw.clL, M)
+                in_lo[new_lo] = True
+            else:
+                new_lo = bad_lo
+            if bad_hi.size:
+                new_hi = _pick(rel_hi, bad_hi[~in_hi[bad_hi]], rw.clH, M)
+                in_hi[new_hi] = True
+            else:
+                new_hi = bad_hi
         return None
 
 

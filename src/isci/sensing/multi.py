@@ -445,9 +445,14 @@ class MultiLocalizer:
         rows = np.arange(B)
         c = len(self._du) // 2
         tot = np.take(S, idx, axis=0).sum(axis=1)  # (B, F) running sum of the n occupants
+        # occupant q's last evaluation moved no fix, and no fix moved since: the same evaluation
+        # again (same idx, same running sums) moves nothing -- it is skipped
+        stable = [False] * n
         for _ in range(sweeps):
             moved = False
             for q in range(n):
+                if stable[q]:
+                    continue
                 P_other = tot - np.take(S, idx[:, q], axis=0)  # (B, F)
                 win = np.take(self._nbr, idx[:, q], axis=0)  # (B, W2)
                 d = np.take(S, win, axis=0)  # (B, W2, F); np.take: the gather of S[win], faster
@@ -462,6 +467,9 @@ class MultiLocalizer:
                     moved = True
                     tot = P_other + np.take(S, best, axis=0)
                     idx[:, q] = best
+                    stable = [False] * n
+                else:
+                    stable[q] = True
             if not moved:
                 break
         return idx
