@@ -155,3 +155,65 @@ def test_personal_zones_warm_start_equals_cold_solve(system):
         seen.add(a.status)
     assert seen == {"optimal", "infeasible"} and warm.warm_solves == 6
     assert solve_problem(personal_zone_problem(system, end), "personal").status == "infeasible"
+
+
+def test_personal_zone_rows_left_out_hold_for_every_admissible_power(system):
+    """The warm path checks only the rows some power vector of the box can violate.
+
+    Its zone bounds equal those of personal_zone_problem (computed there on the full grid);
+    every row it leaves out holds at the box corner p_min (lower bounds; E >= 0, so at every
+    admissible p) or cannot exceed zone_max at p_max (upper bounds), with the stated margin.
+    """
+    from isci.optimize.zones import PersonalZones
+
+    z = PersonalZones(system)
+    o = system.scenario.occupants
+    E = system.illum_per_w
+    assert np.all(E >= 0)
+    p_lo = np.full(system.n_leds, system.scenario.leds.p_min_w)
+    p_hi = np.full(system.n_leds, system.scenario.leds.p_max_w)
+    rng = np.random.default_rng(3)
+    for k in range(12):
+        X = np.round(rng.uniform(-0.2, 5.2, size=(1 + k % 5, 2)) / 0.1) * 0.1
+        prob = personal_zone_problem(system, X)
+        lo = np.full(len(system.xy), np.nan)
+        task = np.zeros(len(system.xy), bool)
+        key = system.xy[:, 0] * 1e4 + system.xy[:, 1]  # one number per grid point (x steps >> room width)
+        for b in prob.blocks:  # the problem's blocks by their points (task, band, rest)
+            i = np.flatnonzero(np.isin(key, b.xy[:, 0] * 1e4 + b.xy[:, 1]))
+            lo[i] = b.lo
+            if b.hi is not None:
+                task[i] = True
+        rw = z._rows(X)
+        assert np.array_equal(rw.lo, lo[rw.RL])
+        out = np.setdiff1d(np.arange(len(lo)), rw.RL)
+        assert np.all(E[out] @ p_lo >= lo[out] * (1 + 1e-6))
+        assert set(rw.RH) <= set(np.flatnonzero(task))
+        out_h = np.setdiff1d(np.flatnonzero(task), rw.RH)
+        assert np.all(E[out_h] @ p_hi <= o.zone_max_lx * (1 - 1e-6))
+
+
+def test_personal_zones_warm_start_on_a_random_walk(system):
+    """Warm vs cold on a random walk of four people (0.3 m per step, about half infeasible)."""
+    from isci.optimize.zones import PersonalZones
+
+    warm, cold = PersonalZones(system), PersonalZones(system, warm=False)
+    rng = np.random.default_rng(7)
+    X = rng.uniform(0.5, 4.5, size=(4, 2))
+    v = rng.normal(size=(4, 2))
+    v *= 0.3 / np.linalg.norm(v, axis=1, keepdims=True)
+    statuses = []
+    for _ in range(14):
+        X = X + v
+        for ax in (0, 1):
+            out = (X[:, ax] < 0.2) | (X[:, ax] > 4.8)
+            v[out, ax] *= -1
+            X[:, ax] = np.clip(X[:, ax], 0.2, 4.8)
+        a, b = warm.powers(X), cold.powers(X)
+        assert a.status == b.status
+        assert a.total_power_w == pytest.approx(b.total_power_w, rel=1e-7, abs=1e-6)
+        if a.fallback:
+            assert a.diagnosis["fallback"]["max_relative_violation"] == pytest.approx(
+                b.diagnosis["fallback"]["max_relative_violation"], rel=1e-6, abs=1e-9)
+        statuses.append(a.status)
+    assert {"optimal", "infeasible"} <= set(statuses) and warm.warm_solves == 14

@@ -278,3 +278,62 @@ def test_refinement_of_one_fix_equals_the_batch_refinement(model10):
         one = loc._refine(m.copy(), start.copy(), n)
         two = loc._refine(np.vstack([m, m]), np.vstack([start, start]), n)
         assert np.array_equal(one[0], two[0]) and np.array_equal(two[0], two[1])
+
+
+def _plain_descent(loc, m, idx, n, sweeps):
+    """Coordinate descent written out: every occupant of every fix evaluated in every sweep over
+    its (2w+1)^2 window (invalid candidates barred, staying allowed), one fix at a time."""
+    S = loc.S
+    out = idx.copy()
+    c = len(loc._du) // 2
+    for b in range(len(m)):
+        cur = out[b]
+        for _ in range(sweeps):
+            moved = False
+            for q in range(n):
+                other = S[cur].sum(axis=0) - S[cur[q]]
+                win = loc._nbr[cur[q]]
+                L = np.array([np.sum((m[b] - np.abs(other + S[k])) ** 2) for k in win], dtype=float)
+                L[~loc.valid[win]] = np.inf
+                L[c] = np.sum((m[b] - np.abs(other + S[win[c]])) ** 2)
+                k = win[int(np.argmin(L))]
+                if k != cur[q]:
+                    cur[q], moved = k, True
+            if not moved:
+                break
+    return out
+
+
+def test_refinement_equals_plain_coordinate_descent(model10):
+    # the refinement skips occupants that cannot move (their last evaluation kept them, nobody
+    # moved since) and keeps running sums; it must end where the plain descent ends
+    p = model10.system.baseline_powers()
+    loc = MultiLocalizer(model10, p, mismatch=0.05)
+    joint, rng = JointModel(model10), np.random.default_rng(21)
+    for t in range(24):
+        n = 1 + t % 4
+        x = sample_separated(model10.system, n, 1.0, rng)
+        m = joint.measure(x, p, rng)[None, :]
+        start = rng.integers(0, len(loc.S), size=(1, n))
+        got = loc._refine(m.copy(), start.copy(), n, sweeps=3)
+        ref = _plain_descent(loc, m, start.copy(), n, sweeps=3)
+        assert np.array_equal(got, ref)
+
+
+def test_locate_does_not_depend_on_the_block_size(model10):
+    p = model10.system.baseline_powers()
+    loc = MultiLocalizer(model10, p)
+    joint, rng = JointModel(model10), np.random.default_rng(5)
+    meas = np.stack([joint.measure(sample_separated(model10.system, 1 + k % 3, 1.0, rng), p, rng) for k in range(48)])
+    a, b = loc.locate(meas, block=16), loc.locate(meas, block=64)
+    assert np.array_equal(a.count, b.count) and np.array_equal(a.index, b.index)
+
+
+def test_order_thresholds_are_the_chi_square_quantiles(model10):
+    # the thresholds come from isci.physics.noise.chi2_isf (no SciPy special functions); they are
+    # the chi-square quantiles of SciPy to ~1e-14
+    from scipy.special import chdtri
+
+    loc = MultiLocalizer(model10, model10.system.baseline_powers(), mismatch=0.05)
+    assert loc.threshold == pytest.approx(float(chdtri(loc.F, loc.alpha)), rel=1e-13)
+    assert loc.cap == pytest.approx(float(chdtri(1, loc.alpha)), rel=1e-13)

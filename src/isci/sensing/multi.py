@@ -58,9 +58,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import chdtri
-
 from ..errors import InputError
+from ..physics.noise import chi2_isf  # chi-square ISF without SciPy's special functions (as localize)
 from .body import BodyPatches, shadow_x_core
 from .measure import noisy_change, signed_change
 
@@ -366,8 +365,8 @@ class MultiLocalizer:
         self.var0 = self.sigma0**2
         self.F = self.S.shape[1]
         self.alpha = sc.sensing.false_alarm_rate
-        self.threshold = float(chdtri(self.F, self.alpha))
-        self.cap = float(chdtri(1, self.alpha))  # one feature adds at most its own 1-dof alpha quantile
+        self.threshold = float(chi2_isf(self.F, self.alpha))
+        self.cap = float(chi2_isf(1, self.alpha))  # one feature adds at most its own 1-dof alpha quantile
         g = model.grid
         self.nx, self.ny = g.nx, g.ny
         self.window = int(window)
