@@ -47,9 +47,14 @@ sum model), and the loss ``L(S) = |m - |sum_S s_k||^2``.
    added to each feature's variance), or when one more occupant does not lower the loss
    below ``KAPPA L_n``; at most ``sensing.max_occupants``.
 
-The search uses float32 copies of the fingerprints. Memory: the screen of a block of 32
-fixes over the coarse candidates is 32 x K_c float32 (K_c ~ 560 at 0.05 m); the exact
-scores 32 x 16 x F; the pair screen 32 x V x V (V ~ 140) per pair.
+The search uses float32 copies of the fingerprints. Fixes are processed in blocks of 64
+(issue 11, third round: was 32; half the per-block Python overhead). Each fix's search is
+its own but for the float32 rounding of the running sums, which a move in another fix of the
+block re-forms; the counts and candidates were identical with 32 and 64 on the 1,000-placement
+sets of Section 7 (seeds 1, 2; 2 and 3 people; both feature modes) and the benchmark's set. Memory: the screen of a block over the coarse
+candidates is 64 x K_c float32 (K_c ~ 560 at 0.05 m: 0.14 MB); the refinement windows
+64 x 25 x F float32 (0.4 MB per-LED); the exact scores 64 x 16 x F; the pair screen
+64 x V x V float32 (V ~ 144: 5.3 MB) per pair, for the fixes that reach it.
 """
 
 from __future__ import annotations
@@ -628,7 +633,7 @@ class MultiLocalizer:
                 idx[better] = cand[better]
         return idx
 
-    def locate(self, meas, block: int = 32) -> MultiResult:
+    def locate(self, meas, block: int = 64) -> MultiResult:
         """Count and positions for measurements (F,) or (B, F), W.
 
         Order rule per fix: n = 0 unless the presence test fires; then for n = 1, 2, ...: accept
