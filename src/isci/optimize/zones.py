@@ -216,10 +216,15 @@ class PersonalZones:
         # lower-bound relevance per zone level (task, surround, background): E_l p_min < level (1 + margin)
         self._rel = [self._vmin < np.full(len(self._vmin), lv) * (1.0 + self.REDUNDANT_MARGIN) for lv in self._lv]
         r2, rb2 = self._r**2, (self._r + self._band) ** 2
-        self._d2_hi = np.where(self._hi_rel, r2, -np.inf)  # a task row (d2 <= r^2) whose upper bound is reachable
-        self._d2_rel = None
+        # per row the smallest zone code (0 background, 1 surround, 2 task) at which it is relevant
+        # (3: never), for the lower bound (nested levels) and for the task upper bound
+        self._rc_lo = None
         if self._lv[0] >= self._lv[1] >= self._lv[2]:  # nested: relevant at a level => at every higher one
-            self._d2_rel = np.where(self._rel[2], np.inf, np.where(self._rel[1], rb2, np.where(self._rel[0], r2, -np.inf)))
+            self._rc_lo = np.where(self._rel[2], 0, np.where(self._rel[1], 1, np.where(self._rel[0], 2, 3))).astype(np.int8)
+        self._rc_hi = np.where(self._hi_rel, 2, 3).astype(np.int8)
+        self._lv_code = np.array([self._lv[2], self._lv[1], self._lv[0]])  # lower bound by zone code, lx
+        M = self._E.shape[1]
+        self._cl_small = self._cl.astype(np.int16 if M < 2**15 else np.int64)  # 20 KB instead of 80 KB
         # the receiving plane as its grid (xy row-major over ys x xs): zones are computed in windows
         xs, ys = np.asarray(system.xs, float), np.asarray(system.ys, float)
         self._grid = None
@@ -318,22 +323,22 @@ class PersonalZones:
             u = np.take(ys, j0[:, None] + np.arange(ky)) - X[:, 1:]
             u *= u
             w = u[:, :, None] + t[:, None, :]  # (n, ky, kx) m^2: the same float operations as _dist2
-            d2 = np.full((ny, nx), np.inf)
+            # zone code of each point per occupant (2 task disc, 1 surround band, 0 beyond); the code of
+            # the nearest occupant is the largest (its d2 is the smallest): int8, 10 KB for the room
+            cw = (w <= rb**2).astype(np.int8)
+            cw += w <= self._r**2
+            code = np.zeros((ny, nx), np.int8)
             for b in range(len(X)):
-                view = d2[j0[b]:j0[b] + ky, i0[b]:i0[b] + kx]
-                np.minimum(view, w[b], out=view)
-            d2 = d2.ravel()
-            if self._d2_rel is not None:  # one comparison with each row's largest relevant distance
-                RL = np.flatnonzero(d2 <= self._d2_rel)
+                view = code[j0[b]:j0[b] + ky, i0[b]:i0[b] + kx]
+                np.maximum(view, cw[b], out=view)
+            code = code.ravel()
+            if self._rc_lo is not None:
+                RL = np.flatnonzero(code >= self._rc_lo)
             else:
-                RL = np.flatnonzero(np.where(d2 <= self._r**2, self._rel[0],
-                                             np.where(d2 <= rb**2, self._rel[1], self._rel[2])))
-            RH = np.flatnonzero(d2 <= self._d2_hi)
-            dl = np.take(d2, RL)
-            lo = np.full(len(RL), self._lv[2])
-            lo[dl <= rb**2] = self._lv[1]
-            lo[dl <= self._r**2] = self._lv[0]
-        cl, E = self._cl, self._E  # np.take: a row gather several times faster than E[RL]
+                RL = np.flatnonzero(np.choose(code, [self._rel[2], self._rel[1], self._rel[0]]))
+            RH = np.flatnonzero(code >= self._rc_hi)
+            lo = np.take(self._lv_code, np.take(code, RL))
+        cl, E = self._cl_small, self._E  # np.take: a row gather several times faster than E[RL]
         return _Rows(RL, lo, np.take(E, RL, axis=0), np.take(cl, RL), RH, np.take(E, RH, axis=0), np.take(cl, RH))
 
     def _remember(self, rw: _Rows, p, vL=None, vH=None, loosen: float = 0.0):
