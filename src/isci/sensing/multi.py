@@ -411,6 +411,9 @@ class MultiLocalizer:
         if key not in cache:  # depends only on the grid: shared by the localisers of every power vector
             cache[key] = self._neighbours()  # P K x (2w+1)^2 indices: 20,000 x 25 x 8 B = 4 MB with sitting
         self._nbr = cache[key]
+        # windows without a barred candidate: their losses need no penalty (and the centre's loss
+        # is the batch einsum's own row, the same sum of products as the 1-D einsum)
+        self._win_ok = self.valid[self._nbr].all(axis=1)
         if mismatch is None:
             mismatch = mismatch_of(model)
         self.r = float(mismatch)
@@ -463,8 +466,10 @@ class MultiLocalizer:
                 np.add(P_other[:, None, :], d, out=d)
                 np.abs(d, out=d)
                 d = m[:, None, :] - d  # in m's dtype (float64 from locate_from), as before
-                L = np.einsum("bwf,bwf->bw", d, d) + np.take(self._inf_invalid, win)
-                L[:, c] = np.einsum("bf,bf->b", d[:, c], d[:, c])  # staying is always allowed
+                L = np.einsum("bwf,bwf->bw", d, d)
+                if not self._win_ok[idx[:, q]].all():  # a window reaches a barred candidate
+                    L += np.take(self._inf_invalid, win)
+                    L[:, c] = np.einsum("bf,bf->b", d[:, c], d[:, c])  # staying is always allowed
                 best = win[rows, np.argmin(L, axis=1)]
                 chg = best != idx[:, q]
                 if chg.any():
@@ -486,7 +491,7 @@ class MultiLocalizer:
         its place again (same window, same other occupants, same losses): it is not
         re-evaluated. The sweeps, moves and stopping rule are those of :meth:`_refine`.
         """
-        S, nbr, inf = self.S, self._nbr, self._inf_invalid
+        S, nbr, inf, win_ok = self.S, self._nbr, self._inf_invalid, self._win_ok
         c = len(self._du) // 2
         tot = np.take(S, idx, axis=0).sum(axis=0)  # (F,) running sum of the n occupants
         stable = [False] * n  # kept its place at its last evaluation, nobody moved since
@@ -501,8 +506,10 @@ class MultiLocalizer:
                 np.add(P_other, d, out=d)
                 np.abs(d, out=d)
                 d = m - d  # in m's dtype (float64 from locate_from), as before
-                L = np.einsum("wf,wf->w", d, d) + np.take(inf, win)
-                L[c] = np.einsum("f,f->", d[c], d[c])  # staying is always allowed
+                L = np.einsum("wf,wf->w", d, d)
+                if not win_ok[idx[q]]:  # the window reaches a barred candidate
+                    L += np.take(inf, win)
+                    L[c] = np.einsum("f,f->", d[c], d[c])  # staying is always allowed
                 best = win[np.argmin(L)]
                 if best != idx[q]:
                     moved = True
