@@ -96,29 +96,6 @@ def _dist2(xy, X) -> np.ndarray:
     return d2
 
 
-def _duality_gap(c, A, rlo, rhi, x_lo, x_hi, out) -> float:
-    """Upper bound of ``c.x - min c.x`` of the LP ``rlo <= A x <= rhi, x_lo <= x <= x_hi`` at DAQP's x.
-
-    Weak duality with DAQP's multipliers ``lam`` of ``C = [I; A]`` (lam_i <= 0 at a lower
-    bound b_i = lo_i, >= 0 at an upper b_i = hi_i): for every feasible x,
-    ``c.x >= -sum_i lam_i b_i + min_box (c + C^T lam).x``; the gap is ``c.x`` minus that bound
-    (inf without multipliers, or with a multiplier on an infinite bound).
-    """
-    lam = out.extra.get("lam")
-    if lam is None or out.x is None:
-        return np.inf
-    n = len(c)
-    lo = np.concatenate([x_lo, rlo])
-    hi = np.concatenate([x_hi, rhi])
-    neg, pos = lam < 0, lam > 0
-    if np.any(neg & ~np.isfinite(lo)) or np.any(pos & ~np.isfinite(hi)):
-        return np.inf
-    r = c + lam[:n] + A.T @ lam[n:]
-    bound = -float(np.sum(lam[neg] * lo[neg]) + np.sum(lam[pos] * hi[pos]))
-    bound += float(np.sum(np.minimum(r * x_lo, r * x_hi)))
-    return max(float(c @ out.x) - bound, 0.0)
-
-
 def personal_zone_problem(system, occupants_xy, vlc: bool | None = None) -> GridProblem:
     """Personal-zone LP for occupants at ``occupants_xy`` (n, 2), m (see module docstring)."""
     sc = system.scenario
@@ -591,7 +568,13 @@ def _daqp():
 
 
 def _gap(c, A, rlo, rhi, x_lo, x_hi, x, lam) -> float:
-    """:func:`_duality_gap` from the solution ``x`` and DAQP's multipliers ``lam`` (inf without them)."""
+    """Upper bound of ``c.x - min c.x`` of the LP ``rlo <= A x <= rhi, x_lo <= x <= x_hi`` at DAQP's x.
+
+    Weak duality with DAQP's multipliers ``lam`` of ``C = [I; A]`` (lam_i <= 0 at a lower
+    bound b_i = lo_i, >= 0 at an upper b_i = hi_i): for every feasible x,
+    ``c.x >= -sum_i lam_i b_i + min_box (c + C^T lam).x``; the gap is ``c.x`` minus that bound
+    (inf without multipliers, or with a multiplier on an infinite bound).
+    """
     if lam is None:
         return np.inf
     n = len(c)
