@@ -144,7 +144,7 @@ class PersonalZones:
 
     A new configuration is solved by constraint generation *warm-started* from the previous
     solve (``warm=True``): the working set starts with the rows binding at the previous
-    optimum plus the rows most violated by the previous powers under the new zones; each
+    optimum that are rows of the new configuration (the previous powers start DAQP); each
     DAQP solve of the working set is checked against every receiving-plane row that some
     power vector of the box can violate (:meth:`_rows`: the illuminance per LED watt is
     non-negative, so a row whose bound the box's corner ``p_min`` already meets with a 1e-6
