@@ -47,9 +47,14 @@ sum model), and the loss ``L(S) = |m - |sum_S s_k||^2``.
    added to each feature's variance), or when one more occupant does not lower the loss
    below ``KAPPA L_n``; at most ``sensing.max_occupants``.
 
-The search uses float32 copies of the fingerprints. Memory: the screen of a block of 32
-fixes over the coarse candidates is 32 x K_c float32 (K_c ~ 560 at 0.05 m); the exact
-scores 32 x 16 x F; the pair screen 32 x V x V (V ~ 140) per pair.
+The search uses float32 copies of the fingerprints. Fixes are processed in blocks of 64
+(issue 11, third round: was 32; half the per-block Python overhead). Each fix's search is
+its own but for the float32 rounding of the running sums, which a move in another fix of the
+block re-forms; the counts and candidates were identical with 32 and 64 on the 1,000-placement
+sets of Section 7 (seeds 1, 2; 2 and 3 people; both feature modes) and the benchmark's set. Memory: the screen of a block over the coarse
+candidates is 64 x K_c float32 (K_c ~ 560 at 0.05 m: 0.14 MB); the refinement windows
+64 x 25 x F float32 (0.4 MB per-LED); the exact scores 64 x 16 x F; the pair screen
+64 x V x V float32 (V ~ 144: 5.3 MB) per pair, for the fixes that reach it.
 """
 
 from __future__ import annotations
@@ -58,9 +63,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import chdtri
-
 from ..errors import InputError
+from ..physics.noise import chi2_isf  # chi-square ISF without SciPy's special functions (as localize)
 from .body import BodyPatches, shadow_x_core
 from .measure import noisy_change, signed_change
 
@@ -366,8 +370,8 @@ class MultiLocalizer:
         self.var0 = self.sigma0**2
         self.F = self.S.shape[1]
         self.alpha = sc.sensing.false_alarm_rate
-        self.threshold = float(chdtri(self.F, self.alpha))
-        self.cap = float(chdtri(1, self.alpha))  # one feature adds at most its own 1-dof alpha quantile
+        self.threshold = float(chi2_isf(self.F, self.alpha))
+        self.cap = float(chi2_isf(1, self.alpha))  # one feature adds at most its own 1-dof alpha quantile
         g = model.grid
         self.nx, self.ny = g.nx, g.ny
         self.window = int(window)
@@ -407,6 +411,9 @@ class MultiLocalizer:
         if key not in cache:  # depends only on the grid: shared by the localisers of every power vector
             cache[key] = self._neighbours()  # P K x (2w+1)^2 indices: 20,000 x 25 x 8 B = 4 MB with sitting
         self._nbr = cache[key]
+        # windows without a barred candidate: their losses need no penalty (and the centre's loss
+        # is the batch einsum's own row, the same sum of products as the 1-D einsum)
+        self._win_ok = self.valid[self._nbr].all(axis=1)
         if mismatch is None:
             mismatch = mismatch_of(model)
         self.r = float(mismatch)
@@ -444,44 +451,73 @@ class MultiLocalizer:
             return idx
         rows = np.arange(B)
         c = len(self._du) // 2
-        tot = S[idx].sum(axis=1)  # (B, F) running sum of the n occupants
+        tot = np.take(S, idx, axis=0).sum(axis=1)  # (B, F) running sum of the n occupants
+        # occupant q's last evaluation moved no fix, and no fix moved since: the same evaluation
+        # again (same idx, same running sums) moves nothing -- it is skipped
+        stable = [False] * n
         for _ in range(sweeps):
             moved = False
             for q in range(n):
-                P_other = tot - S[idx[:, q]]  # (B, F)
-                win = self._nbr[idx[:, q]]  # (B, W2)
-                d = m[:, None, :] - np.abs(P_other[:, None, :] + S[win])  # (B, W2, F)
-                L = np.einsum("bwf,bwf->bw", d, d) + self._inf_invalid[win]
-                L[:, c] = np.einsum("bf,bf->b", d[:, c], d[:, c])  # staying is always allowed
+                if stable[q]:
+                    continue
+                P_other = tot - np.take(S, idx[:, q], axis=0)  # (B, F)
+                win = np.take(self._nbr, idx[:, q], axis=0)  # (B, W2)
+                d = np.take(S, win, axis=0)  # (B, W2, F); np.take: the gather of S[win], faster
+                np.add(P_other[:, None, :], d, out=d)
+                np.abs(d, out=d)
+                d = m[:, None, :] - d  # in m's dtype (float64 from locate_from), as before
+                L = np.einsum("bwf,bwf->bw", d, d)
+                if not self._win_ok[idx[:, q]].all():  # a window reaches a barred candidate
+                    L += np.take(self._inf_invalid, win)
+                    L[:, c] = np.einsum("bf,bf->b", d[:, c], d[:, c])  # staying is always allowed
                 best = win[rows, np.argmin(L, axis=1)]
                 chg = best != idx[:, q]
                 if chg.any():
                     moved = True
-                    tot = P_other + S[best]
+                    tot = P_other + np.take(S, best, axis=0)
                     idx[:, q] = best
+                    stable = [False] * n
+                else:
+                    stable[q] = True
             if not moved:
                 break
         return idx
 
     def _refine_one(self, m, idx, n, sweeps):
         """:meth:`_refine` of one fix: m (F,), idx (n,) -- a step of the closed loop refines one
-        fix about ten times, where NumPy's per-call cost on the (W2, F) windows dominates."""
-        S, nbr, inf = self.S, self._nbr, self._inf_invalid
+        fix about ten times, where NumPy's per-call cost on the (W2, F) windows dominates.
+
+        An occupant whose last evaluation kept it in place, with nobody moved since, would keep
+        its place again (same window, same other occupants, same losses): it is not
+        re-evaluated. The sweeps, moves and stopping rule are those of :meth:`_refine`.
+        """
+        S, nbr, inf, win_ok = self.S, self._nbr, self._inf_invalid, self._win_ok
         c = len(self._du) // 2
-        tot = S[idx].sum(axis=0)  # (F,) running sum of the n occupants
+        tot = np.take(S, idx, axis=0).sum(axis=0)  # (F,) running sum of the n occupants
+        stable = [False] * n  # kept its place at its last evaluation, nobody moved since
         for _ in range(sweeps):
             moved = False
             for q in range(n):
+                if stable[q]:
+                    continue
                 P_other = tot - S[idx[q]]
                 win = nbr[idx[q]]  # (W2,)
-                d = m - np.abs(P_other + S[win])  # (W2, F)
-                L = np.einsum("wf,wf->w", d, d) + inf[win]
-                L[c] = np.einsum("f,f->", d[c], d[c])  # staying is always allowed
+                d = np.take(S, win, axis=0)  # (W2, F)
+                np.add(P_other, d, out=d)
+                np.abs(d, out=d)
+                d = m - d  # in m's dtype (float64 from locate_from), as before
+                L = np.einsum("wf,wf->w", d, d)
+                if not win_ok[idx[q]]:  # the window reaches a barred candidate
+                    L += np.take(inf, win)
+                    L[c] = np.einsum("f,f->", d[c], d[c])  # staying is always allowed
                 best = win[np.argmin(L)]
                 if best != idx[q]:
                     moved = True
                     tot = P_other + S[best]
                     idx[q] = best
+                    stable = [False] * n
+                else:
+                    stable[q] = True
             if not moved:
                 break
         return idx
@@ -604,7 +640,7 @@ class MultiLocalizer:
                 idx[better] = cand[better]
         return idx
 
-    def locate(self, meas, block: int = 32) -> MultiResult:
+    def locate(self, meas, block: int = 64) -> MultiResult:
         """Count and positions for measurements (F,) or (B, F), W.
 
         Order rule per fix: n = 0 unless the presence test fires; then for n = 1, 2, ...: accept
