@@ -7,6 +7,7 @@ by hand, the personal-zone requirement map, and the energy of a hand-made power 
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import tomllib
@@ -310,6 +311,14 @@ def _small_floor(length_m=8.0, width_m=6.0) -> dict:
     return d
 
 
+@functools.lru_cache(maxsize=1)
+def _small_tiles():
+    """Cell tables of :func:`_small_floor` shared by the estimator tests (built once)."""
+    from isci.building.tiles import build_tiles
+
+    return build_tiles(scenario_from_dict(_small_floor()), cell_m=2.0, halo_m=2.0, led_reach_m=3.0, pd_reach_m=2.0)
+
+
 def _cell_D(c):
     """A cell's table as (K, m, n) with its luminaires and PDs sorted by global index."""
     D = c.Dm.reshape(len(c.leds), c.K, len(c.pds)).transpose(1, 0, 2)
@@ -382,10 +391,9 @@ def test_shared_cell_tables_equal_tables_built_cell_by_cell():
 
 
 def test_local_estimator_finds_people_and_follows_a_move():
-    from isci.building.tiles import LocalEstimator, build_tiles, measure
+    from isci.building.tiles import LocalEstimator, measure
 
-    sc = scenario_from_dict(_small_floor())
-    tabs = build_tiles(sc, cell_m=2.0, halo_m=2.0, led_reach_m=3.0, pd_reach_m=2.0)
+    tabs = _small_tiles()
     p = np.full(12, 20.0)
     truth = np.array([[1.1, 1.1], [6.9, 4.9]])
     meas = measure(tabs, truth, p, None, None)
@@ -405,18 +413,62 @@ def test_local_estimator_finds_people_and_follows_a_move():
     assert est.update(np.zeros(12), p, sigma) == []
 
 
-def test_tracks_keep_identities_and_do_not_reuse_an_ended_slot_at_once():
+def test_tracks_confirm_births_end_deaths_and_keep_jitter_from_the_controller():
+    """The filtered tracks (control.multi.Tracker + slots + deadband): alpha = 0.7, beta = 0.3, dt = 1 s."""
     from isci.building.sensed import Tracks
 
-    t = Tracks(3, gate_m=2.0)
-    a = t.assign(np.array([[1.0, 1.0], [5.0, 5.0]]))
-    assert np.allclose(a[:2], [[1.0, 1.0], [5.0, 5.0]]) and np.isnan(a[2]).all()
-    b = t.assign(np.array([[5.5, 5.0], [1.2, 1.0]]))  # both moved < 2 m: same slots
-    assert np.allclose(b[:2], [[1.2, 1.0], [5.5, 5.0]])
-    c = t.assign(np.array([[1.2, 1.0], [9.0, 9.0]]))  # slot 1 ends, a new track takes the free slot 2
-    assert np.allclose(c[0], [1.2, 1.0]) and np.isnan(c[1]).all() and np.allclose(c[2], [9.0, 9.0])
-    d = t.assign(np.array([[1.2, 1.0], [9.0, 9.0], [3.0, 3.0], [7.0, 7.0]]))  # one slot free: one dropped
-    assert np.isfinite(d).all() and t.dropped == 1
+    t = Tracks(3, gate_m=2.0, confirm=3, delete=5, deadband_m=0.3, persist=2)
+    a, b = np.array([[1.0, 1.0]]), np.array([[1.0, 1.0], [6.0, 4.0]])
+    assert np.isnan(t.assign(a)).all() and np.isnan(t.assign(b)).all()  # 1st, 2nd hit: tentative
+    s = t.assign(a)  # 3rd hit confirms (1, 1); the phantom at (6, 4) lived 1 step: never shown
+    assert np.allclose(s[0], [1.0, 1.0]) and np.isnan(s[1:]).all() and t.births == 1
+    # jitter of one 0.1 m element: the track moves 0.07 m, inside the deadband: nothing moves
+    assert np.allclose(t.assign(np.array([[1.1, 1.0]]))[0], [1.0, 1.0])
+    assert np.allclose(t.assign(np.array([[1.0, 1.0]]))[0], [1.0, 1.0])
+    # a one-step outlier 0.5 m off: the track leaves the deadband for one step only (persist 2)
+    assert np.allclose(t.assign(np.array([[1.5, 1.0]]))[0], [1.0, 1.0])
+    assert np.allclose(t.assign(np.array([[1.0, 1.0]]))[0], [1.0, 1.0])
+    # a real move to (3, 1), from rest: track 1 + 0.7 * 2 = 2.4 (velocity 0.6), then the prediction
+    # 3.0 is hit: beyond the deadband two steps running, the controller sees 3.0 at the 2nd step
+    t2 = Tracks(2, confirm=1, deadband_m=0.3, persist=2)
+    t2.assign(a)
+    assert np.allclose(t2.assign(np.array([[3.0, 1.0]]))[0], [1.0, 1.0])
+    assert np.allclose(t2.assign(np.array([[3.0, 1.0]]))[0], [3.0, 1.0])
+    # deletion: a confirmed track coasts through 4 misses and ends at the 5th; its slot is not
+    # reused in the step it ended
+    for _ in range(4):
+        assert np.isfinite(t2.assign(np.zeros((0, 2)))[0]).all()
+    s = t2.assign(np.array([[7.0, 5.0]]))  # 5th miss of the old track; a new one (confirm = 1) takes slot 1
+    assert np.isnan(s[0]).all() and np.allclose(s[1], [7.0, 5.0]) and t2.deaths == 1
+    s = t2.assign(np.array([[7.0, 5.0], [2.0, 5.0]]))  # slot 0 is free again: the next birth takes it
+    assert np.allclose(s[0], [2.0, 5.0]) and np.allclose(s[1], [7.0, 5.0])
+    assert np.isnan(t2.assign(np.array([[7.0, 5.0], [2.0, 5.0], [4.0, 1.0]]))).sum() == 0 and t2.dropped == 1
+
+
+def test_local_estimator_refreshes_only_the_tables_whose_luminaires_changed(monkeypatch):
+    """The per-cell table cache follows the powers: after some luminaires change, the people are still
+    explained exactly (no search), and only the cells seeing those luminaires were recomputed."""
+    from isci.building.tiles import LocalEstimator, measure
+
+    tabs = _small_tiles()
+    p = np.full(12, 20.0)
+    truth = np.array([[1.1, 1.1], [6.9, 4.9]])
+    est = LocalEstimator(tabs, 1e-3)
+    sigma = np.full(12, 1e-9)
+    est.estimate(measure(tabs, truth, p, None, None), p, sigma)
+    n = est.pursuits
+    p2 = p.copy()
+    p2[0] = 5.0  # the luminaire at (1, 1)
+    calls = []
+    orig = tabs.signed_table
+    monkeypatch.setattr(tabs, "signed_table", lambda k, pw: calls.append(k) or orig(k, pw))
+    meas = measure(tabs, truth, p2, None, None)
+    sigma = np.full(12, 1e-6 * np.abs(meas).max())
+    found = est.positions(est.update(meas, p2, sigma))
+    assert {tuple(np.round(q, 6)) for q in found} == {tuple(np.round(q, 6)) for q in truth}
+    assert est.pursuits == n
+    seeing = {k for k, c in enumerate(tabs.cells) if 0 in c.leds}
+    assert set(calls) <= seeing and len(seeing) < len(tabs.cells)
 
 
 def test_estimated_day_reports_its_input_and_the_sensing():

@@ -520,6 +520,17 @@ class Office(_Strict):
     pd_reach_m: float = _f(3.0, "m", "PDs within this distance of a cell are its features (choice)", gt=0, le=1000)
     sensing_model_rel: float = _f(0.05, "-", "estimator: each PD's noise std widened by this fraction of its measured "
                                   "change, the tables' model error (measured: 4 % reach + 1.5 % halo)", ge=0, le=1)
+    # the tracks between the estimator and the controller (issue 13, must-hold 1; docs/building.md)
+    track_gate_m: float = _f(2.0, "m", "tracker: an estimate within this distance of a track's prediction may "
+                             "continue it (walking 1.2 m/s at 1 s plus the estimate's jitter)", gt=0, le=100)
+    track_confirm_steps: int = _f(3, "-", "tracker: consecutive hits that confirm a new track (a birth the "
+                                  "controller sees; shorter-lived phantoms never reach it)", ge=1, le=1000)
+    track_delete_steps: int = _f(5, "-", "tracker: consecutive misses that end a confirmed track (it coasts "
+                                 "meanwhile)", ge=1, le=1000)
+    track_deadband_m: float = _f(0.3, "m", "the position the controller sees follows its track only once the track "
+                                 "is farther than this from it (jitter within it moves no light)", ge=0, le=10)
+    track_persist_steps: int = _f(2, "-", "... and only after the track has been beyond the deadband for this "
+                                  "many consecutive steps (a one-step outlier moves no light)", ge=1, le=1000)
 
     @model_validator(mode="after")
     def _office_checks(self) -> "Office":

@@ -42,9 +42,10 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy.special import chdtri
 
+from ..control.multi import Tracker
 from ..errors import InfeasibleError
+from ..physics.noise import chi2_isf
 from .floor import Floor
 from .lp import FloorLP
 from .schedule import Schedule
@@ -61,44 +62,89 @@ SENSED_INPUT = ("estimated (personal_zones: positions from the tiled fingerprint
 #: an estimate within this distance of a person counts as finding them (choice: half a desk length)
 FOUND_RADIUS_M = 1.0
 #: a track follows an estimate within this distance between two steps (walking 1.2 m/s at 1 s, plus
-#: an element and the estimate's jitter)
+#: an element and the estimate's jitter; ``office.track_gate_m``)
 GATE_M = 2.0
+#: the alpha-beta gains of the tracks (issue 11's :class:`isci.control.multi.Tracker` defaults)
+ALPHA, BETA = 0.7, 0.3
 
 
 class Tracks:
-    """Stable identities for unordered estimates: ``slots`` positions (S, 2), NaN when free.
+    """Filtered tracks with stable slots between the estimator and the controller (issue 13).
 
-    Each step, existing tracks take the nearest estimate within ``gate_m`` (closest pairs first);
-    estimates left over start tracks in the lowest free slots; tracks left over end (NaN).
-    Estimates beyond the slots are dropped (``dropped`` counts them).
+    The tracker is :class:`isci.control.multi.Tracker` (issue 11's global-nearest-neighbour
+    tracker: Hungarian assignment to constant-velocity alpha-beta predictions within ``gate_m``;
+    ``confirm`` consecutive hits confirm a track, ``delete`` consecutive misses end a confirmed
+    one, which coasts meanwhile; a tentative track ends at its first miss). On top of it, for a
+    controller that re-solves on every material change:
+
+    * slots: a confirmed track keeps one slot (row of ``xy``) for its life; a new one takes the
+      lowest slot free now *and* at the last step (an ended track's slot is not reused in the
+      same step: the controller would read a jump, not a departure and an arrival); tracks beyond
+      the slots are not shown (``dropped`` counts them per step);
+    * deadband: the position a slot shows moves to its track's only when the track has been more
+      than ``deadband_m`` from it for ``persist`` consecutive steps; jitter inside the deadband and
+      one-step outliers move no light. A walker (1.2 m per step) is followed with a lag of
+      ``persist - 1`` steps;
+    * walking: a slot is ``walking`` when its shown position moved at this step and at the step
+      before (the controller's own test, a move faster than ``still_speed_m_s``, would read every
+      shown jump of a seated person as a step of walking and take their task light away for it).
+
+    ``births`` / ``deaths`` count the confirmed tracks that got / left a slot.
     """
 
-    def __init__(self, slots: int, gate_m: float = GATE_M):
+    def __init__(self, slots: int, gate_m: float = GATE_M, confirm: int = 3, delete: int = 5,
+                 deadband_m: float = 0.3, persist: int = 2, dt_s: float = 1.0):
+        self.tracker = Tracker(gate_m=float(gate_m), confirm_hits=int(confirm), delete_misses=int(delete),
+                               alpha=ALPHA, beta=BETA)
         self.xy = np.full((int(slots), 2), np.nan)
-        self.gate = float(gate_m)
-        self.dropped = 0
+        self.deadband = float(deadband_m)
+        self.persist = int(persist)
+        self.dt = float(dt_s)
+        self.slot_of: dict = {}  # track id -> slot
+        self.out = np.zeros(int(slots), dtype=int)  # consecutive steps a slot's track was beyond the deadband
+        self.moved = np.zeros(int(slots), dtype=bool)  # the slot's shown position moved at this step
+        self.walking = np.zeros(int(slots), dtype=bool)  # ... at this step and at the one before
+        self.dropped = self.births = self.deaths = 0
+
+    @classmethod
+    def from_office(cls, slots: int, o) -> "Tracks":
+        return cls(slots, o.track_gate_m, o.track_confirm_steps, o.track_delete_steps, o.track_deadband_m,
+                   o.track_persist_steps, o.step_s)
 
     def assign(self, est: np.ndarray) -> np.ndarray:
-        act = np.flatnonzero(np.isfinite(self.xy[:, 0]))
+        """Estimates (n, 2) m of one step -> the slots' positions (S, 2), NaN for a free slot."""
+        ids, pos = self.tracker.update(est, self.dt)
         new = np.full_like(self.xy, np.nan)
-        used = np.zeros(len(est), dtype=bool)
-        if act.size and len(est):
-            d = np.hypot(self.xy[act, None, 0] - est[None, :, 0], self.xy[act, None, 1] - est[None, :, 1])
-            for _ in range(min(d.shape)):
-                a, b = np.unravel_index(int(np.argmin(d)), d.shape)
-                if d[a, b] > self.gate:
-                    break
-                new[act[a]] = est[b]
-                used[b] = True
-                d[a, :] = np.inf
-                d[:, b] = np.inf
-        free = np.flatnonzero(~np.isfinite(self.xy[:, 0]))  # free at the last step too: an ended track's
-        # slot is not reused in the same step (the controller would read a jump, not a departure and an arrival)
-        rest = np.flatnonzero(~used)
-        n = min(len(rest), len(free))
-        new[free[:n]] = est[rest[:n]]
-        self.dropped += len(rest) - n
-        self.xy = new
+        out = np.zeros_like(self.out)
+        alive: dict = {}
+        fresh = []
+        for tid, q in zip(ids.tolist(), pos):
+            s = self.slot_of.get(tid)
+            if s is None:
+                fresh.append((tid, q))
+                continue
+            alive[tid] = s
+            old = self.xy[s]
+            if (q[0] - old[0]) ** 2 + (q[1] - old[1]) ** 2 > self.deadband ** 2:
+                out[s] = self.out[s] + 1  # counts on while the track stays away: a walker is followed every step
+                new[s] = q if out[s] >= self.persist else old
+            else:
+                new[s] = old
+        self.deaths += len(self.slot_of) - len(alive)
+        taken = np.isfinite(self.xy[:, 0]) | np.isfinite(new[:, 0])
+        free = iter(np.flatnonzero(~taken).tolist())
+        for tid, q in fresh:
+            s = next(free, None)
+            if s is None:
+                self.dropped += 1
+                continue
+            alive[tid] = s
+            new[s] = q
+            self.births += 1
+        with np.errstate(invalid="ignore"):
+            moved = np.any(new != self.xy, axis=1) & np.isfinite(new[:, 0]) & np.isfinite(self.xy[:, 0])
+        self.walking = moved & self.moved
+        self.slot_of, self.xy, self.out, self.moved = alive, new, out, moved
         return new
 
 
@@ -108,8 +154,9 @@ class _CappedZones(S.PersonalZones):
     entering at the door, a phantom) asks for a task level no luminaire grid reaches there. With
     oracle positions at the desks the cap never binds."""
 
-    def __init__(self, floor: Floor):
+    def __init__(self, floor: Floor, tracks: "Tracks | None" = None):
         super().__init__(floor)
+        self.tracks = tracks
         cap = floor.e_sparse @ np.full(floor.n_leds, floor.p_max_w) * (1.0 - 1e-6)
         solve = self.lp.solve
         self.capped = 0
@@ -120,6 +167,12 @@ class _CappedZones(S.PersonalZones):
             return solve(np.minimum(req, cap), *a, **kw)
 
         self.lp.solve = capped_solve
+
+    def walking(self, xy: np.ndarray) -> np.ndarray:
+        """The tracks' walking flags (:class:`Tracks`) when the slots come from them."""
+        if self.tracks is not None and len(self.tracks.walking) == len(xy):
+            return self.tracks.walking.copy()
+        return super().walking(xy)
 
 
 class _Stats:
@@ -193,10 +246,10 @@ class SensedDay:
     def personal_zones(self) -> S.PowerTrace:
         floor, sched, tt = self.floor, self.sched, self.tables
         rng = self.sc.rng("sensing-day")
-        ctl = _CappedZones(floor)
         est = LocalEstimator(tt, self.alpha, model_rel=self.sc.office.sensing_model_rel)
-        tracks = Tracks(2 * max(sched.xy.shape[1], 1) + 8)
-        stats = _Stats(len(sched.t_s))
+        tracks = Tracks.from_office(2 * max(sched.xy.shape[1], 1) + 8, self.sc.office)
+        ctl = _CappedZones(floor, tracks)
+        stats, tstats = _Stats(len(sched.t_s)), _Stats(len(sched.t_s))
         steps, powers, step_s, sense_s = [0], [ctl.powers_w.copy()], [], []
         last = (None, None, None)
         for k in range(len(sched.t_s)):
@@ -223,8 +276,10 @@ class SensedDay:
             sense_s.append(t1 - t0)
             step_s.append(t2 - t0)
             stats.add(truth, pos)
+            tstats.add(truth, slots[np.isfinite(slots[:, 0])])
         st, ss = np.asarray(step_s), np.asarray(sense_s)
         rep = stats.report()
+        rep["tracks"] = {**tstats.report(), "births": tracks.births, "deaths": tracks.deaths}
         rep.update({"pursuits": est.pursuits, "tracks_dropped": tracks.dropped, "capped_solves": ctl.capped,
                     "sense_median_ms": float(np.median(ss) * 1e3), "sense_p99_ms": float(np.percentile(ss, 99) * 1e3)})
         self.report["personal_zones"] = rep
@@ -249,7 +304,7 @@ class SensedDay:
                                   f"area) is infeasible at p_max_w = {floor.p_max_w:g} W")
         p_on, p_off = res.powers_w, np.full(floor.n_leds, floor.p_min_w)
         sig = {True: self.noise.sigma(p_on), False: self.noise.sigma(p_off)}
-        thr = float(chdtri(tt.N, self.alpha))
+        thr = chi2_isf(tt.N, self.alpha)
         on = False
         state = np.zeros(len(sched.t_s), dtype=bool)
         hits = misses = false_on = 0

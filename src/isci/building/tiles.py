@@ -53,9 +53,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.special import chdtri
-
-from ..physics.noise import NoiseParams, shot_variance, thermal_variance
+from ..physics.noise import NoiseParams, chi2_isf, shot_variance, thermal_variance
 from ..scenario import Scenario, scenario_from_dict
 from ..sensing.nlos import FloorGrid, floor_factors
 from ..sensing.table import SubsetSensingModel
@@ -390,8 +388,16 @@ class LocalEstimator:
     (coordinate descent: its change put back into the residual, the best candidate of its own and
     the adjacent cells taken) and dropped when no candidate reduces the energy by more than the
     threshold. Between time steps the estimates are kept while every cell stays below threshold;
-    otherwise the 3 x 3 blocks of cells around the failing cells are refined starting from the previous
-    estimates (tracking); the region searched is the 3 x 3 block of cells around each failing cell.
+    otherwise the 3 x 3 blocks of cells around the failing cells are refined starting from the
+    previous estimates (tracking), the estimates elsewhere kept as they are.
+
+    Work per step (issue 13, must-hold 1): a cell's signed table and its squares are cached as one
+    (K, 2n) float64 block ``[T, T*T]`` and recomputed only when the power of one of the cell's own
+    luminaires changed (an incidence test per step, not a key per call); the reduction of every
+    candidate of a cell is then one mat-vec ``[T, T*T] @ [2 r / sigma^2, -1 / sigma^2]``. A cell
+    whose residual stays above threshold after a search is *stuck*: it is searched again only
+    when its residual has changed by more than the noise since (``|r - r_0|^2 / (2 sigma^2) >``
+    its threshold over its PDs), not on every power change.
 
     Parameters
     ----------
@@ -400,34 +406,37 @@ class LocalEstimator:
         Per-cell false-alarm probability of the residual test (``sensing.false_alarm_rate``).
     model_rel : float
         Each PD's std widened to ``sqrt(sigma^2 + (model_rel * meas)^2)`` for a truth that is not
-        the tables themselves (0 when the measurements come from the tables, as in the day).
+        the tables themselves (0 when the measurements come from the tables).
     max_people : int
         Most people added in one update.
     sweeps : int
         Refinement sweeps after each addition.
+    recheck : int
+        A cell above threshold whose residual has not changed is searched again once it has not been
+        searched for this many updates (choice: 30, a stuck misfit is retried every 30 s of the day).
     """
 
     def __init__(self, tables: TiledTables, false_alarm: float = 1e-3, model_rel: float = 0.0,
-                 max_people: int = 200, sweeps: int = 2):
+                 max_people: int = 200, sweeps: int = 2, recheck: int = 30):
         self.t = tables
+        self.recheck = int(recheck)
         self.model_rel = float(model_rel)
         self.max_people = int(max_people)
         self.sweeps = int(sweeps)
         cells = tables.cells
+        N = tables.N
         n = max(len(c.pds) for c in cells)
-        self.kmax = max(c.K for c in cells)
         self.pad = np.zeros((len(cells), n), dtype=int)
         self.mask = np.zeros((len(cells), n), dtype=bool)
         for k, c in enumerate(cells):
             self.pad[k, :len(c.pds)] = c.pds
             self.mask[k, :len(c.pds)] = True
-        self.thr = np.array([float(chdtri(max(len(c.pds), 1), false_alarm)) for c in cells])
-        # PD neighbours: cells sharing at least one PD; adjacent cells: the 3 x 3 block around a cell
-        inc = np.zeros((len(cells), tables.N), dtype=bool)
+        self.pds = [np.asarray(c.pds, dtype=np.intp) for c in cells]
+        self.pds2 = [np.r_[c.pds, N + np.asarray(c.pds)].astype(np.intp) for c in cells]  # into [r-part, w-part]
+        self.thr = np.array([chi2_isf(max(len(c.pds), 1), false_alarm) for c in cells])
+        self._inc = np.zeros((len(cells), tables.M), dtype=bool)  # cell x luminaire of its table
         for k, c in enumerate(cells):
-            inc[k, c.pds] = True
-        share = (inc.astype(np.int32) @ inc.T.astype(np.int32)) > 0
-        self.neigh = [np.flatnonzero(share[k]) for k in range(len(cells))]
+            self._inc[k, c.leds] = True
         ncx = -(-tables.NX // tables.ncx)
         ncy = -(-tables.NY // tables.ncy)
         self.adj = []
@@ -435,61 +444,74 @@ class LocalEstimator:
             cy, cx = divmod(k, ncx)
             self.adj.append(np.array([yy * ncx + xx for yy in range(max(cy - 1, 0), min(cy + 2, ncy))
                                       for xx in range(max(cx - 1, 0), min(cx + 2, ncx))]))
-        self._T = np.zeros((len(cells), self.kmax, n))
-        self._key: list = [None] * len(cells)
+        # per cell [T, T*T] (K, 2n) float64 at the powers in force: 150 x 400 x 24 x 8 B = 11.5 MB (office)
+        self._A: list = [None] * len(cells)
+        self._dirty = np.ones(len(cells), dtype=bool)
+        self._p: np.ndarray | None = None
         self.prev: list = []  # (cell, cand) of the last estimate
         self.pursuits = 0
-        self._stuck = None  # (measurement, powers) of the last search that left cells above threshold
+        # per cell: its residual over its PDs at the last step it was below threshold or was searched
+        self._ref = np.zeros(self.pad.shape)
+        self._has_ref = np.zeros(len(cells), dtype=bool)
+        self._age = np.zeros(len(cells), dtype=int)  # updates since the cell was last in a searched region
 
     def reset(self) -> None:
         self.prev = []
-        self._stuck = None
-        self._key = [None] * len(self.t.cells)
+        self._has_ref[:] = False
+        self._dirty[:] = True
 
-    def _table(self, k: int, p: np.ndarray) -> np.ndarray:
-        """Signed table of cell k at powers p, padded to (K_max, n_max) with zeros (cached per cell in
-        one (cells, K_max, n_max) float64 array: 150 x 400 x 12 x 8 B = 5.8 MB for the office)."""
-        c = self.t.cells[k]
-        key = p[c.leds].tobytes()
-        if self._key[k] != key:
-            self._T[k, :c.K, :len(c.pds)] = self.t.signed_table(k, p)
-            self._key[k] = key
-        return self._T[k]
+    def _powers(self, p: np.ndarray) -> None:
+        """Mark the cells whose tables the new powers change (one of their luminaires changed)."""
+        if self._p is None or self._p.shape != p.shape:
+            self._dirty[:] = True
+        else:
+            ch = self._p != p
+            if ch.any():
+                self._dirty |= self._inc[:, ch].any(axis=1)
+        self._p = p.copy()
+
+    def _table(self, k: int) -> np.ndarray:
+        """``[T, T*T]`` of cell k at the powers in force, (K, 2n) float64 (cached)."""
+        if self._dirty[k] or self._A[k] is None:
+            T = self.t.signed_table(k, self._p).astype(np.float64)
+            self._A[k] = np.hstack([T, T * T])
+            self._dirty[k] = False
+        return self._A[k]
 
     def cell_stats(self, r: np.ndarray, sig: np.ndarray) -> np.ndarray:
         """Normalised residual energy of every cell over its PDs, (cells,)."""
         z = (r / sig)[self.pad]
         return np.where(self.mask, z * z, 0.0).sum(axis=1)
 
-    def _best(self, r, sig, p, cells) -> tuple[float, int, int]:
-        """(excess reduction over the cell's threshold, cell, candidate) of the best candidate in ``cells``."""
-        cells = np.asarray(cells)
+    def _best(self, r, w2, cells) -> tuple[float, int, int]:
+        """(excess reduction over the cell's threshold, cell, candidate) of the best candidate in ``cells``;
+        ``w2`` = 1 / sigma^2 (N,)."""
+        v = np.concatenate([2.0 * r * w2, -w2])
+        best, bk, bi = -np.inf, -1, -1
         for k in cells:
-            self._table(int(k), p)
-        T = self._T[cells]  # (C, K, n)
-        w = np.where(self.mask[cells], 1.0 / sig[self.pad[cells]], 0.0)  # (C, n)
-        rt = r[self.pad[cells]] * w
-        Tn = T * w[:, None, :]
-        red = 2.0 * np.einsum("ckn,cn->ck", Tn, rt) - np.einsum("ckn,ckn->ck", Tn, Tn)
-        red -= self.thr[cells][:, None]
-        a, i = np.unravel_index(int(np.argmax(red)), red.shape)
-        return float(red[a, i]), int(cells[a]), int(i)
+            k = int(k)
+            red = self._table(k) @ v[self.pds2[k]]
+            i = int(red.argmax())
+            ex = float(red[i]) - self.thr[k]
+            if ex > best:
+                best, bk, bi = ex, k, i
+        return best, bk, bi
 
-    def _sub(self, r, k, i, p, sign=-1.0):
-        c = self.t.cells[k]
-        r[c.pds] += sign * self._table(k, p)[i, :len(c.pds)]
+    def _sub(self, r, k, i, sign=-1.0):
+        pds = self.pds[k]
+        r[pds] += sign * self._table(k)[i, :len(pds)]
 
-    def _refine(self, work: list, r, sig, p) -> list:
+    def _refine(self, work: list, r, w2) -> list:
         for _ in range(self.sweeps):
             changed = False
             out = []
             for k, i in work:
-                self._sub(r, k, i, p, +1.0)  # put the person's change back
-                ex, k2, i2 = self._best(r, sig, p, self.adj[k])
+                self._sub(r, k, i, +1.0)  # put the person's change back
+                ex, k2, i2 = self._best(r, w2, self.adj[k])
                 if ex <= 0.0:  # not needed any more: dropped
                     changed = True
                     continue
-                self._sub(r, k2, i2, p)
+                self._sub(r, k2, i2)
                 out.append((k2, i2))
                 changed |= (k2, i2) != (k, i)
             work = out
@@ -497,21 +519,21 @@ class LocalEstimator:
                 break
         return work
 
-    def _pursue(self, r, sig, p, region, work: list) -> list:
+    def _pursue(self, r, sig, w2, region, work: list) -> list:
         self.pursuits += 1
-        work = self._refine(work, r, sig, p)
+        work = self._refine(work, r, w2)
         for _ in range(self.max_people):
             stats = self.cell_stats(r, sig)[region]
             live = region[stats > self.thr[region]]
             if live.size == 0:
                 break
-            ex, k, i = self._best(r, sig, p, live)
+            ex, k, i = self._best(r, w2, live)
             if ex <= 0.0:
                 break
-            self._sub(r, k, i, p)
+            self._sub(r, k, i)
             near = np.isin([kk for kk, _ in work], self.adj[k]) if work else np.zeros(0, bool)
             work = [w for w, f in zip(work, near) if not f] + \
-                self._refine([w for w, f in zip(work, near) if f] + [(k, i)], r, sig, p)
+                self._refine([w for w, f in zip(work, near) if f] + [(k, i)], r, w2)
         return work
 
     def _sigma(self, meas: np.ndarray, sigma_w: np.ndarray) -> np.ndarray:
@@ -519,63 +541,87 @@ class LocalEstimator:
             return np.sqrt(sigma_w ** 2 + (self.model_rel * meas) ** 2)
         return sigma_w
 
+    def _unchanged(self, r: np.ndarray, sig: np.ndarray) -> np.ndarray:
+        """(cells,) bool: the cell's residual is within the noise of its reference,
+        ``|r - r_ref|^2 / (2 sigma^2) <=`` its threshold over its PDs (False without a reference)."""
+        d = (r[self.pad] - self._ref) / sig[self.pad]
+        return self._has_ref & (0.5 * np.where(self.mask, d * d, 0.0).sum(axis=1) <= self.thr)
+
+    def _remember(self, r: np.ndarray, rows: np.ndarray) -> None:
+        self._ref[rows] = r[self.pad][rows]
+        self._has_ref[rows] = True
+
     def estimate(self, meas: np.ndarray, powers_w: np.ndarray, sigma_w: np.ndarray) -> list:
         """Estimate from scratch over the whole floor; returns [(cell, candidate), ...]."""
         self.prev = []
+        self._has_ref[:] = False
         return self.update(meas, powers_w, sigma_w, region=np.arange(len(self.t.cells)))
 
     def update(self, meas: np.ndarray, powers_w: np.ndarray, sigma_w: np.ndarray, region=None) -> list:
         """One time step: keep the previous estimates where they still explain the cells, refine the
-        cells above threshold and their neighbours from the previous estimates (module docstring).
+        cells that fail anew and their neighbours from the previous estimates (class docstring).
 
-        The region is the 3 x 3 block of cells around each cell above threshold. When the refinement
-        leaves cells above threshold, the region is estimated again from no
-        estimates (cold) and the result with fewer cells above threshold (then less residual energy)
-        kept. A region left above threshold is *stuck*: it is not searched again until the
-        measurement there changes by more than the noise (``sum_j (meas_j - meas0_j)^2 / (2
-        sigma_j^2)`` over a cell's PDs above its threshold, meas0 at the last search) or the powers
-        change: a search that found nothing better is not repeated on the same data.
+        A cell *fails anew* when it is above threshold and its residual is not within the noise of its
+        reference (the residual at the last step it was below threshold, or at the end of the last
+        search of it). The region is the 3 x 3 block of cells around each cell failing anew. First
+        only the estimates in the failing cells are re-placed (a person who moved); when that leaves
+        a cell of the region failing anew, the region is searched (pursuit from the previous
+        estimates), and when that too leaves one, estimated again from no estimates (cold), the
+        result with fewer cells above threshold (then less residual energy) kept.
         """
         p = np.asarray(powers_w, float)
+        self._powers(p)
         meas = np.asarray(meas, float)
         sig = self._sigma(meas, sigma_w)
+        w2 = 1.0 / (sig * sig)
         r = meas.copy()
         for k, i in self.prev:
-            self._sub(r, k, i, p)
+            self._sub(r, k, i)
+        fresh = None
+        self._age += 1
+        stale = self._age > self.recheck
         if region is None:
-            stats = self.cell_stats(r, sig)
-            bad = np.flatnonzero(stats > self.thr)
-            if bad.size == 0:
-                self._stuck = None
+            bad = self.cell_stats(r, sig) > self.thr
+            fresh = bad & (~self._unchanged(r, sig) | stale)
+            if not fresh.any():
+                self._remember(r, ~bad)
                 return self.prev
-            st = getattr(self, "_stuck", None)
-            if st is not None and st[1] == p.tobytes():
-                moved = self.cell_stats((meas - st[0]) / np.sqrt(2.0), sigma_w)[bad] > self.thr[bad]
-                if not moved.any():
-                    return self.prev
-            region = np.unique(np.concatenate([self.adj[k] for k in bad]))
+            region = np.unique(np.concatenate([self.adj[k] for k in np.flatnonzero(fresh)]))
         region = np.asarray(region)
         inr = np.zeros(len(self.t.cells), dtype=bool)
         inr[region] = True
+        self._age[inr] = 0
         keep = [(k, i) for k, i in self.prev if not inr[k]]
         work = [(k, i) for k, i in self.prev if inr[k]]
-        r_warm = r.copy()
-        warm = self._pursue(r_warm, sig, p, region, work)
-        s_warm = self.cell_stats(r_warm, sig)[region]
-        n_warm = int((s_warm > self.thr[region]).sum())
-        best, n_bad = warm, n_warm
-        if n_warm and work:
+        if fresh is not None and work:
+            self.pursuits += 1
+            r1 = r.copy()
+            moved = self._refine([w for w in work if fresh[w[0]]], r1, w2)
+            s1 = self.cell_stats(r1, sig)
+            if not self._failing(inr, r1, s1, sig, stale):
+                self._remember(r1, (s1 <= self.thr) | inr)
+                self.prev = keep + [w for w in work if not fresh[w[0]]] + moved
+                return self.prev
+        r_best = r.copy()
+        best = self._pursue(r_best, sig, w2, region, work)
+        s_best = self.cell_stats(r_best, sig)
+        n_bad = int((s_best[region] > self.thr[region]).sum())
+        if n_bad and work and (fresh is None or self._failing(inr, r_best, s_best, sig, stale)):
             r_cold = meas.copy()
             for k, i in keep:
-                self._sub(r_cold, k, i, p)
-            cold = self._pursue(r_cold, sig, p, region, [])
-            s_cold = self.cell_stats(r_cold, sig)[region]
-            n_cold = int((s_cold > self.thr[region]).sum())
-            if (n_cold, s_cold.sum()) < (n_warm, s_warm.sum()):
-                best, n_bad = cold, n_cold
-        self._stuck = (meas.copy(), p.tobytes()) if n_bad else None
+                self._sub(r_cold, k, i)
+            cold = self._pursue(r_cold, sig, w2, region, [])
+            s_cold = self.cell_stats(r_cold, sig)
+            n_cold = int((s_cold[region] > self.thr[region]).sum())
+            if (n_cold, s_cold[region].sum()) < (n_bad, s_best[region].sum()):
+                best, r_best, s_best = cold, r_cold, s_cold
+        self._remember(r_best, (s_best <= self.thr) | inr)
         self.prev = keep + best
         return self.prev
+
+    def _failing(self, inr: np.ndarray, r, stats, sig, stale: np.ndarray) -> bool:
+        """Whether a cell of the region (mask ``inr``) is above threshold and changed or due a recheck."""
+        return bool(np.any(inr & (stats > self.thr) & (~self._unchanged(r, sig) | stale)))
 
     def positions(self, found: list) -> np.ndarray:
         """Floor positions (n, 2) of a list of (cell, candidate), m."""
