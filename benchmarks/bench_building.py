@@ -6,9 +6,12 @@
   timed in full; ``tables_bytes`` the stored tables, ``tables_peak_traced_bytes`` the
   tracemalloc peak of the whole build (NumPy allocations). Target: <= 30 s and <= 2 GB.
 * ``sensed_step_*``: one step of the whole estimated-position controller with 30 occupants
-  (simulated PD changes -> :class:`~isci.building.tiles.LocalEstimator` update -> tracks ->
-  personal-zone LP), 200 consecutive steps at which one occupant has moved 0.6 m (every step
-  re-estimates and re-solves: the worst case). Target: <= 20 ms median.
+  (simulated PD changes -> :class:`~isci.building.tiles.LocalEstimator` update -> filtered
+  tracks :class:`~isci.building.sensed.Tracks` -> personal-zone LP), 200 consecutive steps at
+  which one occupant has moved 0.6 m (every step re-estimates; the LP re-solves when the shown
+  track moved materially: the worst case). ``sensed_step_sense_median_ms`` is the sensing part
+  alone (measurement, estimator, tracks), ``sensed_step_solves`` the re-solves among the 200
+  steps. Target: <= 20 ms median.
 * ``step_*``: one step of the personal-zone controller with 30 occupants, i.e. the
   material-change test plus, when it fires, the requirement map and the warm-started sparse LP.
   Timed on 200 consecutive steps at which one occupant has moved 0.6 m (every step re-solves:
@@ -113,15 +116,22 @@ def run() -> dict:
     ctl = _CappedZones(fl, tracks)
     rng = np.random.default_rng(0)
 
+    dsense: list = []
+
     def sensed_step(xy):
+        t0 = time.perf_counter()
         p = ctl.powers_w
         sig = noise.sigma(p)
         m = measure(tabs, xy[np.isfinite(xy[:, 0])], p, sig, rng)
-        ctl.step(tracks.assign(est.positions(est.update(m, p, sig))))
+        slots = tracks.assign(est.positions(est.update(m, p, sig)))
+        dsense.append(time.perf_counter() - t0)
+        ctl.step(slots)
 
-    for _ in range(3):
+    for _ in range(5):  # the tracks confirm their people (track_confirm_steps = 3)
         sensed_step(xy)
-    dts, dsense = [], []
+    dts = []
+    dsense.clear()
+    s0 = ctl.solves
     for s_ in range(200):
         j = int(rng.choice(np.flatnonzero(np.isfinite(xy[:, 0]))))
         ang = rng.uniform(0, 2 * np.pi)
@@ -132,6 +142,8 @@ def run() -> dict:
     res["sensed_step_occupants"] = int(np.isfinite(xy[:, 0]).sum())
     res["sensed_step_median_ms"] = 1e3 * statistics.median(dts)
     res["sensed_step_p90_ms"] = 1e3 * float(np.percentile(dts, 90))
+    res["sensed_step_sense_median_ms"] = 1e3 * statistics.median(dsense)  # measure + estimate + tracks
+    res["sensed_step_solves"] = ctl.solves - s0  # of 200 steps
     res["sensed_step_pursuits"] = est.pursuits
     # ---- multi-occupant count accuracy on a 12 x 8 m cut of the floor (truth: the full model)
     import tomllib

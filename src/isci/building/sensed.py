@@ -10,9 +10,13 @@ would report:
   shot noise of the whole floor's empty-room power plus thermal noise, reference averaging);
   all draws from ``scenario.rng("sensing-day")``;
 * ``personal_zones``: the :class:`~isci.building.tiles.LocalEstimator` turns the measurement
-  into positions (no count given), a greedy nearest-neighbour tracker (:class:`Tracks`) gives
-  them stable identities (slots), and the unchanged :class:`~isci.building.strategies.PersonalZones`
-  controller runs on the slots (a slot that empties is a departure, a new one an arrival);
+  into positions (no count given); :class:`Tracks` filters them (issue 11's multi-target
+  tracker :class:`isci.control.multi.Tracker`: gating, confirmation of births after
+  ``track_confirm_steps`` hits, deletion after ``track_delete_steps`` misses; then a deadband
+  with persistence on the position the controller sees, and walking read from the shown
+  track) and gives them stable identities (slots); the
+  :class:`~isci.building.strategies.PersonalZones` controller runs on the slots with its own
+  material-change rule (a slot that empties is a departure, a new one an arrival);
 * ``paper_rule``: presence only, the paper's detector: the statistic ``sum_j (DeltaP_j /
   sigma_j)^2`` over all PDs against ``chi2.isf(false_alarm_rate, N)`` (Eqs. 9-10);
 * ``fixed`` needs no input; ``zone_occupancy`` keeps its presence detectors (PIR, not light
@@ -34,7 +38,8 @@ at most one), ``count_error_mean`` (mean absolute difference, people), per-perso
 estimate, closest pairs first; ``error_mean_m``, ``error_median_m``, ``error_p95_m``),
 ``found_pct`` (person-steps with an estimate within ``found_radius_m`` = 1 m, a choice: half a
 desk length), ``phantoms_per_step`` (estimates with no person within 1 m), the tables' build
-time and size, and the estimator's work (pursuits).
+time and size, and the estimator's work (pursuits); ``tracks``: the same statistics of the
+confirmed, filtered tracks the controller sees, with their ``births`` and ``deaths``.
 """
 
 from __future__ import annotations

@@ -42,8 +42,12 @@ pursuit takes, among the cells above threshold, the candidate whose predicted ch
 reduces the normalised residual energy of its cell's PDs, and removes that change; rounds stop
 when no cell is above threshold or no candidate reduces the energy by more than the threshold.
 Across time steps the estimator keeps its previous estimates while they still explain every
-cell (all cells below threshold) and re-estimates only the 3 x 3 blocks of cells
-around the failing ones: the work per step follows the occupants who moved, not the floor.
+cell (all cells below threshold) and re-estimates only the 3 x 3 blocks of cells around the
+cells that fail *anew* (above threshold with a residual that changed by more than the noise
+since they were last explained or searched; a misfit that persists is retried every
+``recheck`` steps, not at every step or power change), first by re-placing only the estimates
+in the failing cells (the person who moved): the work per step follows the occupants who
+moved, not the floor, and the estimates elsewhere are kept.
 """
 
 from __future__ import annotations
