@@ -445,6 +445,40 @@ def test_tracks_confirm_births_end_deaths_and_keep_jitter_from_the_controller():
     assert np.isnan(t2.assign(np.array([[7.0, 5.0], [2.0, 5.0], [4.0, 1.0]]))).sum() == 0 and t2.dropped == 1
 
 
+def _cut_office(**office) -> dict:
+    """A 12 x 8 m cut of the office (24 luminaires of its grid, three desks, 0.2 m elements)."""
+    d = small_office(**office)
+    d["room"].update({"length_m": 12.0, "width_m": 8.0})
+    d["leds"]["positions_m"] = [[1.0 + 2 * i, 1.0 + 2 * j] for j in range(4) for i in range(6)]
+    d["sensing"]["floor_element_m"] = 0.2
+    d["office"].update({"desks_m": [[3.0, 3.2, 4.6, 4.0], [4.6, 3.2, 6.2, 4.0], [8.0, 3.2, 9.6, 4.0]],
+                        "meeting_area_m": [8.0, 5.0, 10.0, 7.0], "door_m": [0.0, 4.0], "led_reach_m": 4.0})
+    return d
+
+
+def test_jitter_outliers_and_phantoms_do_not_move_the_lights():
+    """Seated people whose estimates jitter by one 0.1 m element, with a one-step 0.5 m outlier and a
+    one-step phantom: after the births are confirmed the controller never re-solves."""
+    from isci.building.sensed import Tracks, _CappedZones
+
+    sc = scenario_from_dict(_cut_office(occupants=3))
+    fl = floor_from_scenario(sc)
+    tracks = Tracks.from_office(8, sc.office)
+    ctl = _CappedZones(fl, tracks)
+    seated = np.array([[3.8, 3.6], [5.4, 3.6], [8.8, 3.6]])
+    wobble = [0.0, 0.1, 0.0, -0.1]
+    for k in range(40):
+        est = seated + np.array([wobble[k % 4], 0.0])
+        if k == 15:
+            est[0] += [0.5, 0.0]
+        if k == 20:
+            est = np.vstack([est, [10.0, 6.0]])
+        ctl.step(tracks.assign(est))
+    # solve 1: nobody confirmed yet (step 0); solve 2: the three births at step 2 (3rd hit)
+    assert ctl.solves == 2 and tracks.births == 3 and tracks.deaths == 0
+    assert np.allclose(tracks.xy[:3], seated, atol=0.11)  # shown where they sit (to the wobble)
+
+
 def test_local_estimator_refreshes_only_the_tables_whose_luminaires_changed(monkeypatch):
     """The per-cell table cache follows the powers: after some luminaires change, the people are still
     explained exactly (no search), and only the cells seeing those luminaires were recomputed."""
@@ -472,13 +506,8 @@ def test_local_estimator_refreshes_only_the_tables_whose_luminaires_changed(monk
 
 
 def test_estimated_day_reports_its_input_and_the_sensing():
-    d = small_office(duration_s=300.0, occupants=3, arrival_mean_s=10.0, arrival_sd_s=1.0, meetings=0,
-                     sensing="estimated")
-    d["room"].update({"length_m": 12.0, "width_m": 8.0})
-    d["leds"]["positions_m"] = [[1.0 + 2 * i, 1.0 + 2 * j] for j in range(4) for i in range(6)]
-    d["sensing"]["floor_element_m"] = 0.2
-    d["office"].update({"desks_m": [[3.0, 3.2, 4.6, 4.0], [4.6, 3.2, 6.2, 4.0], [8.0, 3.2, 9.6, 4.0]],
-                        "meeting_area_m": [8.0, 5.0, 10.0, 7.0], "door_m": [0.0, 4.0], "led_reach_m": 4.0})
+    d = _cut_office(duration_s=300.0, occupants=3, arrival_mean_s=10.0, arrival_sd_s=1.0, meetings=0,
+                    sensing="estimated")
     doc = run_day(scenario_from_dict(d))["day"]
     assert doc["sensing"] == "estimated" and doc["occupancy_input"].startswith("estimated")
     rep = doc["sensing_report"]
@@ -487,6 +516,9 @@ def test_estimated_day_reports_its_input_and_the_sensing():
         assert k in rep["personal_zones"] or k in rep
     pz = rep["personal_zones"]
     assert 0.0 <= pz["count_accuracy_pct"] <= 100.0 and pz["person_steps"] > 0
+    tr = pz["tracks"]  # what the controller saw: confirmed, filtered tracks
+    assert 0.0 <= tr["count_accuracy_pct"] <= 100.0 and tr["person_steps"] == pz["person_steps"]
+    assert tr["births"] >= tr["deaths"] >= 0
     assert 0.0 <= rep["paper_rule"]["presence_detected_pct"] <= 100.0
     assert set(doc["strategies"]) == {"fixed", "zone_occupancy", "paper_rule", "personal_zones"}
 
