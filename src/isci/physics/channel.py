@@ -30,6 +30,7 @@ _THREADED_BYTES = 256 * 2**20
 #: entries of :func:`matvec_cached` (each one (L,) float64 vector: 2 MB at 250,000 points, 32 MB in all)
 _MATVEC_ENTRIES = 16
 _MATVEC: list = []  # [(weakref to A, p bytes, A @ p)], most recent first
+_MATVEC_LOCK = threading.Lock()  # the list is shared by threads (serve, the table's prefetch)
 
 _DOWN = (0.0, 0.0, -1.0)
 _UP = (0.0, 0.0, 1.0)
@@ -262,13 +263,15 @@ def matvec_cached(A: np.ndarray, p) -> np.ndarray:
     """
     p = np.ascontiguousarray(p, dtype=float)
     pb = p.tobytes()
-    for k, (ref, key, v) in enumerate(_MATVEC):
-        if ref() is A and key == pb:
-            if k:
-                _MATVEC.insert(0, _MATVEC.pop(k))
-            return v
-    v = A @ p
+    with _MATVEC_LOCK:
+        for k, (ref, key, v) in enumerate(_MATVEC):
+            if ref() is A and key == pb:
+                if k:
+                    _MATVEC.insert(0, _MATVEC.pop(k))
+                return v
+    v = A @ p  # outside the lock: two threads may both compute a product, never a wrong one
     v.flags.writeable = False
-    _MATVEC.insert(0, (weakref.ref(A), pb, v))
-    del _MATVEC[_MATVEC_ENTRIES:]
+    with _MATVEC_LOCK:
+        _MATVEC.insert(0, (weakref.ref(A), pb, v))
+        del _MATVEC[_MATVEC_ENTRIES:]
     return v
