@@ -337,3 +337,16 @@ def test_order_thresholds_are_the_chi_square_quantiles(model10):
     loc = MultiLocalizer(model10, model10.system.baseline_powers(), mismatch=0.05)
     assert loc.threshold == pytest.approx(float(chdtri(loc.F, loc.alpha)), rel=1e-13)
     assert loc.cap == pytest.approx(float(chdtri(1, loc.alpha)), rel=1e-13)
+
+
+def test_serial_matmul_equals_the_plain_product():
+    """The screening products split for single-threaded BLAS equal ``a @ b.T`` (both branches:
+    GEMV for one measurement, GEMM column blocks for a batch; a block size that does not divide K)."""
+    from isci.sensing.multi import _serial_matmul
+
+    rng = np.random.default_rng(7)
+    for A, K, F in ((1, 1001, 64), (37, 613, 64), (3, 5, 8)):
+        a, b = rng.normal(size=(A, F)), rng.normal(size=(K, F))
+        got = _serial_matmul(a, b)
+        assert got.shape == (A, K)
+        np.testing.assert_allclose(got, a @ b.T, rtol=1e-12, atol=1e-12)

@@ -68,6 +68,28 @@ from ..physics.noise import chi2_isf  # chi-square ISF without SciPy's special f
 from .body import BodyPatches, shadow_x_core
 from .measure import noisy_change, signed_change
 
+#: OpenBLAS threads a GEMM when m n k >= 65536 x 4 and a GEMV when m n >= 2304 x 4; on a
+#: loaded machine its threaded products made the multi-occupant fixes ~8x slower (180 instead
+#: of 1,500 fixes/s beside two busy processes), and on an idle 2-core machine one thread is
+#: still ~1.3x faster at these sizes. The screening products are split so each runs serially.
+_GEMM_SERIAL = 1 << 18
+_GEMV_SERIAL = 9216
+
+
+def _serial_matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b.T`` for a (A, F) and b (K, F), in column blocks that OpenBLAS runs on one thread."""
+    A, F = a.shape
+    K = b.shape[0]
+    limit = _GEMV_SERIAL if A == 1 else _GEMM_SERIAL
+    step = max(1, (limit - 1) // max(A * F if A > 1 else F, 1))
+    if step >= K:
+        return a @ b.T
+    out = np.empty((A, K))
+    for k0 in range(0, K, step):
+        out[:, k0:k0 + step] = a @ b[k0:k0 + step].T
+    return out
+
+
 #: an added occupant must lower the loss below KAPPA times the loss without it
 KAPPA = 0.6
 #: quantile of the calibration fixes whose residual the mismatch r explains
@@ -547,7 +569,7 @@ class MultiLocalizer:
         dom = np.abs(P) > smax[None, :]
         w1 = np.where(dom, r * np.sign(P), 0.0)
         w2 = np.where(dom, 0.0, r)
-        score = n2[None, :] - 2.0 * (w1 @ Sc.T + w2 @ Sa.T)  # (A, Kc)
+        score = n2[None, :] - 2.0 * (_serial_matmul(w1, Sc) + _serial_matmul(w2, Sa))  # (A, Kc)
         t = min(top, Sc.shape[0] - 1)
         kk = np.argpartition(score, t, axis=1)[:, :t]  # (A, t)
         d = m[:, None, :] - np.abs(P[:, None, :] + Sc[kk])
@@ -623,7 +645,7 @@ class MultiLocalizer:
                 sig = np.sign(P + self.S[idx[:, q1]] + self.S[idx[:, q2]])
                 sig[sig == 0] = 1.0
                 r = sig * m - P
-                rs = r @ Sv.T  # (A, V)
+                rs = _serial_matmul(r, Sv)  # (A, V)
                 score = base[None] - 2.0 * (rs[:, :, None] + rs[:, None, :])  # (A, V, V)
                 bb = np.argmin(score, axis=2)  # best partner b of every a
                 sa = np.take_along_axis(score, bb[:, :, None], 2)[:, :, 0]  # (A, V)
