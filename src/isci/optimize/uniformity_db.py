@@ -93,15 +93,8 @@ def snr_db_and_jacobian(H: np.ndarray, p: np.ndarray, noise: NoiseParams) -> tup
         ``c0`` = :func:`isci.physics.noise.constant_variance`).
     """
     H = np.asarray(H, dtype=float)
-    pr = H @ np.asarray(p, dtype=float)
-    with np.errstate(divide="ignore"):
-        g = 10.0 * np.log10(snr(pr, noise))
-        if noise.model == "shot-limited":
-            dlog = 1.0 / pr
-        else:
-            a = 2.0 * Q_E * noise.responsivity_a_per_w * noise.bandwidth_hz
-            dlog = 2.0 / pr - a / (a * pr + constant_variance(noise, "full"))
-    return g, (_DB * dlog)[:, None] * H
+    g, w = _db_weights(H @ np.asarray(p, dtype=float), noise)
+    return g, w[:, None] * H
 
 
 def _db_weights(pr: np.ndarray, noise: NoiseParams) -> tuple[np.ndarray, np.ndarray]:
