@@ -13,16 +13,22 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
+# The editable install leaves the package's bytecode to the first import, which never writes
+# it under PYTHONDONTWRITEBYTECODE=1 (each CLI run then compiles ~0.1 s of source): compile it
+# here, as a wheel install does.
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/python -m compileall -q src
 	touch $@
 
 $(TSTAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e ".[test]"
+	$(BIN)/python -m compileall -q src
 	touch $@ $(STAMP)
 
 $(BSTAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e ".[test,bench]"
+	$(BIN)/python -m compileall -q src
 	touch $@ $(TSTAMP) $(STAMP)
 
 run: $(STAMP)
