@@ -22,7 +22,6 @@ import os
 import tomllib
 import warnings
 import typing
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
@@ -1262,8 +1261,11 @@ def _resolve_relative(data: dict, folder: Path) -> None:
 
 
 def default_scenario_text() -> str:
-    """TOML text of the embedded paper scenario."""
-    return resources.files("isci").joinpath("data", DEFAULT_SCENARIO_NAME).read_text()
+    """TOML text of the embedded paper scenario.
+
+    Read beside this module (the package data of a regular, editable or wheel install):
+    ``importlib.resources`` would cost ~8 ms of imports on every CLI run (issue 13)."""
+    return (Path(__file__).parent / "data" / DEFAULT_SCENARIO_NAME).read_text(encoding="utf-8")
 
 
 def default_scenario() -> Scenario:

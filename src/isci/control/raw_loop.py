@@ -133,8 +133,10 @@ def run_raw_loop(system, traj, sensing, modes, fault_set, policy: str, rng, cont
             est[k] = d.tracked_xy if d.detected else np.nan
             fix[k] = d.estimate_xy
             present[k] = d.present
-            excluded[k, list(d.excluded_pds)] = True
-            led_flag[k, list(d.flagged_leds)] = True
+            if d.excluded_pds:
+                excluded[k, list(d.excluded_pds)] = True
+            if d.flagged_leds:
+                led_flag[k, list(d.flagged_leds)] = True
             for ev in d.events:
                 events.append(dict(ev, step=k))
         detected[k] = d.detected

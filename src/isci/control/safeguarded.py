@@ -58,6 +58,11 @@ GAIN_APPLY_STEPS = 10     #: the factors are estimated every this many tracked s
 GAIN_APPLY_MIN = 2e-3     #: ... and applied once an LED's estimate has moved this much (new fingerprints)
 
 
+def _indices(mask) -> tuple:
+    """Indices of the True entries of a bool array, as a tuple of ints (() if none)."""
+    return tuple(np.flatnonzero(mask).tolist()) if mask.any() else ()
+
+
 @dataclass(frozen=True)
 class SafeDecision(Decision):
     """:class:`Decision` plus ``tracked_xy`` (2,) m (the position that drives the lights),
@@ -410,14 +415,15 @@ class SafeController:
                 # dy_u = dy + (da - da_u) (G + D_k), exactly the change a fold of the factors
                 # into b at the previous powers would show
                 dy_led_w = dy_w
-                if not ref._nominal and np.any(p != self._prev_p) and np.any(ref.occ_factor != 1.0):
+                moved = bool((p != self._prev_p).any())  # a command change since the previous sample
+                if not ref._nominal and moved and (ref.occ_factor != 1.0).any():
                     a_u, a_pu = ref.actual_untracked(p), ref.actual_untracked(self._prev_p)
                     dy_led_w = dy_w + (((a - a_p) - (a_u - a_pu)) @ (ref.G if body is None else ref.G + body)) / sig
             if self.cfg.led_monitor and dr_w is not None and keep.sum() >= 3 and not led_done:
                 dr_k = np.where(np.isfinite(dy_led_w[keep]), dy_led_w[keep], 0.0)
                 # during a command change (fade) the per-sample changes are summed, so an LED
                 # that follows its command only partly shows its whole error
-                changing = self._acc_p0 is not None or np.any(p != self._prev_p)
+                changing = self._acc_p0 is not None or moved
                 if changing:
                     if self._acc_p0 is None:
                         self._acc_p0, self._acc_dr = self._prev_p.copy(), np.zeros(self.sensing.N)
@@ -563,13 +569,14 @@ class SafeController:
         # pattern, which leaves the LED patterns (and the table's mismatch) 100x more energy,
         # and the weakly attributed estimate then hurts more than the drift (measured: walk
         # errors 0.25-0.4 m with PD4 / PD5 / PD0 excluded, against 0.05 m without tracking).
+        # (the cheap scalar tests first; no PD flagged means every PD kept)
         if (detected and not suspected and self.cfg.led_gain_tracking and self.cfg.tracker == "alpha-beta"
-                and not health.flagged.any() and self.matcher.patterns_for(int(health.keep.sum())) >= 3
-                and not led.flagged.any()
-                and self.tracker.active and math.hypot(*self.tracker.v) >= GAIN_MIN_SPEED_M_S):
+                and math.hypot(self.tracker.v[0], self.tracker.v[1]) >= GAIN_MIN_SPEED_M_S and self.tracker.active
+                and not health.flagged.any() and self.matcher.patterns_for(self.sensing.N) >= 3
+                and not led.flagged.any()):
             self._track_gains(m, p, dt)
         self._advance_fade(t_s, dt)
         return SafeDecision(detected, m.xy if detected else np.full(2, np.nan), region, self.mode, self.p.copy(),
                             self.mode_fallback[self.mode], tracked_xy=np.asarray(xt, float),
-                            present=bool(present), excluded_pds=tuple(int(j) for j in np.flatnonzero(health.flagged)),
-                            flagged_leds=tuple(int(i) for i in np.flatnonzero(led.flagged)), events=tuple(events))
+                            present=bool(present), excluded_pds=_indices(health.flagged),
+                            flagged_leds=_indices(led.flagged), events=tuple(events))

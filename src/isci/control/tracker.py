@@ -47,39 +47,50 @@ class AlphaBetaTracker:
         return bool(np.isfinite(self.x).all())
 
     def update(self, z, dt: float) -> np.ndarray:
-        """One step with fix ``z`` (2,) m (NaN = no fix); returns the tracked position (2,) m."""
-        z = np.asarray(z, float)
+        """One step with fix ``z`` (2,) m (NaN = no fix); returns the tracked position (2,) m.
+
+        Scalar arithmetic on the two coordinates (the same IEEE operations, in the same order,
+        as the vector form ``x + v dt``, ...: the same bits, without a dozen NumPy calls on
+        2-vectors per step)."""
+        zx, zy = float(z[0]), float(z[1])
+        z_ok = math.isfinite(zx) and math.isfinite(zy)
         self.jumped = False
-        if not self.active:
-            if np.isfinite(z).all():
-                self.x = z.copy()
+        x0, x1 = float(self.x[0]), float(self.x[1])
+        if not (math.isfinite(x0) and math.isfinite(x1)):  # no track yet
+            if z_ok:
+                self.x = np.array([zx, zy])
                 self.v[:] = 0.0
             return self.x.copy()
-        xp = self.x + self.v * dt
-        if not np.isfinite(z).all():
-            self.x = xp
-            self.v *= math.exp(-dt * math.log(2.0))
+        v0, v1 = float(self.v[0]), float(self.v[1])
+        p0, p1 = x0 + v0 * dt, x1 + v1 * dt  # predicted position
+        if not z_ok:  # coast, the velocity decayed by half per second
+            self.x = np.array([p0, p1])
+            f = math.exp(-dt * math.log(2.0))
+            self.v[0], self.v[1] = v0 * f, v1 * f
             return self.x.copy()
-        r = z - xp
-        if math.hypot(r[0], r[1]) > self.gate_m:
+        r0, r1 = zx - p0, zy - p1
+        if math.hypot(r0, r1) > self.gate_m:
             self.rejected += 1
-            if self.outliers and math.hypot(*(z - np.asarray(self.outliers[-1]))) > self.gate_m:
+            if self.outliers and math.hypot(zx - self.outliers[-1][0], zy - self.outliers[-1][1]) > self.gate_m:
                 self.outliers = []
-            self.outliers.append([float(z[0]), float(z[1])])
+            self.outliers.append([zx, zy])
             if len(self.outliers) >= self.reacquire_steps:
                 self.jumped = True
-                self.x = z.copy()
+                self.x = np.array([zx, zy])
                 self.v[:] = 0.0
                 self.outliers = []
             else:
-                self.x = xp
+                self.x = np.array([p0, p1])
             return self.x.copy()
         self.outliers = []
-        self.x = xp + self.alpha * r
-        self.v = self.v + (self.beta / max(dt, 1e-12)) * r
-        sp = math.hypot(self.v[0], self.v[1])
+        self.x = np.array([p0 + self.alpha * r0, p1 + self.alpha * r1])
+        g = self.beta / max(dt, 1e-12)
+        v0, v1 = v0 + g * r0, v1 + g * r1
+        sp = math.hypot(v0, v1)
         if sp > self.v_max:
-            self.v *= self.v_max / sp
+            f = self.v_max / sp
+            v0, v1 = v0 * f, v1 * f
+        self.v = np.array([v0, v1])
         return self.x.copy()
 
     def state_dict(self) -> dict:

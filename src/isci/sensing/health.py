@@ -171,11 +171,13 @@ class PDHealthMonitor:
         if self.n < 3:
             return new
         live = ~self.flagged
-        last3 = self._rr[[(self._i - 2) % self.W, (self._i - 1) % self.W, self._i]]
-        dead = live & np.all(last3 < 0.1 * np.asarray(expected)[None, :], axis=0)
-        for j in np.flatnonzero(dead):
-            self._flag(j, "dead", t_s)
-            new.append(int(j))
+        floor = 0.1 * np.asarray(expected)
+        if (self._rr[self._i] < floor).any():  # a dead PD is dark in this sample first
+            last3 = self._rr[[(self._i - 2) % self.W, (self._i - 1) % self.W, self._i]]
+            dead = live & np.all(last3 < floor[None, :], axis=0)
+            for j in np.flatnonzero(dead):
+                self._flag(j, "dead", t_s)
+                new.append(int(j))
         # the window tests run every half window (detection within ~1.5 windows)
         if self.n >= self.W and self.n % max(1, self.W // 2) == 0:
             live = ~self.flagged

@@ -183,16 +183,21 @@ class RobustMatcher:
         keep = np.asarray(keep, bool)
         prep = self._prepared(a, keep)
         F, w, P, Tw, t2, thr, dof, sig, _ = prep
-        yw = (np.asarray(y, float)[keep] * w) @ P
+        y = np.asarray(y, float)
+        every = len(w) == self.N  # no PD excluded: no masks (the same values)
+        yw = ((y if every else y[keep]) * w) @ P
         stat = float(yw @ yw)
         det = stat > thr
-        res = np.full(self.N, np.nan)
         if not det:
-            res[keep] = np.asarray(y, float)[keep]
+            res = y.copy() if every else np.where(keep, y, np.nan)
             return MatchResult(False, -1, np.full(2, np.nan), np.nan, stat, res, None, sig, dof)
         L = t2 - 2.0 * (Tw @ yw)
         k = int(np.argmin(L))
-        res[keep] = np.asarray(y, float)[keep] - F[k, keep]
+        if every:
+            res = y - F[k]
+        else:
+            res = np.full(self.N, np.nan)
+            res[keep] = y[keep] - F[k, keep]
         return MatchResult(True, k, self.candidates_xy[k], float(L[k] + stat), stat, res, F[k], sig, dof, prep)
 
     def loo_losses(self, y, a, keep) -> np.ndarray:
