@@ -421,11 +421,14 @@ class SafeController:
                 if changing:
                     if self._acc_p0 is None:
                         self._acc_p0, self._acc_dr = self._prev_p.copy(), np.zeros(self.sensing.N)
+                        led.window_s = 0.0
                     self._acc_dr = self._acc_dr + np.where(np.isfinite(dy_led_w), dy_led_w, 0.0)
                     dr_k = self._acc_dr[keep]
                     p_from = self._acc_p0
+                    led.window_s += dt  # the summed change spans the walk since the change began
                 else:
                     p_from = self._prev_p
+                    led.window_s = dt
                 a_prev = ref.actual(p_from)
                 ev = None
                 if float(dr_k @ dr_k) >= led.min_energy:  # only then the patterns are needed
@@ -433,7 +436,11 @@ class SafeController:
                     H_w = (ref.G if body is None else ref.G + body)[:, keep] * w[None, :]
                     C_w = self.matcher.C[keep, :1] * w[:, None]  # uniform light change only
                     a_u = ref.actual_untracked(p)
-                    ev = led.update(t_s, dr_k, H_w, C_w, p, a_u, a_u - ref.actual_untracked(p_from), p - p_from)
+                    # the person's whitened fingerprint at the previous fix, current powers: the
+                    # LED test's floor grows with what the walker changes of it (LEDMonitor.floor)
+                    s_e = 0.0 if body is None else float(np.sum(((a @ body)[keep] * w) ** 2))
+                    ev = led.update(t_s, dr_k, H_w, C_w, p, a_u, a_u - ref.actual_untracked(p_from), p - p_from,
+                                    signature_energy=s_e)
                 if not changing or ev is not None or self._fade is None:
                     self._acc_p0 = None
                 if ev is not None:

@@ -27,14 +27,17 @@
 
 A flagged PD stays excluded (latched) until :meth:`reset`, i.e. until maintenance.
 
-**LED monitor** (:class:`LEDMonitor`): the post-match residual ``e`` (whitened, common
-mode removed) is regressed on each LED's empty-room pattern ``g_i = P G_i / sigma`` (the
-change a 1 W output error of LED i causes at the PDs): ``delta_i = g_i.e / g_i.g_i``
-(W), explained energy ``(g_i.e)^2 / g_i.g_i``. When the best LED explains more than 80 %
-of an energy above ``threshold^2``, for ``confirm`` consecutive steps, LED i is flagged
+**LED monitor** (:class:`LEDMonitor`): the sample-to-sample change ``e`` of the innovation
+(whitened; the modelled change of the person's signature at the previous fix removed; summed
+over a command change in progress) is regressed on each LED's pattern ``h_i = (G_i +
+D[k*, i]) / sigma`` (the change a 1 W output error of LED i causes at the PDs): ``delta_i =
+h_i.e / h_i.h_i`` (W), explained energy ``(h_i.e)^2 / h_i.h_i``. When the energy of ``e``
+exceeds the floor (:meth:`LEDMonitor.floor`: ``(500 threshold)^2`` and what the walking
+person changes in their own signature over the summed time) and the best LED leaves less
+than 2 % of it unexplained (and less than the uniform ambient pattern), LED i is flagged
 with its estimated actual output ``a_i = a_model_i + delta_i``: ``dead`` if below 5 % of its
-command, else ``stuck`` (modelled as a constant output) until a second estimate at another
-command shows a constant output ratio, then ``depreciated`` (modelled as ``f p_i``).
+command, ``stuck`` when the output moved without a command or did not follow one,
+``depreciated`` (output ``f p_i``) when it followed a fraction 0.2-1.5 of a command change.
 Slow depreciation is absorbed by the reference tracker at constant power and shows as an
 LED error at the next power change.
 """
@@ -49,6 +52,17 @@ __all__ = ["PDHealthMonitor", "LEDMonitor", "PD_CLASS_OF_FAULT", "LED_CLASS_OF_F
 PD_CLASS_OF_FAULT = {"pd_dead": "dead", "pd_stuck": "stuck", "pd_gain": "drift", "pd_offset": "drift",
                      "pd_noise": "noisy"}
 LED_CLASS_OF_FAULT = {"led_dead": "dead", "led_stuck": "stuck", "led_depreciation": "depreciated"}
+
+#: 1/s: relative rate at which a walking person changes their own (whitened) fingerprint, the
+#: signature part of the LED test's energy floor (:meth:`LEDMonitor.floor`): 0.5 m/s over the
+#: ~0.5 m scale of the body's shadow on the floor, i.e. 10 % of the signature's amplitude per
+#: 0.1 s sample. Not a bound on every walking change (those the LED patterns do not explain
+#: are rejected by the pattern test); measured on 30 seeds of the healthy short walk
+#: (docs/robustness.md): a walker's whitened sample-to-sample change is a median 5 % (90th
+#: percentile 14 %) of the signature's amplitude; the four false LED flags (all during fades,
+#: 5-11 samples summed) were 5-7 % per summed sample; the matrix's stuck LEDs flagged in the
+#: walk 35-117 % (one sample) and 15 % per sample (LED6, two samples summed)
+SIGNATURE_RATE_PER_S = 1.0
 
 
 def _num(x: float):
@@ -298,9 +312,11 @@ class LEDMonitor:
         Consecutive suspicions before a flag.
     """
 
-    def __init__(self, empty_gain, threshold: float = 8.0, confirm: int = 3, cooldown_s: float = 10.0):
+    def __init__(self, empty_gain, threshold: float = 8.0, confirm: int = 3, cooldown_s: float = 10.0,
+                 signature_rate_per_s: float = SIGNATURE_RATE_PER_S):
         self.G = np.asarray(empty_gain, float)
         self.cooldown_s = float(cooldown_s)
+        self.signature_rate_per_s = float(signature_rate_per_s)
         self.M, self.N = self.G.shape
         self.threshold = float(threshold)
         self.confirm = int(confirm)
@@ -314,6 +330,7 @@ class LEDMonitor:
         self.estimates: list[list[tuple[float, float]]] = [[] for _ in range(self.M)]  # (command, actual) W
         self._acc = np.zeros(self.M)
         self.events: list[dict] = []
+        self.window_s = 0.0  # s: time the change under test spans (one sample, or a fade so far)
 
     @property
     def pending(self) -> bool:
@@ -321,14 +338,34 @@ class LEDMonitor:
 
     @property
     def min_energy(self) -> float:
-        """Smallest whitened energy of a sample-to-sample change the LED test considers."""
+        """Constant part of the energy floor: the smallest whitened energy of a change the LED
+        test considers, ``(500 threshold)^2`` (the caller's cheap pre-check; :meth:`floor`)."""
         return (500.0 * self.threshold) ** 2
+
+    def floor(self, signature_energy: float = 0.0, window_s: float | None = None) -> float:
+        """Energy floor of the LED test (whitened units): ``max(min_energy, (min(rate tau, 2))^2 S)``.
+
+        ``S`` is the whitened energy of the person's fingerprint at the previous (trusted) fix
+        under the current powers (0 when nobody was located), ``tau`` the time the change under
+        test spans (``window_s``, default :attr:`window_s`: one sample, or the whole command
+        change so far during a fade, whose per-sample changes are summed) and ``rate``
+        (:data:`SIGNATURE_RATE_PER_S`, 1 /s) the relative rate at which a walking person changes
+        their own signature. While the person walks, the summed change carries their
+        movement over ``tau`` (its amplitude grows with the distance walked, ``rate tau |s|``,
+        and cannot exceed twice the signature, hence the cap); near a PD that change is
+        concentrated on that PD, as is the pattern of the LED beside it, so the pattern test
+        alone cannot tell them apart (docs/robustness.md, the measured false flags).
+        """
+        tau = self.window_s if window_s is None else float(window_s)
+        scale = min(self.signature_rate_per_s * max(tau, 0.0), 2.0)
+        return max(self.min_energy, scale * scale * float(signature_energy))
 
     def clear_suspicion(self) -> None:
         self.suspect[:] = 0
         self._acc[:] = 0.0
 
-    def update(self, t_s: float, dr_w, H_w, C_w, p_cmd, a_model, da_model, dp_cmd=None) -> dict | None:
+    def update(self, t_s: float, dr_w, H_w, C_w, p_cmd, a_model, da_model, dp_cmd=None,
+               signature_energy: float = 0.0) -> dict | None:
         """One step of the temporal LED test.
 
         ``dr_w`` (n,) whitened residual of the sample-to-sample change over the kept PDs
@@ -336,19 +373,21 @@ class LEDMonitor:
         removed), ``H_w`` (M, n) whitened per-LED patterns ``G_i + D[k*, i]``, ``C_w`` (n, r)
         whitened common-mode basis, ``p_cmd``/``a_model``/``da_model`` (M,) W commanded,
         modelled actual output and its modelled change since the previous sample, ``dp_cmd``
-        (M,) W the commanded change (default ``da_model``).
+        (M,) W the commanded change (default ``da_model``), ``signature_energy`` the whitened
+        energy of the person's fingerprint at the previous fix under the current powers (0:
+        nobody located).
 
-        LED i is the cause when the change's energy exceeds ``(500 threshold)^2`` (a walking
-        person changes the readings by ~1,000 noise std per sample at most), its pattern
-        leaves less than 2 % of that energy unexplained and less than the uniform
-        (ambient) pattern leaves. Returns the event dict (``led``,
+        LED i is the cause when the change's energy exceeds :meth:`floor` (``(500
+        threshold)^2``, and the change a walking person makes to their own signature over
+        :attr:`window_s`), its pattern leaves less than 2 % of that energy unexplained and
+        less than the uniform (ambient) pattern leaves. Returns the event dict (``led``,
         ``class``: dead / stuck / depreciated, ``actual_w``, ``factor``, ``command_change``,
         ``delta_w``) or None. After an event, another LED is not blamed for ``cooldown_s``
         (10 s): the LED patterns are nearly collinear, and a model error left by the first
         event must not cascade into others.
         """
         E = float(dr_w @ dr_w)
-        if E < self.min_energy:  # far above a walking person's sample-to-sample change
+        if E < self.floor(signature_energy):  # above what the walking person can change
             return None
         hh = np.einsum("mn,mn->m", H_w, H_w)
         proj = H_w @ dr_w
@@ -395,7 +434,8 @@ class LEDMonitor:
     def state_dict(self) -> dict:
         return {"flagged": self.flagged.tolist(), "kind": list(self.kind),
                 "since_s": [None if not np.isfinite(x) else float(x) for x in self.since_s],
-                "estimates": [[list(e) for e in es] for es in self.estimates], "events": list(self.events)}
+                "estimates": [[list(e) for e in es] for es in self.estimates], "events": list(self.events),
+                "window_s": float(self.window_s)}
 
     def load_state_dict(self, d: dict) -> None:
         self.flagged = np.asarray(d["flagged"], bool)
@@ -403,5 +443,6 @@ class LEDMonitor:
         self.since_s = np.array([np.nan if x is None else x for x in d["since_s"]], float)
         self.estimates = [[tuple(e) for e in es] for es in d["estimates"]]
         self.events = list(d["events"])
+        self.window_s = float(d.get("window_s", 0.0))
         self.suspect = np.zeros(self.M, int)
         self._acc = np.zeros(self.M)
