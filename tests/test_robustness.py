@@ -502,3 +502,90 @@ def test_state_dict_round_trip_while_tracking(stack):
         da, db = a.step(r, 0.1 * k), b.step(r, 0.1 * k)
         assert da.mode == db.mode and np.array_equal(da.powers_w, db.powers_w)
     np.testing.assert_allclose(b.ref.occ_factor, a.ref.occ_factor, rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------- LED monitor: floor vs the walker's signature
+@pytest.mark.parametrize("seed", [0, 14])
+def test_led_monitor_no_false_flag_on_healthy_short_walks(stack, seed):
+    """The suite's short walk with scenario seeds 0 and 14 (healthy), with and without the LED
+    output tracking: no LED (or PD) is flagged and nobody loses light. Before the floor grew
+    with the person's signature, LED0 was flagged on all four runs (24.6-28.0 s, "stuck" or
+    "depreciated"), each during a fade: the LED test sums the per-sample changes from the
+    fade's start (5-11 samples), so the walk over that time (0.25-0.55 m, towards LED0's PD)
+    was in the sum and had LED0's pattern to < 2 %."""
+    from isci.control.simulation import simulate
+
+    base, sensing, modes = stack
+    system = System(default_scenario().with_overrides({**FAST, "seed": seed}))
+    assert np.array_equal(system.scenario.led_xy(), base.scenario.led_xy())  # same room
+    for tracking in (True, False):
+        ctl = system.scenario.control.model_copy(update={"led_gain_tracking": tracking})
+        res = simulate(system, sensing=sensing, modes=modes, policy="safeguarded", control=ctl)
+        s = res.summary
+        assert s["events"] == [] and s["false_vacancy_steps"] == 0
+        assert "uniformity" in set(res.timeline["mode"])  # the walk crossed a fade into the mode
+
+
+def test_led_monitor_floor_scales_with_signature_and_window(stack):
+    """Hand values of LEDMonitor.floor = max((500 thr)^2, min(rate tau, 2)^2 S), and one
+    LED-shaped change judged against it: the same change (energy 4e7, exactly LED0's pattern,
+    no command) is blamed on LED0 over one 0.1 s sample next to a signature of energy 1e9
+    (floor 1.6e7) and not when it is summed over 0.5 s (floor 2.5e8); the cap is 4 S."""
+    from isci.sensing.health import SIGNATURE_RATE_PER_S, LEDMonitor
+
+    _, sensing, _ = stack
+    thr = 8.0
+    mon = LEDMonitor(sensing.empty_gain, thr)
+    assert SIGNATURE_RATE_PER_S == 1.0
+    assert mon.floor() == (500.0 * thr) ** 2 == 1.6e7  # nobody located: the constant floor
+    assert mon.floor(1e9, 0.1) == 1.6e7  # (0.1 x 1)^2 1e9 = 1e7 is below the constant part
+    assert mon.floor(1e10, 0.1) == pytest.approx(0.01 * 1e10)
+    assert mon.floor(1e9, 0.5) == pytest.approx(0.25 * 1e9)
+    assert mon.floor(1e9, 30.0) == pytest.approx(4.0 * 1e9)  # at most twice the signature's amplitude
+    M, N = sensing.M, sensing.N
+    H = np.zeros((M, N))
+    H[np.arange(M), np.arange(N)] = 1.0  # LED i's whitened pattern: PD i only
+    H[:, (np.arange(N) + 1) % N] += 0.3
+    dr = H[0] * (np.sqrt(4e7) / np.linalg.norm(H[0]))
+    p = np.full(M, 40.0)
+    args = (dr, H, np.ones((N, 1)), p, p, np.zeros(M), np.zeros(M))
+    mon.window_s = 0.5
+    assert mon.update(1.0, *args, signature_energy=1e9) is None
+    mon.window_s = 0.1
+    ev = mon.update(1.0, *args, signature_energy=1e9)
+    assert ev is not None and ev["led"] == 0 and ev["class"] == "stuck"  # moved without a command
+    s = json.loads(json.dumps(mon.state_dict()))
+    back = LEDMonitor(sensing.empty_gain, thr)
+    back.load_state_dict(s)
+    assert back.window_s == mon.window_s == 0.1 and back.flagged[0]
+
+
+def test_state_dict_round_trip_mid_fade(stack):
+    """A restart in the middle of a fade (the LED test's sums and their time span running)
+    resumes the same test: same decisions, same span."""
+    from isci.control.raw_loop import _noise_consts
+    from isci.control.safeguarded import SafeController
+
+    system, sensing, modes = stack
+    a, b = SafeController(system, sensing, modes), SafeController(system, sensing, modes)
+    G = sensing.empty_gain
+    c0, c1, R = _noise_consts(sensing)
+    rng = np.random.default_rng(6)
+    D = sensing.change_at(system.regions.mic.center)
+
+    def reading(ctl, k):
+        rx = ctl.powers_w @ (G + (D if k > 20 else 0 * G))
+        return rx + np.sqrt(c0 + c1 * rx) / R * rng.standard_normal(len(rx))
+
+    k = 0
+    while not (a._acc_p0 is not None and a.led.window_s > 0.15):  # two samples into a fade at least
+        a.step(reading(a, k), 0.1 * k)
+        k += 1
+        assert k < 60
+    b.load_state_dict(json.loads(json.dumps(a.state_dict())))
+    assert b.led.window_s == a.led.window_s
+    for k in range(k, k + 20):
+        r = reading(a, k)
+        da, db = a.step(r, 0.1 * k), b.step(r, 0.1 * k)
+        assert da.mode == db.mode and np.array_equal(da.powers_w, db.powers_w)
+        assert b.led.window_s == a.led.window_s
