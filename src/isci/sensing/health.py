@@ -310,6 +310,11 @@ class LEDMonitor:
         In noise standard deviations (whitened units).
     confirm : int
         Consecutive suspicions before a flag.
+    cooldown_s : float
+        s, another LED is not blamed this long after an event.
+    signature_rate_per_s : float
+        1/s, the walker's relative rate of change of their own signature in the energy floor
+        (:meth:`floor`, :data:`SIGNATURE_RATE_PER_S`).
     """
 
     def __init__(self, empty_gain, threshold: float = 8.0, confirm: int = 3, cooldown_s: float = 10.0,
@@ -387,7 +392,7 @@ class LEDMonitor:
         event must not cascade into others.
         """
         E = float(dr_w @ dr_w)
-        if E < self.floor(signature_energy):  # above what the walking person can change
+        if E < self.floor(signature_energy):  # noise, or what the walker changes of their own signature
             return None
         hh = np.einsum("mn,mn->m", H_w, H_w)
         proj = H_w @ dr_w
