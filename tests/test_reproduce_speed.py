@@ -261,3 +261,59 @@ def test_json_writer_writes_the_text_of_json_dumps():
         assert to_json_text(data) == json.dumps(_jsonable(data), indent=2, allow_nan=False)
     with pytest.raises(TypeError, match="set is not JSON serializable"):
         to_json_text({"x": {1, 2}})
+
+
+def _alpha_beta_vector_reference(trk, z, dt):
+    """The alpha-beta step in its vector form (module docstring of ``isci.control.tracker``),
+    written independently of the scalar code: predict, gate, re-acquire, update, clip."""
+    z = np.asarray(z, float)
+    trk.jumped = False
+    if not np.isfinite(trk.x).all():
+        if np.isfinite(z).all():
+            trk.x, trk.v = z.copy(), np.zeros(2)
+        return trk.x.copy()
+    xp = trk.x + trk.v * dt
+    if not np.isfinite(z).all():
+        trk.x, trk.v = xp, trk.v * math.exp(-dt * math.log(2.0))
+        return trk.x.copy()
+    r = z - xp
+    if math.hypot(*r) > trk.gate_m:
+        trk.rejected += 1
+        if trk.outliers and math.hypot(*(z - np.asarray(trk.outliers[-1]))) > trk.gate_m:
+            trk.outliers = []
+        trk.outliers.append([float(z[0]), float(z[1])])
+        if len(trk.outliers) >= trk.reacquire_steps:
+            trk.jumped, trk.x, trk.v, trk.outliers = True, z.copy(), np.zeros(2), []
+        else:
+            trk.x = xp
+        return trk.x.copy()
+    trk.outliers = []
+    trk.x = xp + trk.alpha * r
+    trk.v = trk.v + (trk.beta / max(dt, 1e-12)) * r
+    sp = math.hypot(*trk.v)
+    if sp > trk.v_max:
+        trk.v = trk.v * (trk.v_max / sp)
+    return trk.x.copy()
+
+
+def test_scalar_alpha_beta_update_equals_the_vector_form_bit_for_bit():
+    """The tracker's scalar update (issue 13: fewer NumPy calls per safeguarded step) gives the
+    same bits as the vector form, over walks with missed fixes, outliers, jumps and fast runs."""
+    from isci.control.tracker import AlphaBetaTracker
+
+    rng = np.random.default_rng(7)
+    for trial in range(20):
+        fast, ref = AlphaBetaTracker(gate_m=0.75, v_max_m_s=1.5), AlphaBetaTracker(gate_m=0.75, v_max_m_s=1.5)
+        x = rng.uniform(0, 5, 2)
+        for k in range(300):
+            x = x + rng.normal(0, 0.08 if trial % 2 else 0.3, 2)
+            z = x.copy()
+            u = rng.random()
+            if u < 0.1:
+                z[:] = np.nan  # missed fix
+            elif u < 0.15:
+                z = z + rng.uniform(-3, 3, 2)  # outlier
+            dt = float(rng.choice([0.1, 0.1, 0.25, 1e-13]))
+            a, b = fast.update(z, dt), _alpha_beta_vector_reference(ref, z, dt)
+            assert a.tobytes() == b.tobytes() and fast.v.tobytes() == ref.v.tobytes()
+            assert (fast.jumped, fast.rejected, fast.outliers) == (ref.jumped, ref.rejected, ref.outliers)
