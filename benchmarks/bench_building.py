@@ -111,7 +111,8 @@ def run() -> dict:
         j = int(np.flatnonzero(~np.isfinite(xy[:, 0]))[0])
         r = np.asarray(sc.office.desks_m[sched.desk[j]])
         xy[j] = [(r[0] + r[2]) / 2, (r[1] + r[3]) / 2]
-    est = LocalEstimator(tabs, sc.sensing.false_alarm_rate, model_rel=sc.office.sensing_model_rel)
+    est = LocalEstimator(tabs, sc.sensing.false_alarm_rate, model_rel=sc.office.sensing_model_rel,
+                         recheck=sc.office.sensing_recheck_steps)
     tracks = Tracks.from_office(2 * len(xy) + 8, sc.office)
     ctl = _CappedZones(fl, tracks)
     rng = np.random.default_rng(0)

@@ -75,6 +75,7 @@ def test_more_people_than_desks_is_an_input_error_naming_the_field():
     ("task_lx", float("inf"), "office.task_lx"),
     ("hold_s", -1.0, "office.hold_s"),
     ("surround_lx", 600.0, "office.surround_lx"),
+    ("sensing_recheck_steps", -1, "office.sensing_recheck_steps"),
 ])
 def test_office_fields_are_validated(field, value, name):
     d = office_dict()
@@ -503,6 +504,51 @@ def test_local_estimator_refreshes_only_the_tables_whose_luminaires_changed(monk
     assert est.pursuits == n
     seeing = {k for k, c in enumerate(tabs.cells) if 0 in c.leds}
     assert set(calls) <= seeing and len(seeing) < len(tabs.cells)
+
+
+@pytest.mark.parametrize("recheck", [0, 1, 4])
+def test_local_estimator_retries_a_persistent_misfit_every_recheck_plus_one_updates(recheck):
+    """A PD reading no person explains (a spike at one PD) keeps cells above threshold with the same
+    residual: no search while the residual is unchanged, one search at the update after ``recheck``
+    updates without one (ages 1..recheck wait, recheck + 1 retries), the person kept throughout."""
+    from isci.building.tiles import LocalEstimator, measure
+
+    tabs = _small_tiles()
+    p = np.full(12, 20.0)
+    truth = np.array([[1.1, 1.1]])
+    meas = measure(tabs, truth, p, None, None)
+    sigma = np.full(12, 1e-3 * np.abs(meas).max())
+    meas[11] += 5e-2 * np.abs(meas).max()  # 50 sigma at the PD of the far corner's luminaire
+    est = LocalEstimator(tabs, 1e-3, recheck=recheck)
+    est.estimate(meas, p, sigma)
+    n0 = est.pursuits
+    searched = []
+    for u in range(1, 3 * (recheck + 1) + 1):
+        n = est.pursuits
+        found = est.positions(est.update(meas, p, sigma))
+        searched.append(est.pursuits > n)
+        assert any(np.allclose(q, truth[0]) for q in found)
+    assert searched == [u % (recheck + 1) == 0 for u in range(1, 3 * (recheck + 1) + 1)]
+    assert est.pursuits > n0
+
+
+def test_estimated_day_takes_the_recheck_from_the_office_section(monkeypatch):
+    import isci.building.sensed as sensed_mod
+
+    class Stop(Exception):
+        pass
+
+    seen = {}
+
+    def fake(*a, **kw):
+        seen.update(kw)
+        raise Stop
+
+    monkeypatch.setattr(sensed_mod, "LocalEstimator", fake)
+    d = _cut_office(duration_s=20.0, occupants=1, meetings=0, sensing="estimated", sensing_recheck_steps=7)
+    with pytest.raises(Stop):
+        run_day(scenario_from_dict(d), strategies=("personal_zones",))
+    assert seen["recheck"] == 7
 
 
 def test_estimated_day_reports_its_input_and_the_sensing():

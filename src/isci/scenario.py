@@ -520,6 +520,9 @@ class Office(_Strict):
     pd_reach_m: float = _f(3.0, "m", "PDs within this distance of a cell are its features (choice)", gt=0, le=1000)
     sensing_model_rel: float = _f(0.05, "-", "estimator: each PD's noise std widened by this fraction of its measured "
                                   "change, the tables' model error (measured: 4 % reach + 1.5 % halo)", ge=0, le=1)
+    sensing_recheck_steps: int = _f(30, "-", "estimator: a cell whose residual stays above threshold unchanged is "
+                                    "searched again once this many steps passed without a search of it (a "
+                                    "persistent misfit is retried; 0: at every step)", ge=0, le=100000)
     # the tracks between the estimator and the controller (issue 13, must-hold 1; docs/building.md)
     track_gate_m: float = _f(2.0, "m", "tracker: an estimate within this distance of a track's prediction may "
                              "continue it (walking 1.2 m/s at 1 s plus the estimate's jitter)", gt=0, le=100)

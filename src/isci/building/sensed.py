@@ -251,7 +251,8 @@ class SensedDay:
     def personal_zones(self) -> S.PowerTrace:
         floor, sched, tt = self.floor, self.sched, self.tables
         rng = self.sc.rng("sensing-day")
-        est = LocalEstimator(tt, self.alpha, model_rel=self.sc.office.sensing_model_rel)
+        est = LocalEstimator(tt, self.alpha, model_rel=self.sc.office.sensing_model_rel,
+                             recheck=self.sc.office.sensing_recheck_steps)
         tracks = Tracks.from_office(2 * max(sched.xy.shape[1], 1) + 8, self.sc.office)
         ctl = _CappedZones(floor, tracks)
         stats, tstats = _Stats(len(sched.t_s)), _Stats(len(sched.t_s))
