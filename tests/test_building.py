@@ -558,7 +558,7 @@ def test_estimated_day_reports_its_input_and_the_sensing():
     assert doc["sensing"] == "estimated" and doc["occupancy_input"].startswith("estimated")
     rep = doc["sensing_report"]
     for k in ("count_accuracy_pct", "count_error_mean", "error_mean_m", "error_p95_m", "found_pct",
-              "phantoms_per_step", "tables_build_s", "table_classes"):
+              "phantoms_per_step", "tables_build_s", "table_classes", "recheck_steps"):
         assert k in rep["personal_zones"] or k in rep
     pz = rep["personal_zones"]
     assert 0.0 <= pz["count_accuracy_pct"] <= 100.0 and pz["person_steps"] > 0

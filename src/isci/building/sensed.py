@@ -341,4 +341,4 @@ class SensedDay:
                 "table_classes": len(t.classes), "noise_build_s": self.noise_s,
                 "floor_element_m": t.element_m, **{k: t.params[k] for k in ("cell_m", "table_halo_m", "led_reach_m",
                                                                              "pd_reach_m")},
-                **self.report}
+                "recheck_steps": int(self.sc.office.sensing_recheck_steps), **self.report}
