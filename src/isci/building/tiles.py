@@ -417,7 +417,8 @@ class LocalEstimator:
         Refinement sweeps after each addition.
     recheck : int
         A cell above threshold whose residual has not changed is searched again once it has not been
-        searched for this many updates (choice: 30, a stuck misfit is retried every 30 s of the day).
+        searched for this many updates (``[office] sensing_recheck_steps`` on the day; choice: 30, a stuck
+        misfit is retried every 30 s of the day; 5 and 10 measured on the whole day in docs/building.md).
     """
 
     def __init__(self, tables: TiledTables, false_alarm: float = 1e-3, model_rel: float = 0.0,
