@@ -251,7 +251,8 @@ class SensedDay:
     def personal_zones(self) -> S.PowerTrace:
         floor, sched, tt = self.floor, self.sched, self.tables
         rng = self.sc.rng("sensing-day")
-        est = LocalEstimator(tt, self.alpha, model_rel=self.sc.office.sensing_model_rel)
+        est = LocalEstimator(tt, self.alpha, model_rel=self.sc.office.sensing_model_rel,
+                             recheck=self.sc.office.sensing_recheck_steps)
         tracks = Tracks.from_office(2 * max(sched.xy.shape[1], 1) + 8, self.sc.office)
         ctl = _CappedZones(floor, tracks)
         stats, tstats = _Stats(len(sched.t_s)), _Stats(len(sched.t_s))
@@ -340,4 +341,4 @@ class SensedDay:
                 "table_classes": len(t.classes), "noise_build_s": self.noise_s,
                 "floor_element_m": t.element_m, **{k: t.params[k] for k in ("cell_m", "table_halo_m", "led_reach_m",
                                                                              "pd_reach_m")},
-                **self.report}
+                "recheck_steps": int(self.sc.office.sensing_recheck_steps), **self.report}
