@@ -77,12 +77,14 @@ class CDP:
 def browser():
     pytest.importorskip("websockets", reason="the websockets package drives the DevTools protocol")
     port = free_port()
-    prof = tempfile.TemporaryDirectory(prefix="isci-chrome-")
+    # the profile may still be written by Chromium's helper processes while the tree exits
+    prof = tempfile.TemporaryDirectory(prefix="isci-chrome-", ignore_cleanup_errors=True)
     proc = subprocess.Popen([CHROME, "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run",
                              "--disable-dev-shm-usage", "--hide-scrollbars", f"--remote-debugging-port={port}",
                              "--remote-debugging-address=127.0.0.1", f"--user-data-dir={prof.name}",
                              "--window-size=900,620", "about:blank"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
+                            start_new_session=True)  # its own process group: the renderers stop with it
     try:
         deadline, targets = time.monotonic() + 30, None
         while time.monotonic() < deadline and proc.poll() is None:
@@ -99,13 +101,29 @@ def browser():
         yield cdp
         cdp.close()
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
+        _stop_group(proc)
         prof.cleanup()
+
+
+def _stop_group(proc):
+    """SIGTERM to Chromium's process group, SIGKILL to whatever is left after 10 s (or at once
+    once the main process is gone), so that no helper process writes into the profile while it
+    is removed."""
+    import signal
+
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        pass
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        pass
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=10)
 
 
 @contextlib.contextmanager
