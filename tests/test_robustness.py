@@ -589,3 +589,72 @@ def test_state_dict_round_trip_mid_fade(stack):
         da, db = a.step(r, 0.1 * k), b.step(r, 0.1 * k)
         assert da.mode == db.mode and np.array_equal(da.powers_w, db.powers_w)
         assert b.led.window_s == a.led.window_s
+
+
+# ---------------------------------------------------------------- the common-mode anchor (still person in W never lit)
+def test_still_person_lit_where_projection_alone_is_ambiguous(stack):
+    """The fault study's seed-2 still position (2.560, 3.654) m lies in W (true mode enhanced).
+    At no_user powers > 99 % of the person's whitened fingerprint there is common mode, which
+    the planar projection discards, and the shadow model's row-by-row step puts the nearest
+    table point (1.1 cm away) > 100 noise std off on one PD: the projected match alone picks a
+    candidate outside I (no light; the study's healthy run had this person at no_user for all
+    200 steps). Anchored on the commissioned reference (no common-mode change: zero) the match
+    must also explain the common mode, and lands within 0.15 m; in the loop, with the study's
+    noise stream, the person is lit (enhanced, after the 0.7 s fade up) within 1 s and stays lit."""
+    from isci.control.safeguarded import SafeController
+    from isci.control.simulation import simulate
+    from isci.control.trajectory import TrajectoryData
+    from isci.sensing.robust import RobustMatcher
+
+    system, sensing, modes = stack
+    q = np.array([2.55998477, 3.65373465])
+    ctl = SafeController(system, sensing, modes)
+    assert ctl.region_of(*q) == "activity"
+    p = np.asarray(modes["no_user"].powers_w, float)
+    mt = RobustMatcher(sensing, "planar", ctl.ref.extra_var)
+    keep = np.ones(sensing.N, bool)
+    F, w, P, Tw, t2, thr, dof, sig, r, Q, *_ = mt._prepared(p, keep)
+    y = p @ sensing.change_at(q)  # noise-free signed change (N,) W
+    assert float(np.sum(((y * w) @ Q) ** 2)) > 0.99 * float(np.sum((y * w) ** 2))
+    k_near = int(np.argmin(np.hypot(*(sensing.candidates_xy - q).T)))
+    assert np.hypot(*(sensing.candidates_xy[k_near] - q)) < 0.012
+    assert np.abs((y - F[k_near]) * w).max() > 100.0
+    m0 = mt.match(y, p, keep)
+    assert m0.detected and ctl.region_of(*m0.xy) == "outside"
+    m1 = mt.match(y, p, keep, (np.zeros(r), None, -1))
+    assert m1.detected and np.hypot(*(m1.xy - q)) < 0.15
+    assert m1.loss == m0.loss  # the health tests still see the best projected loss
+    T, dt = 30, 0.1
+    tr = TrajectoryData(np.arange(T) * dt, np.tile(q, (T, 1)), np.full(T, "still"), "still", dt)
+    res = simulate(system, tr, sensing=sensing, modes=modes, faults=[], policy="safeguarded",
+                   rng=np.random.default_rng(6), fault_rng=np.random.default_rng(7))  # the study's stream
+    tl = res.timeline
+    assert (tl["true_mode"] == "enhanced").all()
+    assert (tl["mode"][10:] == "enhanced").all() and res.summary["false_vacancy_steps"] <= 10
+    assert np.nanmax(tl["error_m"]) < 0.15
+
+
+def test_common_mode_anchor_follows_a_room_change(stack):
+    """A uniform 2 lx step (a lamp; ~380 noise std on every PD, common mode) while a person
+    stands still: the anchor is stale after it, but the anchored match may not move the fix
+    farther from the previous one than the projection's best (which the step does not
+    disturb), so the step is re-anchored and the lights and the error stay as without it
+    (without that rule the stale anchor moved this person 0.5 m and dropped the lights)."""
+    from isci.control.simulation import simulate
+    from isci.control.trajectory import TrajectoryData
+
+    system, sensing, modes = stack
+    q = np.array([0.79857937, 1.77274047])
+    T, dt = 60, 0.1
+    tr = TrajectoryData(np.arange(T) * dt, np.tile(q, (T, 1)), np.full(T, "still"), "still", dt)
+
+    def run(faults):
+        return simulate(system, tr, sensing=sensing, modes=modes, faults=faults, policy="safeguarded",
+                        rng=np.random.default_rng(103), fault_rng=np.random.default_rng(203))
+
+    h = run([])
+    s = run([Fault(kind="ambient_step", start_s=3.0, lx=2.0, region="uniform")])
+    assert h.summary["false_vacancy_steps"] == 0 and s.summary["false_vacancy_steps"] == 0
+    after = tr.t_s >= 3.0
+    assert np.nanmean(s.timeline["error_m"][after]) <= np.nanmean(h.timeline["error_m"][after]) + 0.02
+    assert (s.timeline["mode"][after] == h.timeline["mode"][after]).all()

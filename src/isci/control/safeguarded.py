@@ -134,6 +134,11 @@ class SafeController:
         self._prev_k = -1
         self._jump_hold = None
         self.last_match = None
+        # the room's common-mode light change relative to the reference (coefficients of the
+        # matcher's common-mode patterns), from the last match: RobustMatcher.match's anchor.
+        # Zero for the commissioned reference; None after a change of the reference model (a
+        # flag): the next match is then unanchored and anchors the one after
+        self._cm = (np.zeros(self.matcher.patterns_for(self.sensing.N)), None, -1)
         self._gain_batch: list = []  # occupied samples not yet applied to the LED output factors
         self._gain_pending = np.zeros(self.sensing.M)  # factor updates estimated, not yet applied
 
@@ -170,6 +175,8 @@ class SafeController:
                 "led_test_from_w": None if self._acc_p0 is None else self._acc_p0.tolist(),
                 "led_test_sum": None if self._acc_dr is None else [float(v) for v in self._acc_dr],
                 "led_gain_pending": self._gain_pending.tolist(),
+                "common_mode_anchor": None if self._cm is None else
+                [float(v) for v in self.matcher.coefficients(self._cm)],
                 "led_gain_batch": [{"index": k, "powers_w": pp.tolist(),
                                     "residual_w": [None if not np.isfinite(v) else float(v) for v in res],
                                     "stat_per_dof": sd, "dt_s": dt} for k, pp, res, sd, dt, _ in self._gain_batch],
@@ -203,6 +210,8 @@ class SafeController:
                              np.array([np.nan if v is None else v for v in b["residual_w"]], float),
                              float(b["stat_per_dof"]), float(b["dt_s"]), None) for b in c.get("led_gain_batch", [])]
         self._gain_pending = np.asarray(c.get("led_gain_pending", np.zeros(self.sensing.M)), float)
+        cm = c.get("common_mode_anchor", [0.0] * self.matcher.patterns_for(self.sensing.N))
+        self._cm = None if cm is None else (np.asarray(cm, float), None, self._prev_k)
         pr = c["prev_residual_w"]
         self._prev_res = None if pr is None else np.array([np.nan if v is None else v for v in pr], float)
         self.mode_powers_w = {m: np.asarray(p, float) for m, p in c["mode_powers_w"].items()}
@@ -307,6 +316,9 @@ class SafeController:
             self._prev_y = self._prev_y - jump
         if self._prev_res is not None:
             self._prev_res = self._prev_res - jump
+        if self._cm is not None and self._cm[1] is not None and len(self._cm[1][1]) == len(jump):
+            c, prep, kp = self._cm  # the anchor too, relative to the new model
+            self._cm = (c - (jump * prep[1]) @ prep[9], prep, kp)
 
     def _gain_information(self, batch) -> tuple:
         """Information of a batch of occupied samples on the LED output factors: ``(info (M, M),
@@ -390,7 +402,7 @@ class SafeController:
             a = ref.actual(p)
             y = r - ref.reference(p)
             keep = health.keep
-            m = self.matcher.match(y, a, keep)
+            m = self.matcher.match(y, a, keep, self._cm)
             if not self.cfg.health:
                 break
             sig = m.sigma
@@ -463,6 +475,7 @@ class SafeController:
                                    "actual_w": float(ev["actual_w"])})
                     self._resolve_modes()
                     led_done = True
+                    self._cm = None  # the reference model changed: re-anchor on this sample
                     continue
             new = []
             if self._prev_y is not None:
@@ -501,10 +514,12 @@ class SafeController:
                 if self._prev_res is not None:
                     self._prev_res = self._prev_res - jump
                 events += [{"pd": j, "class": health.kind[j], "t_s": float(t_s)} for j in new]
+                self._cm = None  # the reference and the projection changed: re-anchor on this sample
                 continue
             break
         self._prev_res = m.residual.copy()
         self._prev_y = y.copy()
+        self._cm = m.anchor
         self._prev_k = int(m.index) if m.detected else -1
         self._prev_p = p.copy()
         self.last_match = m

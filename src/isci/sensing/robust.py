@@ -51,13 +51,31 @@ class MatchResult:
     ``loss`` (whitened, dimensionless), ``stat`` (detection statistic), ``residual`` (N,) W
     (``y - F_k*`` on every PD, NaN on excluded PDs; ``y`` itself when nobody is detected)."""
 
-    __slots__ = ("detected", "index", "xy", "loss", "stat", "residual", "signature", "sigma", "dof", "prepared")
+    __slots__ = ("detected", "index", "xy", "loss", "stat", "residual", "signature", "sigma", "dof", "prepared",
+                 "common", "chosen_loss")
 
-    def __init__(self, detected, index, xy, loss, stat, residual, signature, sigma=None, dof=0, prepared=None):
+    def __init__(self, detected, index, xy, loss, stat, residual, signature, sigma=None, dof=0, prepared=None,
+                 common=None):
         self.detected, self.index, self.xy = detected, index, xy
         self.loss, self.stat, self.residual, self.signature = loss, stat, residual, signature
         self.sigma, self.dof = sigma, dof
         self.prepared = prepared  # the matcher's table at these outputs and mask (RobustMatcher._prepared)
+        # (r,) whitened common-mode coordinates (Q^T (v w) in the basis of ``prepared``) of the
+        # light change v that this match attributes to the room: the common mode of y minus the
+        # matched fingerprint's (y's own when nobody is detected); the next step's anchor
+        # (:attr:`anchor`, RobustMatcher.match)
+        self.common = common
+        self.chosen_loss = loss  # the chosen candidate's loss (larger than loss when the anchor chose)
+
+    @property
+    def anchor(self) -> tuple:
+        """``(common, prepared, index)``: the anchor for the next :meth:`RobustMatcher.match`."""
+        return (self.common, self.prepared, self.index)
+
+    def common_coefficients(self) -> np.ndarray:
+        """The room's common-mode light change as coefficients theta (r,) of the patterns
+        ``C[:, :r]`` (W on the PDs: ``C[:, :r] theta``), independent of the powers and mask."""
+        return RobustMatcher.coefficients(self.anchor)
 
 
 class RobustMatcher:
@@ -86,6 +104,7 @@ class RobustMatcher:
         self._nb = None  # the lattice's difference stencil (stencil()), built on first use
         self._per_a = None  # (a bytes, sigma0(a), signatures(a)) of the last power vector prepared
         self._thr: dict = {}  # presence thresholds per degrees of freedom
+        self._cm_noise: dict = {}  # noise allowance of the common-mode anchor per pattern count
 
     def stencil(self) -> tuple:
         """Finite-difference stencil of the candidate lattice: ``(hi, lo, inv)``, ``hi``/``lo``
@@ -161,44 +180,128 @@ class RobustMatcher:
         Cw = self.C[keep] * w[:, None]
         r = self.patterns_for(n, r_force)
         if r:
-            Q, _ = np.linalg.qr(Cw[:, :r])
+            Q, Rq = np.linalg.qr(Cw[:, :r])
             P = np.eye(n) - Q @ Q.T
         else:
+            Q, Rq = np.zeros((n, 0)), np.zeros((0, 0))
             P = np.eye(n)
-        Tw = ((F if n == self.N else F[:, keep]) * w[None, :]) @ P  # (K, n) whitened, projected
+        Fw = (F if n == self.N else F[:, keep]) * w[None, :]  # (K, n) whitened
+        Tw = Fw @ P  # (K, n) whitened, projected
         t2 = np.einsum("kn,kn->k", Tw, Tw)
+        # common mode: whitened coordinates c = Q^T (v w) of a light change v = C[:, :r] theta
+        # are c = Rq theta; Phi (K, r) the fingerprints' (the anchor test of match)
+        Phi = Fw @ Q
+        phi2 = np.einsum("kr,kr->k", Phi, Phi)  # (K,) the fingerprints' common-mode energy
+        Rinv = [None]  # Rq^-1, computed on first use (_rinv: a change of basis of the anchor)
         dof = max(n - r, 1)
         thr = self._thr.get(dof)
         if thr is None:
             thr = self._thr[dof] = float(chdtri(dof, self.alpha))
-        hit = (F, w, P, Tw, t2, thr, n - r, sig_all, r)
+        hit = (F, w, P, Tw, t2, thr, n - r, sig_all, r, Q, Rq, Rinv, Phi, phi2)
         self._cache[key] = hit
         if len(self._cache) > 12:
             self._cache.popitem(last=False)
         return hit
 
-    def match(self, y, a, keep) -> MatchResult:
+    def match(self, y, a, keep, anchor=None) -> MatchResult:
         """Presence and position from signed changes ``y`` (N,) W at actual outputs ``a`` (M,) W,
-        using the PDs where ``keep`` (N,) bool is True."""
+        using the PDs where ``keep`` (N,) bool is True.
+
+        ``anchor``, optional: the common-mode light change of the room relative to the
+        reference known from the previous sample: :attr:`MatchResult.anchor` of the previous
+        match, or ``(theta, None, -1)`` with theta (r,) coefficients of the patterns
+        ``C[:, :r]`` (zeros for a freshly learned reference); ignored when it has another
+        number of patterns than the match (a PD excluded since). Its third entry is the
+        previous match's candidate (-1: nobody detected). The projection lets every candidate
+        explain any common-mode change, which discards most of a person's signature: at
+        no_user powers ~99 % of a fingerprint's whitened energy is common mode, and a
+        candidate whose fingerprint is nothing like the person's (e.g. at the wall, with an
+        opposite-sign common mode) can then match the 5 dimensions left better than the
+        nearest candidate, whose table mismatch (the shadow model's row-by-row steps, up to
+        ~170 noise std on one PD between two table points) is of the same size there. With an
+        anchor, the chosen candidate must also explain the common mode of ``y`` beyond the
+        anchor to within ``CM_SHARE`` of its energy (plus the noise of two samples), as long
+        as one within ``CM_OVERRIDE stat`` of the best projected loss does; otherwise (a
+        common-mode change since the anchor: ambient light, a lamp) the best projected
+        candidate is kept, as without an anchor. Nor may the anchor move the fix farther from
+        the previous sample's than the best projected candidate is: a common-mode change of
+        the room between two samples (a lamp, a cloud) makes the stale anchor favour a
+        candidate whose fingerprint's common mode differs from the person's by that change,
+        i.e. a jump, while the projection keeps the person where they were (measured: a 2 lx
+        uniform step dropped a still person's lights without this rule). ``loss`` stays the best projected loss over
+        all candidates (what the health tests judge); ``chosen_loss`` is the chosen one's."""
         keep = np.asarray(keep, bool)
         prep = self._prepared(a, keep)
-        F, w, P, Tw, t2, thr, dof, sig, _ = prep
+        F, w, P, Tw, t2, thr, dof, sig, r, Q, Rq, _, Phi, phi2 = prep
         y = np.asarray(y, float)
         every = len(w) == self.N  # no PD excluded: no masks (the same values)
-        yw = ((y if every else y[keep]) * w) @ P
+        yu = (y if every else y[keep]) * w
+        yw = yu @ P
         stat = float(yw @ yw)
-        det = stat > thr
-        if not det:
+        cy = yu @ Q  # (r,) whitened common mode of y
+        if not stat > thr:
             res = y.copy() if every else np.where(keep, y, np.nan)
-            return MatchResult(False, -1, np.full(2, np.nan), np.nan, stat, res, None, sig, dof)
-        L = t2 - 2.0 * (Tw @ yw)
-        k = int(np.argmin(L))
+            return MatchResult(False, -1, np.full(2, np.nan), np.nan, stat, res, None, sig, dof, prep, cy)
+        L = Tw @ yw  # L = t2 - 2 Tw y (in place: the same bits)
+        L *= -2.0
+        L += t2
+        k = k0 = int(L.argmin())
+        common = cy - Phi[k0]
+        if anchor is not None and r:
+            ca, aprep, kprev = anchor
+            if aprep is not prep:  # another basis (powers, mask) or coefficients: c = Rq theta
+                theta = ca if aprep is None else self._rinv(aprep) @ ca
+                ca = Rq @ theta if len(theta) == r else None
+            if ca is not None:
+                # the common mode of y beyond the room's (the person's) minus the fingerprint's
+                e = common - ca
+                noise = self._cm_noise.get(r)
+                if noise is None:
+                    noise = self._cm_noise[r] = 2.0 * float(chdtri(r, self.alpha))  # two samples' noise
+                if float(e @ e) > self.CM_SHARE * float(phi2[k0]) + noise:
+                    idx = np.flatnonzero(L <= L[k0] + self.CM_OVERRIDE * stat)
+                    E = (cy - ca) - Phi[idx]
+                    ok = np.einsum("ij,ij->i", E, E) <= self.CM_SHARE * phi2[idx] + noise
+                    if kprev >= 0:  # no farther from the previous fix than the projected best
+                        xy = self.candidates_xy
+                        d2 = ((xy[idx] - xy[kprev]) ** 2).sum(1)
+                        ok &= d2 <= ((xy[k0] - xy[kprev]) ** 2).sum()
+                    if ok.any():
+                        cand = idx[ok]
+                        k = int(cand[np.argmin(L[cand])])
+                        common = cy - Phi[k]
         if every:
             res = y - F[k]
         else:
             res = np.full(self.N, np.nan)
             res[keep] = y[keep] - F[k, keep]
-        return MatchResult(True, k, self.candidates_xy[k], float(L[k] + stat), stat, res, F[k], sig, dof, prep)
+        m = MatchResult(True, k, self.candidates_xy[k], float(L[k0] + stat), stat, res, F[k], sig, dof, prep,
+                        common)
+        if k != k0:
+            m.chosen_loss = float(L[k] + stat)
+        return m
+
+    @staticmethod
+    def coefficients(anchor) -> np.ndarray:
+        """Coefficients theta (r,) of an anchor ``(common, prepared)`` (see :meth:`match`)."""
+        c, prep = anchor[0], anchor[1]
+        return np.asarray(c, float).copy() if prep is None else RobustMatcher._rinv(prep) @ c
+
+    @staticmethod
+    def _rinv(prep) -> np.ndarray:
+        """``Rq^-1`` (r, r) of a prepared table (cached in it)."""
+        slot = prep[11]
+        if slot[0] is None:
+            slot[0] = np.linalg.inv(prep[10]) if prep[8] else prep[10]
+        return slot[0]
+
+    #: a candidate's fingerprint must explain the common mode of y beyond the anchor (the
+    #: person's) to within this share of its own whitened common-mode energy (nearest table
+    #: point: median 0.2 %, p99 15 % of the person's, random positions, the three modes' powers)
+    CM_SHARE = 0.1
+    #: the anchor may override the best projected match by at most this share of the
+    #: detection statistic (the table's mismatch grows with the signature)
+    CM_OVERRIDE = 0.2
 
     def loo_losses(self, y, a, keep) -> np.ndarray:
         """Best loss with each kept PD left out in turn (N,) (inf for PDs already excluded);
@@ -211,7 +314,7 @@ class RobustMatcher:
             kj[j] = False
             if kj.sum() < 2:
                 continue
-            F, w, P, Tw, t2, thr, dof, _, _ = self._prepared(a, kj, r_full)
+            F, w, P, Tw, t2, thr, dof, *_ = self._prepared(a, kj, r_full)
             yw = (np.asarray(y, float)[kj] * w) @ P
             L = t2 - 2.0 * (Tw @ yw)
             out[j] = float(L.min() + yw @ yw) / max(dof, 1)
