@@ -519,7 +519,7 @@ class SafeController:
             break
         self._prev_res = m.residual.copy()
         self._prev_y = y.copy()
-        self._cm = m.anchor
+        self._cm = None if m.common is None else m.anchor
         self._prev_k = int(m.index) if m.detected else -1
         self._prev_p = p.copy()
         self.last_match = m

@@ -238,38 +238,53 @@ class RobustMatcher:
         yu = (y if every else y[keep]) * w
         yw = yu @ P
         stat = float(yw @ yw)
-        cy = yu @ Q  # (r,) whitened common mode of y
-        if not stat > thr:
+        if not stat > thr:  # nobody: the room's common mode is y's own (whitened coordinates)
             res = y.copy() if every else np.where(keep, y, np.nan)
-            return MatchResult(False, -1, np.full(2, np.nan), np.nan, stat, res, None, sig, dof, prep, cy)
+            return MatchResult(False, -1, np.full(2, np.nan), np.nan, stat, res, None, sig, dof, prep, yu @ Q)
+        # detected: the anchor (None if there is none: a detected person's common mode cannot be
+        # told from the room's) is carried on
         L = Tw @ yw  # L = t2 - 2 Tw y (in place: the same bits)
         L *= -2.0
         L += t2
         k = k0 = int(L.argmin())
-        common = cy - Phi[k0]
+        common = None
         if anchor is not None and r:
             ca, aprep, kprev = anchor
             if aprep is not prep:  # another basis (powers, mask) or coefficients: c = Rq theta
                 theta = ca if aprep is None else self._rinv(aprep) @ ca
                 ca = Rq @ theta if len(theta) == r else None
             if ca is not None:
-                # the common mode of y beyond the room's (the person's) minus the fingerprint's
-                e = common - ca
+                # the anchor holds through an occupancy: the room's common mode is observed only
+                # while nobody is detected; re-deriving it from a choice (y's common mode minus
+                # the chosen fingerprint's) carries that choice's table mismatch into the next
+                # (measured: a first fix 0.36 m off at no_user, 3.6 % common-mode misfit, locked a
+                # still person in W at uniformity; a chain of anchored choices with PD0 excluded
+                # followed a walk 0.4-0.6 m off for 4 s)
+                common = ca
+                d = yu @ Q - ca  # the common mode of y beyond the room's: the person's
+                e = d - Phi[k0]
                 noise = self._cm_noise.get(r)
                 if noise is None:
                     noise = self._cm_noise[r] = 2.0 * float(chdtri(r, self.alpha))  # two samples' noise
-                if float(e @ e) > self.CM_SHARE * float(phi2[k0]) + noise:
-                    idx = np.flatnonzero(L <= L[k0] + self.CM_OVERRIDE * stat)
-                    E = (cy - ca) - Phi[idx]
-                    ok = np.einsum("ij,ij->i", E, E) <= self.CM_SHARE * phi2[idx] + noise
-                    if kprev >= 0:  # no farther from the previous fix than the projected best
+                e2 = float(e @ e)
+                if e2 > self.CM_SHARE * float(phi2[k0]) + noise:
+                    # k0 leaves the person's common mode unexplained: the candidates that can beat
+                    # it on L + E2 / CM_TRUST (E2 their common-mode misfit) have L < L0 + e2 /
+                    # CM_TRUST; and none farther from the previous fix than k0
+                    idx = np.flatnonzero(L < L[k0] + e2 / self.CM_TRUST)
+                    if kprev >= 0:
                         xy = self.candidates_xy
-                        d2 = ((xy[idx] - xy[kprev]) ** 2).sum(1)
-                        ok &= d2 <= ((xy[k0] - xy[kprev]) ** 2).sum()
-                    if ok.any():
-                        cand = idx[ok]
-                        k = int(cand[np.argmin(L[cand])])
-                        common = cy - Phi[k]
+                        idx = idx[((xy[idx] - xy[kprev]) ** 2).sum(1) <= ((xy[k0] - xy[kprev]) ** 2).sum()]
+                    E = d - Phi[idx]
+                    E2 = np.einsum("ij,ij->i", E, E)
+                    if (E2 <= self.CM_SHARE * phi2[idx] + noise).any():
+                        k = int(idx[np.argmin(L[idx] + E2 / self.CM_TRUST)])
+                    else:  # nothing near explains it: the room's common mode changed since the
+                        # anchor (a lamp, a cloud): the projected best stands, and the anchor is
+                        # dropped until the room is seen empty again (re-deriving it from this
+                        # fix would carry the fix's table mismatch: measured, a 200 lx step in a
+                        # walk left 3 % more error for the rest of the walk)
+                        common = None
         if every:
             res = y - F[k]
         else:
@@ -298,10 +313,12 @@ class RobustMatcher:
     #: a candidate's fingerprint must explain the common mode of y beyond the anchor (the
     #: person's) to within this share of its own whitened common-mode energy (nearest table
     #: point: median 0.2 %, p99 15 % of the person's, random positions, the three modes' powers)
-    CM_SHARE = 0.1
-    #: the anchor may override the best projected match by at most this share of the
-    #: detection statistic (the table's mismatch grows with the signature)
-    CM_OVERRIDE = 0.2
+    CM_SHARE = 0.05
+    #: weight 1 / CM_TRUST of the common-mode misfit against the projected loss when the
+    #: projected best leaves the common mode unexplained (1 would be the plain likelihood of a
+    #: perfect anchor, the unprojected match; random positions, noise: 10 gave the fewest gross
+    #: errors, 100 tolerated a stale anchor better)
+    CM_TRUST = 10.0
 
     def loo_losses(self, y, a, keep) -> np.ndarray:
         """Best loss with each kept PD left out in turn (N,) (inf for PDs already excluded);
