@@ -13,7 +13,8 @@ Per step (docs/robustness.md):
    (:class:`isci.sensing.reference.ReferenceTracker`) at the powers in force, whatever they
    are (fades): the fingerprints at actual outputs a are ``D a`` exactly
    (:class:`isci.sensing.robust.RobustMatcher`, common-mode light changes projected out,
-   excluded PDs dropped);
+   excluded PDs dropped), anchored on the room's common mode last seen with nobody detected
+   (the person's common mode must be explained too, unless the room's changed since);
 2. PD health (dead / stuck / noisy / drift, :class:`isci.sensing.health.PDHealthMonitor`)
    and LED monitor (an LED not following its command); a new LED flag re-solves the modes
    with that LED's actual output fixed (:func:`isci.optimize.solve_problem` on the mode's

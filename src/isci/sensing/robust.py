@@ -20,6 +20,12 @@ candidates: one (K, n) x (n,) product per step (the whitened, projected table is
 (power vector, mask); a fade recomputes it, (K*N, M) x (M,) + (K, n) x (n, n), ~50 us at
 K = 2,500). Presence: ``||P y / sigma0||^2 > chi2.isf(alpha, n - r)`` (chi-square with the
 dimensions left after the projection).
+
+Common-mode anchor (:meth:`RobustMatcher.match`, ``anchor``): the projection discards the
+common mode of the person's signature too (> 99 % of it at no_user powers); the room's own
+common-mode change is known while nobody is detected, so while occupied the chosen candidate
+must also explain the rest of the common mode, unless the room's changed since (then the
+projection alone decides until the room is seen empty again).
 """
 
 from __future__ import annotations
@@ -207,29 +213,35 @@ class RobustMatcher:
         """Presence and position from signed changes ``y`` (N,) W at actual outputs ``a`` (M,) W,
         using the PDs where ``keep`` (N,) bool is True.
 
-        ``anchor``, optional: the common-mode light change of the room relative to the
-        reference known from the previous sample: :attr:`MatchResult.anchor` of the previous
-        match, or ``(theta, None, -1)`` with theta (r,) coefficients of the patterns
-        ``C[:, :r]`` (zeros for a freshly learned reference); ignored when it has another
-        number of patterns than the match (a PD excluded since). Its third entry is the
-        previous match's candidate (-1: nobody detected). The projection lets every candidate
-        explain any common-mode change, which discards most of a person's signature: at
-        no_user powers ~99 % of a fingerprint's whitened energy is common mode, and a
-        candidate whose fingerprint is nothing like the person's (e.g. at the wall, with an
-        opposite-sign common mode) can then match the 5 dimensions left better than the
-        nearest candidate, whose table mismatch (the shadow model's row-by-row steps, up to
-        ~170 noise std on one PD between two table points) is of the same size there. With an
-        anchor, the chosen candidate must also explain the common mode of ``y`` beyond the
-        anchor to within ``CM_SHARE`` of its energy (plus the noise of two samples), as long
-        as one within ``CM_OVERRIDE stat`` of the best projected loss does; otherwise (a
-        common-mode change since the anchor: ambient light, a lamp) the best projected
-        candidate is kept, as without an anchor. Nor may the anchor move the fix farther from
-        the previous sample's than the best projected candidate is: a common-mode change of
-        the room between two samples (a lamp, a cloud) makes the stale anchor favour a
-        candidate whose fingerprint's common mode differs from the person's by that change,
-        i.e. a jump, while the projection keeps the person where they were (measured: a 2 lx
-        uniform step dropped a still person's lights without this rule). ``loss`` stays the best projected loss over
-        all candidates (what the health tests judge); ``chosen_loss`` is the chosen one's."""
+        ``anchor``, optional: the room's common-mode light change relative to the reference,
+        as last seen with nobody detected: :attr:`MatchResult.anchor` of the previous match, or
+        ``(theta, None, -1)`` with theta (r,) coefficients of the patterns ``C[:, :r]`` (zeros:
+        a commissioned or freshly learned reference); its last entry is the previous match's
+        candidate (-1: nobody detected). Ignored when its pattern count differs from the
+        match's (a PD excluded since).
+
+        Why: the projection lets every candidate explain any common-mode change, which
+        discards most of a person's signature (at no_user powers > 99 % of a fingerprint's
+        whitened energy is common mode), and the table's mismatch left in the other 5
+        dimensions can then be as large as the difference between candidates far apart: the
+        shadow model decides row by row, so a person 1 cm off a table point can be > 100 noise
+        std off on one PD, and a candidate outside I (at the wall, with an opposite-sign
+        common mode) matched a person in W best (the fault study's seed-2 still person, never
+        lit). With an anchor ``ca`` (whitened coordinates ``c = Q^T (v w)``), the person's
+        common mode is ``d = Q^T y_w - ca``; when the best projected candidate k0 leaves more
+        than ``CM_SHARE`` of its own common-mode energy ``|Phi_k0|^2`` unexplained (``E2_k =
+        |d - Phi_k|^2``, plus two samples' noise), the candidate is chosen on ``L_k + E2_k /
+        CM_TRUST`` among those that can beat k0 on it (``L_k < L_k0 + E2_k0 / CM_TRUST``,
+        exact) and are no farther from the previous fix than k0 (a room change between two
+        samples makes a stale anchor favour a jump; the projection keeps the person where they
+        were: measured, a 2 lx step moved a still person 0.5 m and dropped the lights without
+        this rule). If none of those explains d (to ``CM_SHARE``), the room's common mode has
+        changed since the anchor (a lamp, a cloud): k0 stands and the anchor is dropped
+        (``common`` None) until the room is seen empty again. The anchor is never re-derived
+        from a fix (that carries the fix's own mismatch into the next ones). ``loss`` stays the
+        best projected loss over all candidates (what the health tests judge);
+        ``chosen_loss`` is the chosen candidate's; ``common`` the anchor to carry on (``y``'s
+        own common mode when nobody is detected)."""
         keep = np.asarray(keep, bool)
         prep = self._prepared(a, keep)
         F, w, P, Tw, t2, thr, dof, sig, r, Q, Rq, _, Phi, phi2 = prep
@@ -310,9 +322,10 @@ class RobustMatcher:
             slot[0] = np.linalg.inv(prep[10]) if prep[8] else prep[10]
         return slot[0]
 
-    #: a candidate's fingerprint must explain the common mode of y beyond the anchor (the
-    #: person's) to within this share of its own whitened common-mode energy (nearest table
-    #: point: median 0.2 %, p99 15 % of the person's, random positions, the three modes' powers)
+    #: a candidate's fingerprint explains the common mode of y beyond the anchor (the person's)
+    #: when its misfit is below this share of its own whitened common-mode energy (nearest
+    #: table point: median 0.2 %, p95 4.5 %, p99 15 % of the person's over random positions at
+    #: the three modes' powers)
     CM_SHARE = 0.05
     #: weight 1 / CM_TRUST of the common-mode misfit against the projected loss when the
     #: projected best leaves the common mode unexplained (1 would be the plain likelihood of a
