@@ -317,9 +317,19 @@ class SafeController:
             self._prev_y = self._prev_y - jump
         if self._prev_res is not None:
             self._prev_res = self._prev_res - jump
-        if self._cm is not None and self._cm[1] is not None and len(self._cm[1][1]) == len(jump):
-            c, prep, kp = self._cm  # the anchor too, relative to the new model
-            self._cm = (c - (jump * prep[1]) @ prep[9], prep, kp)
+        self._shift_anchor(jump, self.health.keep)  # the anchor too, relative to the new model
+
+    def _shift_anchor(self, jump, keep) -> None:
+        """Express the common-mode anchor relative to a reference that changed by ``jump`` (N,) W
+        (``c - Q^T (jump w)`` in the anchor's basis; dropped if that basis is not at hand)."""
+        cm = self._cm
+        if cm is None or not np.any(jump):
+            return
+        prep = cm[1]
+        if prep is not None and len(prep[1]) == int(keep.sum()):
+            self._cm = (cm[0] - (jump[keep] * prep[1]) @ prep[9], prep, cm[2])
+        else:
+            self._cm = None
 
     def _gain_information(self, batch) -> tuple:
         """Information of a batch of occupied samples on the LED output factors: ``(info (M, M),
@@ -476,7 +486,9 @@ class SafeController:
                                    "actual_w": float(ev["actual_w"])})
                     self._resolve_modes()
                     led_done = True
-                    self._cm = None  # the reference model changed: re-anchor on this sample
+                    # the anchor is kept: the reference model now explains the LED's change, so
+                    # the room relative to it is as before (measured: dropping it here left the
+                    # seed-2 still person at no_user for 1.3 s after an LED3 death)
                     continue
             new = []
             if self._prev_y is not None:
@@ -515,7 +527,9 @@ class SafeController:
                 if self._prev_res is not None:
                     self._prev_res = self._prev_res - jump
                 events += [{"pd": j, "class": health.kind[j], "t_s": float(t_s)} for j in new]
-                self._cm = None  # the reference and the projection changed: re-anchor on this sample
+                # the anchor follows the reference's change (the dropped LED factors); the mask's
+                # change is converted in the next match
+                self._shift_anchor(jump, keep)
                 continue
             break
         self._prev_res = m.residual.copy()

@@ -217,8 +217,8 @@ class RobustMatcher:
         as last seen with nobody detected: :attr:`MatchResult.anchor` of the previous match, or
         ``(theta, None, -1)`` with theta (r,) coefficients of the patterns ``C[:, :r]`` (zeros:
         a commissioned or freshly learned reference); its last entry is the previous match's
-        candidate (-1: nobody detected). Ignored when its pattern count differs from the
-        match's (a PD excluded since).
+        candidate (-1: nobody detected). Converted to the match's powers and mask (the light
+        change on the PDs it stands for, ``C[:, :r'] theta``, projected on the match's basis).
 
         Why: the projection lets every candidate explain any common-mode change, which
         discards most of a person's signature (at no_user powers > 99 % of a fingerprint's
@@ -262,9 +262,11 @@ class RobustMatcher:
         common = None
         if anchor is not None and r:
             ca, aprep, kprev = anchor
-            if aprep is not prep:  # another basis (powers, mask) or coefficients: c = Rq theta
+            if aprep is not prep:  # another basis (powers, mask) or coefficients theta: the light
+                # change on the PDs is v = C[:, :r'] theta, whatever the mask it was seen with
                 theta = ca if aprep is None else self._rinv(aprep) @ ca
-                ca = Rq @ theta if len(theta) == r else None
+                v = self.C[:, : len(theta)] @ theta
+                ca = ((v if every else v[keep]) * w) @ Q
             if ca is not None:
                 # the anchor holds through an occupancy: the room's common mode is observed only
                 # while nobody is detected; re-deriving it from a choice (y's common mode minus
