@@ -658,3 +658,32 @@ def test_common_mode_anchor_follows_a_room_change(stack):
     after = tr.t_s >= 3.0
     assert np.nanmean(s.timeline["error_m"][after]) <= np.nanmean(h.timeline["error_m"][after]) + 0.02
     assert (s.timeline["mode"][after] == h.timeline["mode"][after]).all()
+
+
+def test_common_mode_anchor_survives_restart(stack):
+    """The anchor is part of the state: a controller restored mid-run (JSON round trip) at the
+    seed-2 still position takes the same decisions as the one that kept running."""
+    from isci.control.raw_loop import RawRoom
+    from isci.control.safeguarded import SafeController
+    from isci.control.trajectory import TrajectoryData
+    from isci.faults import FaultSet
+
+    system, sensing, modes = stack
+    q = np.array([2.55998477, 3.65373465])
+    T, dt = 30, 0.1
+    tr = TrajectoryData(np.arange(T) * dt, np.tile(q, (T, 1)), np.full(T, "still"), "still", dt)
+    room = RawRoom(sensing, tr, FaultSet([], sensing, tr.t_s, np.random.default_rng(7)), np.random.default_rng(6))
+    a = SafeController(system, sensing, modes)
+    b = None
+    for k in range(T):
+        r, _ = room.reading(k, a.powers_w)
+        if k == 12:
+            st = json.loads(json.dumps(a.state_dict()))
+            assert st["controller"]["common_mode_anchor"] is not None
+            b = SafeController(system, sensing, modes)
+            b.load_state_dict(st)
+        da = a.step(r, float(tr.t_s[k]))
+        if b is not None:
+            db = b.step(r, float(tr.t_s[k]))
+            assert db.mode == da.mode and np.array_equal(db.estimate_xy, da.estimate_xy)
+    assert da.mode == "enhanced"
