@@ -135,10 +135,11 @@ class SafeController:
         self._prev_k = -1
         self._jump_hold = None
         self.last_match = None
-        # the room's common-mode light change relative to the reference (coefficients of the
-        # matcher's common-mode patterns), from the last match: RobustMatcher.match's anchor.
-        # Zero for the commissioned reference; None after a change of the reference model (a
-        # flag): the next match is then unanchored and anchors the one after
+        # the room's common-mode light change relative to the reference, last seen with nobody
+        # detected (RobustMatcher.match's anchor: (whitened coordinates, their basis, previous
+        # fix); here pattern coefficients): zero for the commissioned reference; shifted with
+        # every change of the reference model (_shift_anchor); None from a room change seen
+        # while occupied until the room is seen empty again
         self._cm = (np.zeros(self.matcher.patterns_for(self.sensing.N)), None, -1)
         self._gain_batch: list = []  # occupied samples not yet applied to the LED output factors
         self._gain_pending = np.zeros(self.sensing.M)  # factor updates estimated, not yet applied
