@@ -13,7 +13,8 @@ Per step (docs/robustness.md):
    (:class:`isci.sensing.reference.ReferenceTracker`) at the powers in force, whatever they
    are (fades): the fingerprints at actual outputs a are ``D a`` exactly
    (:class:`isci.sensing.robust.RobustMatcher`, common-mode light changes projected out,
-   excluded PDs dropped);
+   excluded PDs dropped), anchored on the room's common mode last seen with nobody detected
+   (the person's common mode must be explained too, unless the room's changed since);
 2. PD health (dead / stuck / noisy / drift, :class:`isci.sensing.health.PDHealthMonitor`)
    and LED monitor (an LED not following its command); a new LED flag re-solves the modes
    with that LED's actual output fixed (:func:`isci.optimize.solve_problem` on the mode's
@@ -134,6 +135,12 @@ class SafeController:
         self._prev_k = -1
         self._jump_hold = None
         self.last_match = None
+        # the room's common-mode light change relative to the reference, last seen with nobody
+        # detected (RobustMatcher.match's anchor: (whitened coordinates, their basis, previous
+        # fix); here pattern coefficients): zero for the commissioned reference; shifted with
+        # every change of the reference model (_shift_anchor); None from a room change seen
+        # while occupied until the room is seen empty again
+        self._cm = (np.zeros(self.matcher.patterns_for(self.sensing.N)), None, -1)
         self._gain_batch: list = []  # occupied samples not yet applied to the LED output factors
         self._gain_pending = np.zeros(self.sensing.M)  # factor updates estimated, not yet applied
 
@@ -170,6 +177,8 @@ class SafeController:
                 "led_test_from_w": None if self._acc_p0 is None else self._acc_p0.tolist(),
                 "led_test_sum": None if self._acc_dr is None else [float(v) for v in self._acc_dr],
                 "led_gain_pending": self._gain_pending.tolist(),
+                "common_mode_anchor": None if self._cm is None else
+                [float(v) for v in self.matcher.coefficients(self._cm)],
                 "led_gain_batch": [{"index": k, "powers_w": pp.tolist(),
                                     "residual_w": [None if not np.isfinite(v) else float(v) for v in res],
                                     "stat_per_dof": sd, "dt_s": dt} for k, pp, res, sd, dt, _ in self._gain_batch],
@@ -203,6 +212,8 @@ class SafeController:
                              np.array([np.nan if v is None else v for v in b["residual_w"]], float),
                              float(b["stat_per_dof"]), float(b["dt_s"]), None) for b in c.get("led_gain_batch", [])]
         self._gain_pending = np.asarray(c.get("led_gain_pending", np.zeros(self.sensing.M)), float)
+        cm = c.get("common_mode_anchor", [0.0] * self.matcher.patterns_for(self.sensing.N))
+        self._cm = None if cm is None else (np.asarray(cm, float), None, self._prev_k)
         pr = c["prev_residual_w"]
         self._prev_res = None if pr is None else np.array([np.nan if v is None else v for v in pr], float)
         self.mode_powers_w = {m: np.asarray(p, float) for m, p in c["mode_powers_w"].items()}
@@ -307,6 +318,19 @@ class SafeController:
             self._prev_y = self._prev_y - jump
         if self._prev_res is not None:
             self._prev_res = self._prev_res - jump
+        self._shift_anchor(jump, self.health.keep)  # the anchor too, relative to the new model
+
+    def _shift_anchor(self, jump, keep) -> None:
+        """Express the common-mode anchor relative to a reference that changed by ``jump`` (N,) W
+        (``c - Q^T (jump w)`` in the anchor's basis; dropped if that basis is not at hand)."""
+        cm = self._cm
+        if cm is None or not np.any(jump):
+            return
+        prep = cm[1]
+        if prep is not None and len(prep[1]) == int(keep.sum()):
+            self._cm = (cm[0] - (jump[keep] * prep[1]) @ prep[9], prep, cm[2])
+        else:
+            self._cm = None
 
     def _gain_information(self, batch) -> tuple:
         """Information of a batch of occupied samples on the LED output factors: ``(info (M, M),
@@ -390,7 +414,7 @@ class SafeController:
             a = ref.actual(p)
             y = r - ref.reference(p)
             keep = health.keep
-            m = self.matcher.match(y, a, keep)
+            m = self.matcher.match(y, a, keep, self._cm)
             if not self.cfg.health:
                 break
             sig = m.sigma
@@ -463,6 +487,9 @@ class SafeController:
                                    "actual_w": float(ev["actual_w"])})
                     self._resolve_modes()
                     led_done = True
+                    # the anchor is kept: the reference model now explains the LED's change, so
+                    # the room relative to it is as before (measured: dropping it here left the
+                    # seed-2 still person at no_user for 1.3 s after an LED3 death)
                     continue
             new = []
             if self._prev_y is not None:
@@ -501,10 +528,14 @@ class SafeController:
                 if self._prev_res is not None:
                     self._prev_res = self._prev_res - jump
                 events += [{"pd": j, "class": health.kind[j], "t_s": float(t_s)} for j in new]
+                # the anchor follows the reference's change (the dropped LED factors); the mask's
+                # change is converted in the next match
+                self._shift_anchor(jump, keep)
                 continue
             break
         self._prev_res = m.residual.copy()
         self._prev_y = y.copy()
+        self._cm = None if m.common is None else m.anchor
         self._prev_k = int(m.index) if m.detected else -1
         self._prev_p = p.copy()
         self.last_match = m

@@ -20,6 +20,12 @@ candidates: one (K, n) x (n,) product per step (the whitened, projected table is
 (power vector, mask); a fade recomputes it, (K*N, M) x (M,) + (K, n) x (n, n), ~50 us at
 K = 2,500). Presence: ``||P y / sigma0||^2 > chi2.isf(alpha, n - r)`` (chi-square with the
 dimensions left after the projection).
+
+Common-mode anchor (:meth:`RobustMatcher.match`, ``anchor``): the projection discards the
+common mode of the person's signature too (> 99 % of it at no_user powers); the room's own
+common-mode change is known while nobody is detected, so while occupied the chosen candidate
+must also explain the rest of the common mode, unless the room's changed since (then the
+projection alone decides until the room is seen empty again).
 """
 
 from __future__ import annotations
@@ -51,13 +57,31 @@ class MatchResult:
     ``loss`` (whitened, dimensionless), ``stat`` (detection statistic), ``residual`` (N,) W
     (``y - F_k*`` on every PD, NaN on excluded PDs; ``y`` itself when nobody is detected)."""
 
-    __slots__ = ("detected", "index", "xy", "loss", "stat", "residual", "signature", "sigma", "dof", "prepared")
+    __slots__ = ("detected", "index", "xy", "loss", "stat", "residual", "signature", "sigma", "dof", "prepared",
+                 "common", "chosen_loss")
 
-    def __init__(self, detected, index, xy, loss, stat, residual, signature, sigma=None, dof=0, prepared=None):
+    def __init__(self, detected, index, xy, loss, stat, residual, signature, sigma=None, dof=0, prepared=None,
+                 common=None):
         self.detected, self.index, self.xy = detected, index, xy
         self.loss, self.stat, self.residual, self.signature = loss, stat, residual, signature
         self.sigma, self.dof = sigma, dof
         self.prepared = prepared  # the matcher's table at these outputs and mask (RobustMatcher._prepared)
+        # (r,) whitened common-mode coordinates (Q^T (v w) in the basis of ``prepared``) of the
+        # light change v that this match attributes to the room: the common mode of y minus the
+        # matched fingerprint's (y's own when nobody is detected); the next step's anchor
+        # (:attr:`anchor`, RobustMatcher.match)
+        self.common = common
+        self.chosen_loss = loss  # the chosen candidate's loss (larger than loss when the anchor chose)
+
+    @property
+    def anchor(self) -> tuple:
+        """``(common, prepared, index)``: the anchor for the next :meth:`RobustMatcher.match`."""
+        return (self.common, self.prepared, self.index)
+
+    def common_coefficients(self) -> np.ndarray:
+        """The room's common-mode light change as coefficients theta (r,) of the patterns
+        ``C[:, :r]`` (W on the PDs: ``C[:, :r] theta``), independent of the powers and mask."""
+        return RobustMatcher.coefficients(self.anchor)
 
 
 class RobustMatcher:
@@ -86,6 +110,7 @@ class RobustMatcher:
         self._nb = None  # the lattice's difference stencil (stencil()), built on first use
         self._per_a = None  # (a bytes, sigma0(a), signatures(a)) of the last power vector prepared
         self._thr: dict = {}  # presence thresholds per degrees of freedom
+        self._cm_noise: dict = {}  # noise allowance of the common-mode anchor per pattern count
 
     def stencil(self) -> tuple:
         """Finite-difference stencil of the candidate lattice: ``(hi, lo, inv)``, ``hi``/``lo``
@@ -161,44 +186,154 @@ class RobustMatcher:
         Cw = self.C[keep] * w[:, None]
         r = self.patterns_for(n, r_force)
         if r:
-            Q, _ = np.linalg.qr(Cw[:, :r])
+            Q, Rq = np.linalg.qr(Cw[:, :r])
             P = np.eye(n) - Q @ Q.T
         else:
+            Q, Rq = np.zeros((n, 0)), np.zeros((0, 0))
             P = np.eye(n)
-        Tw = ((F if n == self.N else F[:, keep]) * w[None, :]) @ P  # (K, n) whitened, projected
+        Fw = (F if n == self.N else F[:, keep]) * w[None, :]  # (K, n) whitened
+        Tw = Fw @ P  # (K, n) whitened, projected
         t2 = np.einsum("kn,kn->k", Tw, Tw)
+        # common mode: whitened coordinates c = Q^T (v w) of a light change v = C[:, :r] theta
+        # are c = Rq theta; Phi (K, r) the fingerprints' (the anchor test of match)
+        Phi = Fw @ Q
+        phi2 = np.einsum("kr,kr->k", Phi, Phi)  # (K,) the fingerprints' common-mode energy
+        Rinv = [None]  # Rq^-1, computed on first use (_rinv: a change of basis of the anchor)
         dof = max(n - r, 1)
         thr = self._thr.get(dof)
         if thr is None:
             thr = self._thr[dof] = float(chdtri(dof, self.alpha))
-        hit = (F, w, P, Tw, t2, thr, n - r, sig_all, r)
+        hit = (F, w, P, Tw, t2, thr, n - r, sig_all, r, Q, Rq, Rinv, Phi, phi2)
         self._cache[key] = hit
         if len(self._cache) > 12:
             self._cache.popitem(last=False)
         return hit
 
-    def match(self, y, a, keep) -> MatchResult:
+    def match(self, y, a, keep, anchor=None) -> MatchResult:
         """Presence and position from signed changes ``y`` (N,) W at actual outputs ``a`` (M,) W,
-        using the PDs where ``keep`` (N,) bool is True."""
+        using the PDs where ``keep`` (N,) bool is True.
+
+        ``anchor``, optional: the room's common-mode light change relative to the reference,
+        as last seen with nobody detected: :attr:`MatchResult.anchor` of the previous match, or
+        ``(theta, None, -1)`` with theta (r,) coefficients of the patterns ``C[:, :r]`` (zeros:
+        a commissioned or freshly learned reference); its last entry is the previous match's
+        candidate (-1: nobody detected). Converted to the match's powers and mask (the light
+        change on the PDs it stands for, ``C[:, :r'] theta``, projected on the match's basis).
+
+        Why: the projection lets every candidate explain any common-mode change, which
+        discards most of a person's signature (at no_user powers > 99 % of a fingerprint's
+        whitened energy is common mode), and the table's mismatch left in the other 5
+        dimensions can then be as large as the difference between candidates far apart: the
+        shadow model decides row by row, so a person 1 cm off a table point can be > 100 noise
+        std off on one PD, and a candidate outside I (at the wall, with an opposite-sign
+        common mode) matched a person in W best (the fault study's seed-2 still person, never
+        lit). With an anchor ``ca`` (whitened coordinates ``c = Q^T (v w)``), the person's
+        common mode is ``d = Q^T y_w - ca``; when the best projected candidate k0 leaves more
+        than ``CM_SHARE`` of its own common-mode energy ``|Phi_k0|^2`` unexplained (``E2_k =
+        |d - Phi_k|^2``, plus two samples' noise), the candidate is chosen on ``L_k + E2_k /
+        CM_TRUST`` among those that can beat k0 on it (``L_k < L_k0 + E2_k0 / CM_TRUST``,
+        exact) and are no farther from the previous fix than k0 (a room change between two
+        samples makes a stale anchor favour a jump; the projection keeps the person where they
+        were: measured, a 2 lx step moved a still person 0.5 m and dropped the lights without
+        this rule). If none of those explains d (to ``CM_SHARE``), the room's common mode has
+        changed since the anchor (a lamp, a cloud): k0 stands and the anchor is dropped
+        (``common`` None) until the room is seen empty again. The anchor is never re-derived
+        from a fix (that carries the fix's own mismatch into the next ones). ``loss`` stays the
+        best projected loss over all candidates (what the health tests judge);
+        ``chosen_loss`` is the chosen candidate's; ``common`` the anchor to carry on (``y``'s
+        own common mode when nobody is detected)."""
         keep = np.asarray(keep, bool)
         prep = self._prepared(a, keep)
-        F, w, P, Tw, t2, thr, dof, sig, _ = prep
+        F, w, P, Tw, t2, thr, dof, sig, r, Q, Rq, _, Phi, phi2 = prep
         y = np.asarray(y, float)
         every = len(w) == self.N  # no PD excluded: no masks (the same values)
-        yw = ((y if every else y[keep]) * w) @ P
+        yu = (y if every else y[keep]) * w
+        yw = yu @ P
         stat = float(yw @ yw)
-        det = stat > thr
-        if not det:
+        if not stat > thr:  # nobody: the room's common mode is y's own (whitened coordinates)
             res = y.copy() if every else np.where(keep, y, np.nan)
-            return MatchResult(False, -1, np.full(2, np.nan), np.nan, stat, res, None, sig, dof)
-        L = t2 - 2.0 * (Tw @ yw)
-        k = int(np.argmin(L))
+            return MatchResult(False, -1, np.full(2, np.nan), np.nan, stat, res, None, sig, dof, prep, yu @ Q)
+        # detected: the anchor (None if there is none: a detected person's common mode cannot be
+        # told from the room's) is carried on
+        L = Tw @ yw  # L = t2 - 2 Tw y (in place: the same bits)
+        L *= -2.0
+        L += t2
+        k = k0 = int(L.argmin())
+        common = None
+        if anchor is not None and r:
+            ca, aprep, kprev = anchor
+            if aprep is not prep:  # another basis (powers, mask) or coefficients theta: the light
+                # change on the PDs is v = C[:, :r'] theta, whatever the mask it was seen with
+                theta = ca if aprep is None else self._rinv(aprep) @ ca
+                v = self.C[:, : len(theta)] @ theta
+                ca = ((v if every else v[keep]) * w) @ Q
+            if ca is not None:
+                # the anchor holds through an occupancy: the room's common mode is observed only
+                # while nobody is detected; re-deriving it from a choice (y's common mode minus
+                # the chosen fingerprint's) carries that choice's table mismatch into the next
+                # (measured: a first fix 0.36 m off at no_user, 3.6 % common-mode misfit, locked a
+                # still person in W at uniformity; a chain of anchored choices with PD0 excluded
+                # followed a walk 0.4-0.6 m off for 4 s)
+                common = ca
+                d = yu @ Q - ca  # the common mode of y beyond the room's: the person's
+                e = d - Phi[k0]
+                noise = self._cm_noise.get(r)
+                if noise is None:
+                    noise = self._cm_noise[r] = 2.0 * float(chdtri(r, self.alpha))  # two samples' noise
+                e2 = float(e @ e)
+                if e2 > self.CM_SHARE * float(phi2[k0]) + noise:
+                    # k0 leaves the person's common mode unexplained: the candidates that can beat
+                    # it on L + E2 / CM_TRUST (E2 their common-mode misfit) have L < L0 + e2 /
+                    # CM_TRUST; and none farther from the previous fix than k0
+                    idx = np.flatnonzero(L < L[k0] + e2 / self.CM_TRUST)
+                    if kprev >= 0:
+                        xy = self.candidates_xy
+                        idx = idx[((xy[idx] - xy[kprev]) ** 2).sum(1) <= ((xy[k0] - xy[kprev]) ** 2).sum()]
+                    E = d - Phi[idx]
+                    E2 = np.einsum("ij,ij->i", E, E)
+                    if (E2 <= self.CM_SHARE * phi2[idx] + noise).any():
+                        k = int(idx[np.argmin(L[idx] + E2 / self.CM_TRUST)])
+                    else:  # nothing near explains it: the room's common mode changed since the
+                        # anchor (a lamp, a cloud): the projected best stands, and the anchor is
+                        # dropped until the room is seen empty again (re-deriving it from this
+                        # fix would carry the fix's table mismatch: measured, a 200 lx step in a
+                        # walk left 3 % more error for the rest of the walk)
+                        common = None
         if every:
             res = y - F[k]
         else:
             res = np.full(self.N, np.nan)
             res[keep] = y[keep] - F[k, keep]
-        return MatchResult(True, k, self.candidates_xy[k], float(L[k] + stat), stat, res, F[k], sig, dof, prep)
+        m = MatchResult(True, k, self.candidates_xy[k], float(L[k0] + stat), stat, res, F[k], sig, dof, prep,
+                        common)
+        if k != k0:
+            m.chosen_loss = float(L[k] + stat)
+        return m
+
+    @staticmethod
+    def coefficients(anchor) -> np.ndarray:
+        """Coefficients theta (r,) of an anchor ``(common, prepared)`` (see :meth:`match`)."""
+        c, prep = anchor[0], anchor[1]
+        return np.asarray(c, float).copy() if prep is None else RobustMatcher._rinv(prep) @ c
+
+    @staticmethod
+    def _rinv(prep) -> np.ndarray:
+        """``Rq^-1`` (r, r) of a prepared table (cached in it)."""
+        slot = prep[11]
+        if slot[0] is None:
+            slot[0] = np.linalg.inv(prep[10]) if prep[8] else prep[10]
+        return slot[0]
+
+    #: a candidate's fingerprint explains the common mode of y beyond the anchor (the person's)
+    #: when its misfit is below this share of its own whitened common-mode energy (nearest
+    #: table point: median 0.2 %, p95 4.5 %, p99 15 % of the person's over random positions at
+    #: the three modes' powers)
+    CM_SHARE = 0.05
+    #: weight 1 / CM_TRUST of the common-mode misfit against the projected loss when the
+    #: projected best leaves the common mode unexplained (1 would be the plain likelihood of a
+    #: perfect anchor, the unprojected match; random positions, noise: 10 gave the fewest gross
+    #: errors, 100 tolerated a stale anchor better)
+    CM_TRUST = 10.0
 
     def loo_losses(self, y, a, keep) -> np.ndarray:
         """Best loss with each kept PD left out in turn (N,) (inf for PDs already excluded);
@@ -211,7 +346,7 @@ class RobustMatcher:
             kj[j] = False
             if kj.sum() < 2:
                 continue
-            F, w, P, Tw, t2, thr, dof, _, _ = self._prepared(a, kj, r_full)
+            F, w, P, Tw, t2, thr, dof, *_ = self._prepared(a, kj, r_full)
             yw = (np.asarray(y, float)[kj] * w) @ P
             L = t2 - 2.0 * (Tw @ yw)
             out[j] = float(L.min() + yw @ yw) / max(dof, 1)
