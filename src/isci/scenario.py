@@ -91,8 +91,11 @@ class _Strict(BaseModel):
     # an int literal is accepted for a float field) and finite numbers only. Scenario dicts are
     # validated as the JSON document they serialise to (scenario_from_dict), so a TOML array is
     # accepted for a tuple field.
+    # The sections' own validators are built on first use (defer_build): a scenario is validated
+    # by Scenario's validator, which holds every section's schema; building each section's
+    # validator at import as well cost ~10 ms of every CLI run (issue 13).
     model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False, strict=True,
-                              allow_inf_nan=False)
+                              allow_inf_nan=False, defer_build=True)
 
     @field_validator("*", mode="after")
     @classmethod
@@ -660,6 +663,8 @@ class Control(_Strict):
 
 class Scenario(_Strict):
     """One complete ISCI scenario. Build with :func:`load_scenario` or :func:`default_scenario`."""
+
+    model_config = ConfigDict(defer_build=False)  # built at import: every command validates one
 
     name: str = _f("scenario", "-", "short name")
     description: str = _f("", "-", "free text")
