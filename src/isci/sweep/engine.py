@@ -48,13 +48,17 @@ __all__ = [
     "CONNECT_TIMEOUT_S",
 ]
 
-#: Environment of every worker process: one BLAS / OpenMP thread each.
+#: Environment of every worker process: one BLAS / OpenMP thread each, and the fingerprint
+#: table built in the worker's own thread (``ISCI_TABLE_THREADS=0``; a sweep is parallel over
+#: its runs: with a second table thread a single worker took 1.28 cores and two workers on two
+#: cores reached a parallel efficiency of only 0.73).
 SINGLE_THREAD_ENV = {
     "OMP_NUM_THREADS": "1",
     "OPENBLAS_NUM_THREADS": "1",
     "MKL_NUM_THREADS": "1",
     "VECLIB_MAXIMUM_THREADS": "1",
     "NUMEXPR_NUM_THREADS": "1",
+    "ISCI_TABLE_THREADS": "0",
 }
 
 
