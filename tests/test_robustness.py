@@ -526,6 +526,52 @@ def test_led_monitor_no_false_flag_on_healthy_short_walks(stack, seed):
         assert "uniformity" in set(res.timeline["mode"])  # the walk crossed a fade into the mode
 
 
+# ---------------------------------------------------------------- PD step test vs the walker's own change
+def test_pd_monitor_no_false_flag_walking_near_pd0(stack):
+    """The suite's short walk with scenario seed 25 (healthy; the person enters 0.55-0.65 m from
+    PD0), with and without the LED output tracking: no PD (or LED) is flagged and nobody loses
+    light. Before the step test's walking bound, PD0 was flagged "drift" at 4.0 s in both runs:
+    a 387-std change of PD0's innovation in one sample (98 % of the change's energy on PD0)
+    marked a step, and the table's mismatch near PD0 (~1e4 per dof, concentrated on PD0) made
+    leaving PD0 out "explain" the match on 7 of the 9 marked samples."""
+    from isci.control.simulation import simulate
+
+    base, sensing, modes = stack
+    system = System(default_scenario().with_overrides({**FAST, "seed": 25}))
+    assert np.array_equal(system.scenario.led_xy(), base.scenario.led_xy())  # same room
+    for tracking in (True, False):
+        ctl = system.scenario.control.model_copy(update={"led_gain_tracking": tracking})
+        s = simulate(system, sensing=sensing, modes=modes, policy="safeguarded", control=ctl).summary
+        assert s["events"] == [] and s["false_vacancy_steps"] == 0
+
+
+def test_pd_step_test_walking_bound_hand_values():
+    """PDHealthMonitor.step_update marks a concentrated step on PD j only when it exceeds
+    ``motion(j)`` (the whitened change the located person's walk can make on PD j): hand-made
+    changes, threshold 8 (energy floor (5 x 8)^2 = 1600), 100 % on PD 2, whitened size
+    |d| sqrt(2) = 300 sqrt(2) = 424.3."""
+    from isci.sensing.health import WALK_MAX_M_S, PDHealthMonitor
+
+    assert WALK_MAX_M_S == 2.0
+    N = 8
+    keep = np.ones(N, bool)
+    d = np.zeros(N)
+    d[2] = 300.0
+    z, one = np.zeros(N), np.ones(N)
+    for motion, marked in ((None, True), (lambda j: 424.0, True), (lambda j: 425.0, False),
+                           (lambda j: 0.0 if j == 2 else 1e9, True)):
+        mon = PDHealthMonitor(N, 10, 8.0)
+        mon.step_update(1.0, d, keep, z, one, one, 5.0, motion)
+        assert (mon._step is not None) == marked
+        if marked:
+            assert mon._step[0] == 2 and mon._step[1] == pytest.approx(300.0 * np.sqrt(2.0))
+    mon = PDHealthMonitor(N, 10, 8.0)  # spread over two PDs: never a step, whatever the bound
+    d2 = d.copy()
+    d2[3] = 100.0
+    mon.step_update(1.0, d2, keep, z, one, one, 5.0, None)
+    assert mon._step is None
+
+
 def test_led_monitor_floor_scales_with_signature_and_window(stack):
     """Hand values of LEDMonitor.floor = max((500 thr)^2, min(rate tau, 2)^2 S), and one
     LED-shaped change judged against it: the same change (energy 4e7, exactly LED0's pattern,

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import InputError, SolverError
-from ..sensing.health import LEDMonitor, PDHealthMonitor
+from ..sensing.health import WALK_MAX_M_S, LEDMonitor, PDHealthMonitor
 from ..sensing.reference import ReferenceTracker
 from ..sensing.robust import RobustMatcher
 from .controller import MODE_OF_REGION, MODES, Decision
@@ -320,6 +320,19 @@ class SafeController:
             self._prev_res = self._prev_res - jump
         self._shift_anchor(jump, self.health.keep)  # the anchor too, relative to the new model
 
+    def _walk_change_w(self, j: int, sigma_j: float, dt: float) -> float:
+        """Largest whitened change of PD j's reading that the person located at the previous
+        sample can make by walking for ``dt`` s: ``WALK_MAX_M_S dt |grad F_j| / sigma_j``, with
+        ``grad F_j`` (W/m) the fingerprint's position gradient on PD j at the previous fix under
+        the previous outputs (the lattice's central difference,
+        :meth:`RobustMatcher.position_jacobian`, from state that survives a restart)."""
+        k = self._prev_k
+        hi, lo, inv = self.matcher.stencil()
+        a_p = self.ref.actual(self._prev_p)
+        D = self.sensing.D  # (K, M, N) W at the PDs per W of each LED
+        g = (D[hi[k], :, j] @ a_p - D[lo[k], :, j] @ a_p) * inv[k]  # (2,) W/m
+        return WALK_MAX_M_S * dt * math.hypot(float(g[0]), float(g[1])) / sigma_j
+
     def _shift_anchor(self, jump, keep) -> None:
         """Express the common-mode anchor relative to a reference that changed by ``jump`` (N,) W
         (``c - Q^T (jump w)`` in the anchor's basis; dropped if that basis is not at hand)."""
@@ -497,8 +510,11 @@ class SafeController:
                 # would hide it in the post-match residual)
                 lm = self.last_match
                 base = lm.loss / max(lm.dof, 1) if lm is not None and lm.detected else math.nan
+                # what the located person's own walk can change on a PD in one sample (asked only
+                # for a concentrated step): a step no larger is not marked (PDHealthMonitor.step_update)
+                motion = None if self._prev_k < 0 else (lambda j: self._walk_change_w(j, sig[j], dt))
                 new = health.step_update(t_s, np.where(keep, dy_w / math.sqrt(2.0), np.nan), keep, y / sig, sig,
-                                         expected, base)
+                                         expected, base, motion)
             # vacant: no person (explained detection) for VACANT_CONFIRM_S; the noise test then
             # looks at the innovation itself
             vacant = (t_s - self.last_detect_s) >= VACANT_CONFIRM_S and (

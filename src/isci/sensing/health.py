@@ -17,10 +17,11 @@
   more exclusion leaves >= 4 degrees of freedom. Class from the last 5 residuals: ``noisy``
   when the robust spread of their differences / sqrt(2) exceeds max(6, |median|), else
   ``drift`` (gain or offset: indistinguishable at constant power, both a wrong level);
-* step: a sample-to-sample change of the innovation concentrated on one PD marks it for
-  ``2 confirm`` samples, during which the leave-one-out test runs on every detection and a
-  confirmation of that PD counts 3 (walking under a PD is also a step, so it never flags
-  alone);
+* step: a sample-to-sample change of the innovation concentrated on one PD, and larger than
+  a walking person could make on that PD in one sample (:data:`WALK_MAX_M_S` times the
+  fingerprint's position gradient on it at the previous fix), marks it for ``2 confirm``
+  samples, during which the leave-one-out test runs on every detection and a confirmation of
+  that PD counts 3 (walking under a PD is also a step, so it never flags alone);
 * vacant only (the whole window): the robust spread (1.4826 MAD) of the differences of the
   innovation above 6 x sqrt(2) noise std and above 4 x the median over the PDs -> ``noisy``
   (extra noise and bursts while nobody is there; a transient every PD sees is not a PD fault).
@@ -46,7 +47,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PDHealthMonitor", "LEDMonitor", "PD_CLASS_OF_FAULT", "LED_CLASS_OF_FAULT"]
+__all__ = ["PDHealthMonitor", "LEDMonitor", "PD_CLASS_OF_FAULT", "LED_CLASS_OF_FAULT", "WALK_MAX_M_S"]
 
 #: health class the monitor should report for each PD fault kind of the scenario schema
 PD_CLASS_OF_FAULT = {"pd_dead": "dead", "pd_stuck": "stuck", "pd_gain": "drift", "pd_offset": "drift",
@@ -63,6 +64,15 @@ LED_CLASS_OF_FAULT = {"led_dead": "dead", "led_stuck": "stuck", "led_depreciatio
 #: 5-11 samples summed) were 5-7 % per summed sample; the matrix's stuck LEDs flagged in the
 #: walk 35-117 % (one sample) and 15 % per sample (LED6, two samples summed)
 SIGNATURE_RATE_PER_S = 1.0
+
+
+#: m/s: the fastest a person walks indoors (brisk walking 1.5-2 m/s), for the PD step test
+#: (:meth:`PDHealthMonitor.step_update`): a sample-to-sample change on PD j no larger than
+#: ``WALK_MAX_M_S dt |grad F_j|`` (whitened; the fingerprint's position gradient on PD j at the
+#: previous fix) can be the person's own walk and does not mark a step. Measured
+#: (docs/robustness.md): healthy walkers' steps concentrated on one PD were at most 0.6x that
+#: bound (a walk 0.5-0.65 m from PD0 at 0.5 m/s), the fault matrix's onset steps at least 2.0x
+WALK_MAX_M_S = 2.0
 
 
 def _num(x: float):
@@ -251,15 +261,24 @@ class PDHealthMonitor:
             new.append(j)
         return new
 
-    def step_update(self, t_s: float, dr_w, keep, e_w, sigma, expected, base_loss_dof: float = np.nan) -> list[int]:
+    def step_update(self, t_s: float, dr_w, keep, e_w, sigma, expected, base_loss_dof: float = np.nan,
+                    motion=None) -> list[int]:
         """Temporal step test: ``dr_w`` (N,) whitened sample-to-sample change of the
         innovation (after the modelled change of the person's signature under a power change;
-        NaN on excluded PDs), ``e_w`` (N,) whitened innovation. A change concentrated on one PD (97 % of
-        an energy above (5 threshold)^2) starts a suspicion; it is flagged when the PD's
-        residual level stays shifted by at least half the step for ``confirm`` samples
-        (a persistent step: gain, offset, dead, stuck at another value), cancelled otherwise
-        (a spike). ``base_loss_dof`` is the match loss per degree of freedom of the sample
-        before (NaN if nobody was detected), kept with the step for :meth:`outlier_update`."""
+        NaN on excluded PDs; divided by sqrt(2)), ``e_w`` (N,) whitened innovation. A change
+        concentrated on one PD j (97 % of an energy above (5 threshold)^2) and larger than
+        ``motion(j)`` marks PD j for ``2 confirm`` samples: :meth:`outlier_update` then runs
+        the leave-one-out test on every detection and counts its confirmations of j more
+        (a step alone never flags). ``motion``: None (nobody was located at the previous
+        sample) or a callable ``j -> float``, the largest whitened change (of ``dr_w * sqrt(2)``)
+        the located person's own walk can make on PD j in one sample (the controller:
+        :data:`WALK_MAX_M_S` dt times the fingerprint's position gradient on PD j at the
+        previous fix): near a PD a walk changes mostly that PD, hundreds of noise std per
+        sample, and the table's mismatch is then concentrated on that PD too, so the
+        leave-one-out test "confirms" it (the healthy short walks' false PD0 flags,
+        docs/robustness.md). ``base_loss_dof`` is the match loss per degree of freedom of the
+        sample before (NaN if nobody was detected), kept with the step for
+        :meth:`outlier_update`."""
         d = np.where(keep & np.isfinite(dr_w), dr_w, 0.0)
         if self._step is not None:
             j, delta, base, count = self._step
@@ -269,7 +288,7 @@ class PDHealthMonitor:
         E = float(d @ d)
         if E > (5.0 * self.threshold) ** 2:
             j = int(np.argmax(d * d))
-            if d[j] * d[j] > 0.97 * E:
+            if d[j] * d[j] > 0.97 * E and (motion is None or abs(d[j]) * np.sqrt(2.0) > motion(j)):
                 self._step = (j, float(d[j]) * np.sqrt(2.0), float(base_loss_dof), 0)
         return []
 
