@@ -294,7 +294,9 @@ def test_tracker_rejects_single_outlier():
 
 
 # ---------------------------------------------------------------- state save / restore (for issue 14)
-def test_state_dict_round_trip(stack):
+def _two_controllers_and_readings(stack, seed):
+    """Two safeguarded controllers of the stack and ``reading(ctl, k)``: one noisy sample (N,) W
+    under ``ctl``'s powers at step k, the room empty up to step 20, then a person at the MIC."""
     from isci.control.raw_loop import _noise_consts
     from isci.control.safeguarded import SafeController
 
@@ -302,18 +304,24 @@ def test_state_dict_round_trip(stack):
     a, b = SafeController(system, sensing, modes), SafeController(system, sensing, modes)
     G = sensing.empty_gain
     c0, c1, R = _noise_consts(sensing)
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     D = sensing.change_at(system.regions.mic.center)
-    reads = []
+
+    def reading(ctl, k):
+        rx = ctl.powers_w @ (G + (D if k > 20 else 0 * G))
+        return rx + np.sqrt(c0 + c1 * rx) / R * rng.standard_normal(len(rx))
+
+    return a, b, reading
+
+
+def test_state_dict_round_trip(stack):
+    a, b, reading = _two_controllers_and_readings(stack, 3)
     for k in range(60):
-        rx = a.powers_w @ (G + (D if k > 20 else 0 * G))
-        reads.append(rx + np.sqrt(c0 + c1 * rx) / R * rng.standard_normal(len(rx)))
-        a.step(reads[-1], 0.1 * k)
+        a.step(reading(a, k), 0.1 * k)
     s = json.loads(json.dumps(a.state_dict()))
     b.load_state_dict(s)
     for k in range(60, 80):
-        rx = a.powers_w @ (G + D)
-        r = rx + np.sqrt(c0 + c1 * rx) / R * rng.standard_normal(len(rx))
+        r = reading(a, k)
         da, db = a.step(r, 0.1 * k), b.step(r, 0.1 * k)
         assert da.mode == db.mode and np.array_equal(da.powers_w, db.powers_w)
 
@@ -609,19 +617,7 @@ def test_led_monitor_floor_scales_with_signature_and_window(stack):
 def test_state_dict_round_trip_mid_fade(stack):
     """A restart in the middle of a fade (the LED test's sums and their time span running)
     resumes the same test: same decisions, same span."""
-    from isci.control.raw_loop import _noise_consts
-    from isci.control.safeguarded import SafeController
-
-    system, sensing, modes = stack
-    a, b = SafeController(system, sensing, modes), SafeController(system, sensing, modes)
-    G = sensing.empty_gain
-    c0, c1, R = _noise_consts(sensing)
-    rng = np.random.default_rng(6)
-    D = sensing.change_at(system.regions.mic.center)
-
-    def reading(ctl, k):
-        rx = ctl.powers_w @ (G + (D if k > 20 else 0 * G))
-        return rx + np.sqrt(c0 + c1 * rx) / R * rng.standard_normal(len(rx))
+    a, b, reading = _two_controllers_and_readings(stack, 6)
 
     k = 0
     while not (a._acc_p0 is not None and a.led.window_s > 0.15):  # two samples into a fade at least
