@@ -31,6 +31,7 @@ projection alone decides until the room is seen empty again).
 from __future__ import annotations
 
 from collections import OrderedDict
+from typing import NamedTuple
 
 import numpy as np
 
@@ -50,6 +51,31 @@ def common_mode_basis(sensing, kind: str) -> np.ndarray:
     if kind == "planar":
         cols += [xy[:, 0] - sc.room.length_m / 2, xy[:, 1] - sc.room.width_m / 2]
     return np.column_stack([sensing.b.T @ c for c in cols])
+
+
+class Prepared(NamedTuple):
+    """The matcher's table at one power vector and PD mask (:meth:`RobustMatcher._prepared`):
+    ``F`` (K, N) W signed fingerprints, ``w`` (n,) 1/W whitening of the kept PDs, ``P`` (n, n)
+    projector off the common-mode patterns, ``Tw`` (K, n) whitened projected fingerprints,
+    ``t2`` (K,) their energies, ``thr`` presence threshold, ``dof`` = n - r, ``sig_all`` (N,) W
+    noise std, ``r`` patterns used, ``Q``, ``Rq`` the QR factors of the whitened patterns,
+    ``Rinv`` a one-slot cache of ``Rq^-1``, ``Phi`` (K, r) and ``phi2`` (K,) the fingerprints'
+    whitened common-mode coordinates and energies."""
+
+    F: np.ndarray
+    w: np.ndarray
+    P: np.ndarray
+    Tw: np.ndarray
+    t2: np.ndarray
+    thr: float
+    dof: int
+    sig_all: np.ndarray
+    r: int
+    Q: np.ndarray
+    Rq: np.ndarray
+    Rinv: list
+    Phi: np.ndarray
+    phi2: np.ndarray
 
 
 class MatchResult:
@@ -203,7 +229,7 @@ class RobustMatcher:
         thr = self._thr.get(dof)
         if thr is None:
             thr = self._thr[dof] = float(chdtri(dof, self.alpha))
-        hit = (F, w, P, Tw, t2, thr, n - r, sig_all, r, Q, Rq, Rinv, Phi, phi2)
+        hit = Prepared(F, w, P, Tw, t2, thr, n - r, sig_all, r, Q, Rq, Rinv, Phi, phi2)
         self._cache[key] = hit
         if len(self._cache) > 12:
             self._cache.popitem(last=False)
@@ -319,9 +345,9 @@ class RobustMatcher:
     @staticmethod
     def _rinv(prep) -> np.ndarray:
         """``Rq^-1`` (r, r) of a prepared table (cached in it)."""
-        slot = prep[11]
+        slot = prep.Rinv
         if slot[0] is None:
-            slot[0] = np.linalg.inv(prep[10]) if prep[8] else prep[10]
+            slot[0] = np.linalg.inv(prep.Rq) if prep.r else prep.Rq
         return slot[0]
 
     #: a candidate's fingerprint explains the common mode of y beyond the anchor (the person's)
@@ -340,7 +366,7 @@ class RobustMatcher:
         the health monitor's outlier test (run only when a residual is anomalous)."""
         keep = np.asarray(keep, bool)
         out = np.full(self.N, np.inf)
-        r_full = self._prepared(a, keep)[8]  # the same patterns as the full match
+        r_full = self._prepared(a, keep).r  # the same patterns as the full match
         for j in np.flatnonzero(keep):
             kj = keep.copy()
             kj[j] = False
