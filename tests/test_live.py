@@ -25,7 +25,7 @@ from isci.live.dali import FADE_TIMES_S, arc_level_of_share, arc_level_percent, 
 from isci.live.engine import LiveEngine, RateLimitedLog, Topics
 from isci.live.ha import discovery_messages
 from isci.live.messages import REJECT_REASONS, load_schema, parse_reading, reading_payload
-from isci.live.mqtt import BrokerUnreachable, broker_spec, parse_broker
+from isci.live.mqtt import BrokerUnreachable, Link, broker_spec, parse_broker
 from isci.live.record import DecisionLog
 from isci.live.replay import run_replay
 from isci.live.room import VirtualRoom
@@ -325,6 +325,31 @@ def test_broker_killed_and_restarted_mid_run(short, reference, broker):
     # replay saw the gap too; whether it had to resend a reading depends on where in a step the
     # broker died (timing), so the count of resends is not asserted
     assert stats["broker_gaps"]
+
+
+@needs_broker
+def test_link_start_returns_once_its_subscriptions_are_acknowledged(broker):
+    """``Link.start`` (and so ``isci serve``'s start) returns only after the broker's SUBACK: a
+    reading published from then on by another client is delivered (before, start returned at
+    CONNACK and a reading published right away could arrive before the subscription)."""
+    import paho.mqtt.client as mqtt
+
+    got = threading.Event()
+    link = Link(broker_spec(broker.url), "isci-test-suback", ["isci/suback/#"], lambda t, p: got.set())
+    link.start(20.0)
+    try:
+        assert link.connected.is_set() and link.subscribed.is_set()
+        c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="isci-test-suback-pub")
+        c.connect("127.0.0.1", broker.port)
+        c.loop_start()
+        try:
+            c.publish("isci/suback/x", b"1", qos=1).wait_for_publish(timeout=20)
+            assert got.wait(20)
+        finally:
+            c.loop_stop()
+            c.disconnect()
+    finally:
+        link.stop()
 
 
 @needs_broker

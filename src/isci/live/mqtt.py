@@ -124,6 +124,11 @@ class Link:
         self._on_connect_cb = on_connect
         self.log = log or (lambda line: None)
         self.connected = threading.Event()
+        #: every subscription of the current connection acknowledged by the broker (SUBACK):
+        #: before that, readings published by others may be dropped by the broker
+        self.subscribed = threading.Event()
+        self._pending_subs: set[int] = set()
+        self._sub_refused = None
         self._first = threading.Event()
         self._auth_failed = None
         self.gaps: list[dict] = []
@@ -146,6 +151,7 @@ class Link:
         c.on_connect = self._on_connect
         c.on_disconnect = self._on_disconnect
         c.on_message = self._on_message
+        c.on_subscribe = self._on_subscribe
         self.client = c
 
     # ------------------------------------------------------------------ callbacks (network thread)
@@ -156,8 +162,14 @@ class Link:
                 self._auth_failed = str(reason_code)
             self._first.set()
             return
+        # the SUBACKs are handled on this (network) thread after this callback returns
+        self.subscribed.clear()
+        self._pending_subs = set()
         for t in self.subscriptions:
-            client.subscribe(t, qos=0)
+            _, mid = client.subscribe(t, qos=0)
+            self._pending_subs.add(mid)
+        if not self._pending_subs:
+            self.subscribed.set()
         now = time.monotonic()
         if self._lost_at is not None:
             gap = {"lost_at_unix_s": time.time() - (now - self._lost_at), "duration_s": now - self._lost_at}
@@ -172,8 +184,19 @@ class Link:
         if self._on_connect_cb is not None:
             self._on_connect_cb()
 
+    def _on_subscribe(self, client, userdata, mid, reason_code_list, properties):
+        for rc in reason_code_list:
+            if getattr(rc, "is_failure", False):
+                self._sub_refused = str(rc)
+                self.log(f"isci: broker {self.spec.where} refused a subscription ({rc})")
+        self._pending_subs.discard(mid)
+        if not self._pending_subs:
+            self.subscribed.set()
+            self._first.set()
+
     def _on_disconnect(self, client, userdata, flags, reason_code, properties):
         self.connected.clear()
+        self.subscribed.clear()
         if self._closing or not self._ever:  # before the first connection start() reports
             return
         if self._lost_at is None:
@@ -185,23 +208,30 @@ class Link:
 
     # ------------------------------------------------------------------ API
     def start(self, timeout_s: float) -> None:
-        """Connect within ``timeout_s`` seconds or raise (see class docstring)."""
+        """Connect and have every subscription acknowledged within ``timeout_s`` seconds, or
+        raise (see class docstring): when this returns, readings published from now on reach
+        this client."""
         try:
             self.client.connect_async(self.spec.host, self.spec.port, keepalive=10)
         except (OSError, ValueError) as err:
             raise BrokerUnreachable(f"broker {self.spec.where} unreachable: {err}") from None
         self.client.loop_start()
         deadline = time.monotonic() + timeout_s
-        while not self.connected.is_set():
+        while not (self.connected.is_set() and self.subscribed.is_set()):
             left = deadline - time.monotonic()
+            if self._sub_refused is not None:
+                self.stop()
+                raise BrokerUnreachable(f"broker {self.spec.where} refused the subscription to "
+                                        f"{', '.join(self.subscriptions)} ({self._sub_refused})")
             if self._auth_failed is not None:
                 self.stop()
                 raise InputError("--username", self.spec.username,
                                  f"broker {self.spec.where} refused the credentials ({self._auth_failed})")
             if left <= 0:
                 self.stop()
-                raise BrokerUnreachable(f"broker {self.spec.where} unreachable: no connection within "
-                                        f"{timeout_s:g} s")
+                what = ("no acknowledgement of the subscriptions" if self.connected.is_set()
+                        else "no connection")
+                raise BrokerUnreachable(f"broker {self.spec.where} unreachable: {what} within {timeout_s:g} s")
             self._first.wait(min(left, 0.1))
             self._first.clear()
 
