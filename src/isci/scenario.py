@@ -93,7 +93,7 @@ class _Strict(BaseModel):
     # accepted for a tuple field.
     # The sections' own validators are built on first use (defer_build): a scenario is validated
     # by Scenario's validator, which holds every section's schema; building each section's
-    # validator at import as well cost ~10 ms of every CLI run (issue 13).
+    # validator at import as well cost ~8 ms of CPU per CLI run (interleaved, loaded machine; issue 13).
     model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False, strict=True,
                               allow_inf_nan=False, defer_build=True)
 
